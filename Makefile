@@ -1,0 +1,24 @@
+# `make demo`: create .venv, install rilnav, run the main job.  `make test`: create/update .venv, run the tests.
+VENV ?= .venv
+PYTHON ?= python3
+STAMP := $(VENV)/.installed-dev
+
+.PHONY: demo test bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	mkdir -p out
+	$(VENV)/bin/rilnav env show --seed 0 --gif out/episode.gif
+
+test: $(STAMP)
+	SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy $(VENV)/bin/python -m pytest
+
+bench: $(STAMP)
+	$(VENV)/bin/python benchmarks/env_throughput.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,5 @@
+"""`python -m rilnav` runs the command-line interface."""
+
+from rilnav.cli.main import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""The `rilnav` command line: a thin layer over the library."""

@@ -1,0 +1,31 @@
+"""CLI options shared by every command that takes a world: `--config FILE` and `--layout FILE`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rilnav.env.config import GridNavConfig
+
+
+def add_world_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="world config as TOML (GridNavConfig fields)")
+    parser.add_argument("--layout", metavar="FILE", help="a text map (A G X o .) to use instead of random maps")
+
+
+def load_world(args: argparse.Namespace) -> GridNavConfig:
+    """The world the options describe (defaults when neither is given); raises ValueError on bad input."""
+    config = GridNavConfig.from_toml(args.config) if args.config else GridNavConfig()
+    if args.layout:
+        path = Path(args.layout)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ValueError(f"layout file {path} does not exist") from None
+        except (OSError, UnicodeDecodeError) as error:
+            raise ValueError(f"layout file {path} cannot be read: {error}") from None
+        try:
+            config = config.replace(layout=text)
+        except ValueError as error:
+            raise ValueError(f"layout file {path}: {error}") from None
+    return config

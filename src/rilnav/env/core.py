@@ -1,0 +1,473 @@
+"""The grid world's dynamics, once: pure functions over an explicit batched state of NumPy arrays.
+
+`reset`, `step` and `observe` are pure (they return new arrays and leave their inputs alone); the
+`*_inplace` variants do the same work into arrays the caller owns, for the vector env's hot loop. The
+rules themselves live in the Numba kernels below (`_reset_env`, `_step_env`, `_observe_*_env`), applied
+to each environment of the batch in turn, so a batch of B is exactly B single environments.
+
+A step, for each environment (DESIGN.md, "Environment semantics"):
+  1. the agent moves; off the grid it stays put (a "wall" collision only with `wall_is_obstacle`);
+     into an obstacle it collides and is put back;
+  2. every moving agent, in index order, draws a direction and moves unless the target cell is off the
+     grid, an obstacle, the goal, or the current cell of another moving agent;
+  3. the agent collides with a moving agent when they share a cell or swapped cells;
+  4. reaching the goal without a collision is success (so success and collision exclude each other);
+     after a collision the agent stands on its previous cell;
+  5. reward = reward_step + reward_goal * success + reward_collision * collision;
+     terminated = success or (collision and collision_ends_episode);
+     truncated = not terminated and steps == max_steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numba import njit
+
+from rilnav.env.config import GridNavConfig
+from rilnav.env.counter_rng import STREAM_MAP, STREAM_MOVERS, draw_below
+from rilnav.env.reach import COL_DELTA, ROW_DELTA, is_reachable
+
+ACTIONS = ("up", "down", "left", "right")
+COLLISION_CAUSES = ("none", "obstacle", "agent", "wall")
+"""`info["collision_cause"]` codes: index into this tuple."""
+CAUSE_NONE, CAUSE_OBSTACLE, CAUSE_AGENT, CAUSE_WALL = range(4)
+MAX_MAP_ATTEMPTS = 10_000
+"""Random layouts tried per reset before giving up on finding one whose goal is reachable."""
+GRID_CHANNELS = ("obstacles", "agents", "goal", "self")
+EGO_CHANNELS = ("obstacles", "agents", "goal")
+
+# Integer parameters, packed for the kernels (one array argument instead of eleven).
+_H, _W, _N_OBST, _K, _MAX_STEPS, _ENDS, _WALL, _USE_LAYOUT, _VIEW, _MIN_DIST = range(10)
+_N_IPARAMS = 10
+# Float parameters.
+_R_GOAL, _R_COLL, _R_STEP = range(3)
+
+
+@dataclass(frozen=True)
+class EnvState:
+    """The batched state of B environments; row i is environment i. Grid sizes are the config's."""
+
+    seed: np.ndarray
+    """(B,) uint64: each environment's seed."""
+    episode: np.ndarray
+    """(B,) int64: episode counter (0 after a seeded reset, +1 at every later reset)."""
+    steps: np.ndarray
+    """(B,) int32: steps taken in the current episode."""
+    agent: np.ndarray
+    """(B, 2) int32: the agent's (row, col)."""
+    goal: np.ndarray
+    """(B, 2) int32: the goal's (row, col)."""
+    others: np.ndarray
+    """(B, K, 2) int32: the moving agents' (row, col)."""
+    obstacles: np.ndarray
+    """(B, H, W) bool: static obstacles."""
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.seed.shape[0])
+
+    def copy(self) -> EnvState:
+        """A deep copy (the pure functions use it so their input state is never changed)."""
+        return EnvState(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
+
+    def select(self, index: int | slice | np.ndarray) -> EnvState:
+        """The sub-batch at `index` (an int gives a batch of one), as copies."""
+        if isinstance(index, (int, np.integer)):
+            index = slice(int(index), int(index) + 1)
+        return EnvState(**{f.name: getattr(self, f.name)[index].copy() for f in fields(self)})
+
+
+@dataclass(frozen=True)
+class EnvParams:
+    """Everything static about a world, precomputed once from its config for the kernels."""
+
+    config: GridNavConfig
+    iparams: np.ndarray
+    """(10,) int64 packed integer parameters."""
+    fparams: np.ndarray
+    """(3,) float64: reward_goal, reward_collision, reward_step."""
+    template: EnvState
+    """Batch of one holding the fixed layout (zeros for random maps)."""
+    pair_cumulative: np.ndarray
+    """(H*W,) int64: cumulative count of valid (start, goal) pairs by start cell, for uniform sampling."""
+
+
+def make_params(config: GridNavConfig) -> EnvParams:
+    """Precompute the kernels' view of `config`."""
+    height, width, k = config.height, config.width, config.n_agents
+    iparams = np.zeros(_N_IPARAMS, dtype=np.int64)
+    iparams[[_H, _W, _N_OBST, _K, _MAX_STEPS]] = height, width, config.n_obstacles, k, config.max_steps
+    iparams[_ENDS] = config.collision_ends_episode
+    iparams[_WALL] = config.wall_is_obstacle
+    iparams[_USE_LAYOUT] = config.parsed_layout is not None
+    iparams[_VIEW] = config.view_size
+    iparams[_MIN_DIST] = config.min_goal_distance
+    fparams = np.array([config.reward_goal, config.reward_collision, config.reward_step], dtype=np.float64)
+    template = _empty_state(1, height, width, k)
+    layout = config.parsed_layout
+    if layout is not None:
+        template.agent[0] = layout.start
+        template.goal[0] = layout.goal
+        template.others[0] = np.array(layout.movers, dtype=np.int32).reshape(k, 2)
+        template.obstacles[0] = layout.obstacle_mask()
+    rows, cols = np.divmod(np.arange(height * width), width)
+    distance = np.abs(rows[:, None] - rows[None, :]) + np.abs(cols[:, None] - cols[None, :])
+    pair_cumulative = np.cumsum((distance >= config.min_goal_distance).sum(axis=1)).astype(np.int64)
+    return EnvParams(config, iparams, fparams, template, pair_cumulative)
+
+
+def _empty_state(batch: int, height: int, width: int, k: int) -> EnvState:
+    return EnvState(
+        seed=np.zeros(batch, dtype=np.uint64),
+        episode=np.zeros(batch, dtype=np.int64),
+        steps=np.zeros(batch, dtype=np.int32),
+        agent=np.zeros((batch, 2), dtype=np.int32),
+        goal=np.zeros((batch, 2), dtype=np.int32),
+        others=np.zeros((batch, k, 2), dtype=np.int32),
+        obstacles=np.zeros((batch, height, width), dtype=np.bool_),
+    )
+
+
+# ---------------------------------------------------------------------------------------------------
+# The rules (Numba kernels). Each `_*_env` function handles environment i of the batch.
+# ---------------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others, obstacles,
+               t_agent, t_goal, t_others, t_obstacles):
+    """Lay out episode `episode[i]` of env i: the fixed layout, or a random map with a reachable goal."""
+    steps[i] = 0
+    if ip[_USE_LAYOUT]:
+        agent[i] = t_agent[0]
+        goal[i] = t_goal[0]
+        others[i] = t_others[0]
+        obstacles[i] = t_obstacles[0]
+        return True
+    height, width, n_obstacles, k = ip[_H], ip[_W], ip[_N_OBST], ip[_K]
+    cells = height * width
+    n_pairs = pair_cumulative[cells - 1]
+    shuffle = np.empty(cells, dtype=np.int64)
+    for attempt in range(MAX_MAP_ATTEMPTS):
+        # (start, goal): uniform over the pairs at least min_goal_distance apart.
+        pick = draw_below(seed[i], STREAM_MAP, episode[i], attempt, 0, n_pairs)
+        start = np.searchsorted(pair_cumulative, pick, side="right")
+        rank = pick - (pair_cumulative[start - 1] if start > 0 else 0)
+        start_row, start_col = start // width, start % width
+        goal_cell = -1
+        for cell in range(cells):
+            if abs(cell // width - start_row) + abs(cell % width - start_col) >= ip[_MIN_DIST]:
+                if rank == 0:
+                    goal_cell = cell
+                    break
+                rank -= 1
+        # Obstacles and movers: a partial Fisher-Yates shuffle of the other cells.
+        for cell in range(cells):
+            shuffle[cell] = cell
+        shuffle[start], shuffle[cells - 1] = shuffle[cells - 1], shuffle[start]
+        goal_slot = start if goal_cell == cells - 1 else goal_cell  # where the first swap left it
+        shuffle[goal_slot], shuffle[cells - 2] = shuffle[cells - 2], shuffle[goal_slot]
+        free = cells - 2
+        for j in range(n_obstacles + k):
+            swap = j + draw_below(seed[i], STREAM_MAP, episode[i], attempt, j + 1, free - j)
+            shuffle[j], shuffle[swap] = shuffle[swap], shuffle[j]
+        obstacles[i] = False
+        for j in range(n_obstacles):
+            obstacles[i, shuffle[j] // width, shuffle[j] % width] = True
+        goal_row, goal_col = goal_cell // width, goal_cell % width
+        if not is_reachable(obstacles[i], start_row, start_col, goal_row, goal_col):
+            continue
+        agent[i, 0], agent[i, 1] = start_row, start_col
+        goal[i, 0], goal[i, 1] = goal_row, goal_col
+        for j in range(k):
+            cell = shuffle[n_obstacles + j]
+            others[i, j, 0], others[i, j, 1] = cell // width, cell % width
+        return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _step_env(i, ip, fp, action, seed, episode, steps, agent, goal, others, obstacles,
+              reward, terminated, truncated, success, cause):
+    """Advance env i by one step with the agent's `action` (the rules in this module's docstring)."""
+    height, width, k = ip[_H], ip[_W], ip[_K]
+    row0, col0 = agent[i, 0], agent[i, 1]
+    row, col = row0 + ROW_DELTA[action], col0 + COL_DELTA[action]
+    hit = CAUSE_NONE
+    if row < 0 or row >= height or col < 0 or col >= width:
+        row, col = row0, col0
+        if ip[_WALL]:
+            hit = CAUSE_WALL
+    elif obstacles[i, row, col]:
+        hit = CAUSE_OBSTACLE
+        row, col = row0, col0
+    goal_row, goal_col = goal[i, 0], goal[i, 1]
+    step_index = steps[i]
+    swapped = False
+    for m in range(k):
+        direction = draw_below(seed[i], STREAM_MOVERS, episode[i], step_index, m, 4)
+        old_row, old_col = others[i, m, 0], others[i, m, 1]
+        new_row, new_col = old_row + ROW_DELTA[direction], old_col + COL_DELTA[direction]
+        if new_row < 0 or new_row >= height or new_col < 0 or new_col >= width:
+            continue
+        if obstacles[i, new_row, new_col] or (new_row == goal_row and new_col == goal_col):
+            continue
+        taken = False
+        for other in range(k):
+            if other != m and others[i, other, 0] == new_row and others[i, other, 1] == new_col:
+                taken = True
+                break
+        if taken:
+            continue
+        others[i, m, 0], others[i, m, 1] = new_row, new_col
+        if old_row == row and old_col == col and new_row == row0 and new_col == col0 and (row, col) != (row0, col0):
+            swapped = True
+    if hit == CAUSE_NONE:
+        if swapped:
+            hit = CAUSE_AGENT
+        else:
+            for m in range(k):
+                if others[i, m, 0] == row and others[i, m, 1] == col:
+                    hit = CAUSE_AGENT
+                    break
+    collided = hit != CAUSE_NONE
+    if collided:
+        row, col = row0, col0
+    reached = (not collided) and row == goal_row and col == goal_col
+    agent[i, 0], agent[i, 1] = row, col
+    steps[i] = step_index + 1
+    reward[i] = fp[_R_STEP] + (fp[_R_GOAL] if reached else 0.0) + (fp[_R_COLL] if collided else 0.0)
+    done = reached or (collided and ip[_ENDS] != 0)
+    terminated[i] = done
+    truncated[i] = (not done) and steps[i] >= ip[_MAX_STEPS]
+    success[i] = reached
+    cause[i] = hit
+
+
+@njit(cache=True, nogil=True)
+def _reset_kernel(ip, pair_cumulative, mask, seed, episode, steps, agent, goal, others, obstacles,
+                  t_agent, t_goal, t_others, t_obstacles):
+    """Reset the envs where `mask`; returns the first env whose map could not be laid out, or -1."""
+    for i in range(seed.shape[0]):
+        if mask[i] and not _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others,
+                                      obstacles, t_agent, t_goal, t_others, t_obstacles):
+            return i
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _step_kernel(ip, fp, pair_cumulative, actions, autoreset, seed, episode, steps, agent, goal, others,
+                 obstacles, t_agent, t_goal, t_others, t_obstacles, reward, terminated, truncated, success,
+                 cause):
+    """Step every env; those in `autoreset` start their next episode instead (reward 0, not done)."""
+    for i in range(seed.shape[0]):
+        if autoreset[i]:
+            episode[i] += 1
+            if not _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others, obstacles,
+                              t_agent, t_goal, t_others, t_obstacles):
+                return i
+            reward[i] = 0.0
+            terminated[i] = False
+            truncated[i] = False
+            success[i] = False
+            cause[i] = CAUSE_NONE
+        else:
+            _step_env(i, ip, fp, actions[i], seed, episode, steps, agent, goal, others, obstacles,
+                      reward, terminated, truncated, success, cause)
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _observe_grid_kernel(mask, agent, goal, others, obstacles, out):
+    """Write the (4, H, W) uint8 planes (obstacles, agents, goal, self) of the envs where `mask`."""
+    for i in range(agent.shape[0]):
+        if not mask[i]:
+            continue
+        out[i] = 0
+        out[i, 0] = obstacles[i]
+        for m in range(others.shape[1]):
+            out[i, 1, others[i, m, 0], others[i, m, 1]] = 1
+        out[i, 2, goal[i, 0], goal[i, 1]] = 1
+        out[i, 3, agent[i, 0], agent[i, 1]] = 1
+
+
+@njit(cache=True, nogil=True)
+def _observe_egocentric_kernel(view, mask, agent, goal, others, obstacles, out):
+    """Write the egocentric vectors: 3 view x view planes (obstacles or outside, agents, goal), then the
+    goal's offset (d_row / (H-1), d_col / (W-1)), for the envs where `mask`."""
+    height, width = obstacles.shape[1], obstacles.shape[2]
+    half = view // 2
+    plane = view * view
+    for i in range(agent.shape[0]):
+        if not mask[i]:
+            continue
+        out[i] = 0.0
+        row0, col0 = agent[i, 0] - half, agent[i, 1] - half
+        for dr in range(view):
+            for dc in range(view):
+                r, c = row0 + dr, col0 + dc
+                if r < 0 or r >= height or c < 0 or c >= width or obstacles[i, r, c]:
+                    out[i, dr * view + dc] = 1.0
+        for m in range(others.shape[1]):
+            dr, dc = others[i, m, 0] - row0, others[i, m, 1] - col0
+            if 0 <= dr < view and 0 <= dc < view:
+                out[i, plane + dr * view + dc] = 1.0
+        dr, dc = goal[i, 0] - row0, goal[i, 1] - col0
+        if 0 <= dr < view and 0 <= dc < view:
+            out[i, 2 * plane + dr * view + dc] = 1.0
+        out[i, 3 * plane] = (goal[i, 0] - agent[i, 0]) / max(height - 1, 1)
+        out[i, 3 * plane + 1] = (goal[i, 1] - agent[i, 1]) / max(width - 1, 1)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Python API: pure functions, and in-place variants for callers that own their buffers.
+# ---------------------------------------------------------------------------------------------------
+
+
+def observation_shape(config: GridNavConfig) -> tuple[int, ...]:
+    """Shape of one environment's observation in the config's `obs_mode`."""
+    if config.obs_mode == "grid":
+        return (len(GRID_CHANNELS), config.height, config.width)
+    return (len(EGO_CHANNELS) * config.view_size**2 + 2,)
+
+
+def observation_dtype(config: GridNavConfig) -> np.dtype:
+    return np.dtype(np.uint8 if config.obs_mode == "grid" else np.float32)
+
+
+def _as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
+    values = np.asarray(seeds)
+    if values.ndim != 1 or values.size == 0:
+        raise ValueError(f"seeds must be a non-empty 1-D sequence of integers, got shape {values.shape}")
+    if not np.issubdtype(values.dtype, np.integer):
+        raise ValueError(f"seeds must be integers, got dtype {values.dtype}")
+    if np.issubdtype(values.dtype, np.signedinteger) and (values < 0).any():
+        raise ValueError(f"seeds must be >= 0, got {values[values < 0][0]}")
+    return values.astype(np.uint64)
+
+
+def _raise_map_failure(params: EnvParams, state: EnvState, failed: int) -> None:
+    if failed >= 0:
+        c = params.config
+        raise RuntimeError(
+            f"no map with a reachable goal found in {MAX_MAP_ATTEMPTS} attempts for seed {state.seed[failed]}, "
+            f"episode {state.episode[failed]} ({c.height}x{c.width}, n_obstacles={c.n_obstacles}, "
+            f"min_goal_distance={c.min_goal_distance}): lower n_obstacles or min_goal_distance"
+        )
+
+
+def _template_arrays(params: EnvParams) -> tuple[np.ndarray, ...]:
+    t = params.template
+    return t.agent, t.goal, t.others, t.obstacles
+
+
+def reset(params: EnvParams, seeds: np.ndarray | list[int], episodes: np.ndarray | None = None) -> EnvState:
+    """A new batch: env i lays out episode `episodes[i]` (default 0) of seed `seeds[i]`."""
+    seed = _as_seeds(seeds)
+    c = params.config
+    state = _empty_state(seed.shape[0], c.height, c.width, c.n_agents)
+    state.seed[:] = seed
+    if episodes is not None:
+        state.episode[:] = episodes
+    reset_inplace(params, state, np.ones(seed.shape[0], dtype=np.bool_))
+    return state
+
+
+def reset_inplace(params: EnvParams, state: EnvState, mask: np.ndarray) -> None:
+    """Lay out the current episode (`state.episode`) of the envs where `mask`, in place."""
+    s = state
+    failed = _reset_kernel(params.iparams, params.pair_cumulative, mask, s.seed, s.episode, s.steps, s.agent,
+                           s.goal, s.others, s.obstacles, *_template_arrays(params))
+    _raise_map_failure(params, state, failed)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Per-env outcome of one batched step."""
+
+    reward: np.ndarray
+    """(B,) float64: the sum of the configured reward terms."""
+    terminated: np.ndarray
+    """(B,) bool: reached the goal, or collided with `collision_ends_episode`."""
+    truncated: np.ndarray
+    """(B,) bool: hit `max_steps` without terminating."""
+    success: np.ndarray
+    """(B,) bool: reached the goal on this step."""
+    collision_cause: np.ndarray
+    """(B,) int8: index into `COLLISION_CAUSES` (0 = no collision)."""
+
+    @property
+    def collision(self) -> np.ndarray:
+        return self.collision_cause != CAUSE_NONE
+
+    def info(self, state: EnvState) -> dict[str, np.ndarray]:
+        """The step's `info` arrays: success, collision, collision_cause, steps."""
+        return {
+            "success": self.success,
+            "collision": self.collision,
+            "collision_cause": self.collision_cause,
+            "steps": state.steps.copy(),
+        }
+
+
+def _check_actions(actions: np.ndarray, batch: int) -> np.ndarray:
+    values = np.asarray(actions)
+    if values.shape != (batch,):
+        raise ValueError(f"actions must have shape ({batch},), got {values.shape}")
+    if not np.issubdtype(values.dtype, np.integer):
+        raise ValueError(f"actions must be integers 0..3 ({', '.join(ACTIONS)}), got dtype {values.dtype}")
+    if batch and (values.min() < 0 or values.max() > 3):
+        bad = values[(values < 0) | (values > 3)][0]
+        raise ValueError(f"action {bad} is invalid: allowed 0..3 ({', '.join(ACTIONS)})")
+    return values.astype(np.int64, copy=False)
+
+
+def step_inplace(params: EnvParams, state: EnvState, actions: np.ndarray,
+                 autoreset: np.ndarray | None = None) -> StepResult:
+    """Advance `state` in place; envs in `autoreset` start their next episode instead of stepping."""
+    batch = state.batch_size
+    actions = _check_actions(actions, batch)
+    if autoreset is None:
+        autoreset = np.zeros(batch, dtype=np.bool_)
+    result = StepResult(
+        reward=np.empty(batch, dtype=np.float64),
+        terminated=np.empty(batch, dtype=np.bool_),
+        truncated=np.empty(batch, dtype=np.bool_),
+        success=np.empty(batch, dtype=np.bool_),
+        collision_cause=np.empty(batch, dtype=np.int8),
+    )
+    s = state
+    failed = _step_kernel(params.iparams, params.fparams, params.pair_cumulative, actions, autoreset, s.seed,
+                          s.episode, s.steps, s.agent, s.goal, s.others, s.obstacles, *_template_arrays(params),
+                          result.reward, result.terminated, result.truncated, result.success,
+                          result.collision_cause)
+    _raise_map_failure(params, state, failed)
+    return result
+
+
+def step(params: EnvParams, state: EnvState, actions: np.ndarray, autoreset: np.ndarray | None = None
+         ) -> tuple[EnvState, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Pure step: `(new_state, reward, terminated, truncated, info)`; `state` is left unchanged."""
+    new_state = state.copy()
+    result = step_inplace(params, new_state, actions, autoreset)
+    return new_state, result.reward, result.terminated, result.truncated, result.info(new_state)
+
+
+def observe_into(params: EnvParams, state: EnvState, out: np.ndarray, mask: np.ndarray | None = None) -> None:
+    """Write the observations of the envs where `mask` (default all) into `out` (B, *observation_shape)."""
+    if mask is None:
+        mask = np.ones(state.batch_size, dtype=np.bool_)
+    if params.config.obs_mode == "grid":
+        _observe_grid_kernel(mask, state.agent, state.goal, state.others, state.obstacles, out)
+    else:
+        _observe_egocentric_kernel(params.config.view_size, mask, state.agent, state.goal, state.others,
+                                   state.obstacles, out)
+
+
+def observe(params: EnvParams, state: EnvState) -> np.ndarray:
+    """Pure observation of every env: (B, *observation_shape) in the config's `obs_mode`."""
+    out = np.empty((state.batch_size, *observation_shape(params.config)), dtype=observation_dtype(params.config))
+    observe_into(params, state, out)
+    return out

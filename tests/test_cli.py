@@ -1,0 +1,73 @@
+"""The command line: --version, python -m rilnav, env show, and bad input as one line with exit 2."""
+
+import subprocess
+import sys
+
+import pytest
+
+from rilnav import __version__
+from rilnav.cli.main import main
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "rilnav", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=120)
+
+
+def test_version():
+    result = run_cli("--version")
+    assert result.returncode == 0 and result.stdout.strip() == f"rilnav {__version__}"
+
+
+def test_env_show_prints_the_map_and_an_outcome(capsys):
+    assert main(["env", "show", "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "10x10 world, 10 obstacles, 3 moving agents" in out
+    assert out.count("A") >= 2 and "G" in out
+    assert any(word in out for word in ("reached the goal", "collided", "ran out of steps"))
+
+
+def test_env_show_is_deterministic_per_seed(capsys):
+    main(["env", "show", "--seed", "5"])
+    first = capsys.readouterr().out
+    main(["env", "show", "--seed", "5"])
+    assert capsys.readouterr().out == first
+
+
+def test_env_show_gif_and_config(tmp_path, capsys):
+    config = tmp_path / "world.toml"
+    config.write_text("height = 6\nwidth = 9\nn_obstacles = 5\nn_agents = 1\n")
+    gif = tmp_path / "episode.gif"
+    assert main(["env", "show", "--config", str(config), "--gif", str(gif)]) == 0
+    assert "6x9 world, 5 obstacles, 1 moving agents" in capsys.readouterr().out
+    assert gif.stat().st_size > 0
+
+
+def test_env_show_layout_file(tmp_path, capsys):
+    layout = tmp_path / "map.txt"
+    layout.write_text("A..\n.X.\n..G\n")
+    assert main(["env", "show", "--layout", str(layout)]) == 0
+    assert "3x3 world, 1 obstacles, 0 moving agents (fixed layout)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["env", "show", "--seed", "x"], "invalid int value"),
+        (["env", "show", "--seed", "-1"], "--seed -1"),
+        (["env", "show", "--config", "missing.toml"], "does not exist"),
+        (["env", "show", "--layout", "missing.txt"], "does not exist"),
+        (["env", "show", "--gif", "no/such/dir/a.gif"], "does not exist"),
+        (["env", "show", "--config", "bad.toml"], "n_obstacles=500"),
+        (["env", "show", "--layout", "bad.txt"], "line 2, column 1"),
+        (["env", "dance"], "invalid choice"),
+    ],
+)
+def test_bad_input_is_one_line_on_stderr_and_exit_2(tmp_path, args, message):
+    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
+    (tmp_path / "bad.txt").write_text("A..\nZ.G\n")
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "bad.txt"]  # nothing written
