@@ -20,14 +20,15 @@ A step, for each environment (DESIGN.md, "Environment semantics"):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
 
 from rilnav.env.config import GridNavConfig
-from rilnav.env.counter_rng import STREAM_MAP, STREAM_MOVERS, draw_below
-from rilnav.env.reach import COL_DELTA, ROW_DELTA, is_reachable
+from rilnav.env.counter_rng import STREAM_MAP, STREAM_MOVERS, draw_key, key_below
+from rilnav.env.reach import COL_DELTA, ROW_DELTA, is_reachable_with
 
 ACTIONS = ("up", "down", "left", "right")
 COLLISION_CAUSES = ("none", "obstacle", "agent", "wall")
@@ -46,9 +47,27 @@ _R_GOAL, _R_COLL, _R_STEP = range(3)
 
 
 @dataclass(frozen=True)
-class EnvState:
-    """The batched state of B environments; row i is environment i. Grid sizes are the config's."""
+class EnvParams:
+    """Everything static about a world, precomputed once from its config for the kernels."""
 
+    config: GridNavConfig
+    iparams: np.ndarray
+    """(10,) int64 packed integer parameters."""
+    fparams: np.ndarray
+    """(3,) float64: reward_goal, reward_collision, reward_step."""
+    template: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    """The fixed layout as a batch of one: agent (1, 2), goal (1, 2), others (1, K, 2), obstacles (1, H, W)."""
+    pair_cumulative: np.ndarray
+    """(H*W,) int64: cumulative count of valid (start, goal) pairs by start cell, for uniform sampling."""
+
+
+@dataclass(frozen=True)
+class EnvState:
+    """The batched state of B environments; row i is environment i. The arrays are the only thing that
+    changes; `params` (the world) is shared and static."""
+
+    params: EnvParams = field(repr=False, compare=False)
+    """The world these environments live in."""
     seed: np.ndarray
     """(B,) uint64: each environment's seed."""
     episode: np.ndarray
@@ -68,32 +87,39 @@ class EnvState:
     def batch_size(self) -> int:
         return int(self.seed.shape[0])
 
+    @property
+    def config(self) -> GridNavConfig:
+        return self.params.config
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """seed, episode, steps, agent, goal, others, obstacles: the kernels' argument order."""
+        return self.seed, self.episode, self.steps, self.agent, self.goal, self.others, self.obstacles
+
     def copy(self) -> EnvState:
-        """A deep copy (the pure functions use it so their input state is never changed)."""
-        return EnvState(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
+        """A deep copy of the arrays (the pure functions use it so their input state is never changed)."""
+        return EnvState(self.params, *(array.copy() for array in self.arrays()))
 
     def select(self, index: int | slice | np.ndarray) -> EnvState:
         """The sub-batch at `index` (an int gives a batch of one), as copies."""
         if isinstance(index, (int, np.integer)):
             index = slice(int(index), int(index) + 1)
-        return EnvState(**{f.name: getattr(self, f.name)[index].copy() for f in fields(self)})
+        return EnvState(self.params, *(array[index].copy() for array in self.arrays()))
 
 
-@dataclass(frozen=True)
-class EnvParams:
-    """Everything static about a world, precomputed once from its config for the kernels."""
-
-    config: GridNavConfig
-    iparams: np.ndarray
-    """(10,) int64 packed integer parameters."""
-    fparams: np.ndarray
-    """(3,) float64: reward_goal, reward_collision, reward_step."""
-    template: EnvState
-    """Batch of one holding the fixed layout (zeros for random maps)."""
-    pair_cumulative: np.ndarray
-    """(H*W,) int64: cumulative count of valid (start, goal) pairs by start cell, for uniform sampling."""
+def _pair_counts(height: int, width: int, min_distance: int) -> np.ndarray:
+    """For each start cell, how many cells lie at Manhattan distance >= min_distance (O(H*W*H), no H*W square)."""
+    cols = np.arange(width)
+    counts = np.empty((height, width), dtype=np.int64)
+    for row in range(height):
+        needed = min_distance - np.abs(np.arange(height) - row)  # per goal row: column distance still needed
+        t = needed[None, :]
+        c = cols[:, None]
+        per_row = np.where(t <= 0, width, np.maximum(0, c - t + 1) + np.maximum(0, width - (c + t)))
+        counts[row] = per_row.sum(axis=1)
+    return counts.ravel()
 
 
+@lru_cache(maxsize=64)
 def make_params(config: GridNavConfig) -> EnvParams:
     """Precompute the kernels' view of `config`."""
     height, width, k = config.height, config.width, config.n_agents
@@ -105,21 +131,33 @@ def make_params(config: GridNavConfig) -> EnvParams:
     iparams[_VIEW] = config.view_size
     iparams[_MIN_DIST] = config.min_goal_distance
     fparams = np.array([config.reward_goal, config.reward_collision, config.reward_step], dtype=np.float64)
-    template = _empty_state(1, height, width, k)
+    agent, goal = np.zeros((1, 2), dtype=np.int32), np.zeros((1, 2), dtype=np.int32)
+    others = np.zeros((1, k, 2), dtype=np.int32)
+    obstacles = np.zeros((1, height, width), dtype=np.bool_)
     layout = config.parsed_layout
     if layout is not None:
-        template.agent[0] = layout.start
-        template.goal[0] = layout.goal
-        template.others[0] = np.array(layout.movers, dtype=np.int32).reshape(k, 2)
-        template.obstacles[0] = layout.obstacle_mask()
-    rows, cols = np.divmod(np.arange(height * width), width)
-    distance = np.abs(rows[:, None] - rows[None, :]) + np.abs(cols[:, None] - cols[None, :])
-    pair_cumulative = np.cumsum((distance >= config.min_goal_distance).sum(axis=1)).astype(np.int64)
-    return EnvParams(config, iparams, fparams, template, pair_cumulative)
+        agent[0], goal[0] = layout.start, layout.goal
+        others[0] = np.array(layout.movers, dtype=np.int32).reshape(k, 2)
+        obstacles[0] = layout.obstacle_mask()
+    pair_cumulative = np.cumsum(_pair_counts(height, width, config.min_goal_distance))
+    for array in (iparams, fparams, agent, goal, others, obstacles, pair_cumulative):
+        array.flags.writeable = False
+    return EnvParams(config, iparams, fparams, (agent, goal, others, obstacles), pair_cumulative)
 
 
-def _empty_state(batch: int, height: int, width: int, k: int) -> EnvState:
+def _as_params(world: GridNavConfig | EnvParams) -> EnvParams:
+    if isinstance(world, EnvParams):
+        return world
+    if isinstance(world, GridNavConfig):
+        return make_params(world)
+    raise ValueError(f"expected a GridNavConfig or EnvParams, got {type(world).__name__}")
+
+
+def _empty_state(params: EnvParams, batch: int) -> EnvState:
+    c = params.config
+    height, width, k = c.height, c.width, c.n_agents
     return EnvState(
+        params=params,
         seed=np.zeros(batch, dtype=np.uint64),
         episode=np.zeros(batch, dtype=np.int64),
         steps=np.zeros(batch, dtype=np.int32),
@@ -137,8 +175,10 @@ def _empty_state(batch: int, height: int, width: int, k: int) -> EnvState:
 
 @njit(cache=True, nogil=True)
 def _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others, obstacles,
-               t_agent, t_goal, t_others, t_obstacles):
-    """Lay out episode `episode[i]` of env i: the fixed layout, or a random map with a reachable goal."""
+               t_agent, t_goal, t_others, t_obstacles, shuffle, seen, queue):
+    """Lay out episode `episode[i]` of env i: the fixed layout, or a random map with a reachable goal.
+
+    `shuffle`, `seen` and `queue` are scratch from `_scratch` (no allocation per reset)."""
     steps[i] = 0
     if ip[_USE_LAYOUT]:
         agent[i] = t_agent[0]
@@ -149,10 +189,10 @@ def _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others
     height, width, n_obstacles, k = ip[_H], ip[_W], ip[_N_OBST], ip[_K]
     cells = height * width
     n_pairs = pair_cumulative[cells - 1]
-    shuffle = np.empty(cells, dtype=np.int64)
     for attempt in range(MAX_MAP_ATTEMPTS):
+        key = draw_key(seed[i], STREAM_MAP, episode[i], attempt)
         # (start, goal): uniform over the pairs at least min_goal_distance apart.
-        pick = draw_below(seed[i], STREAM_MAP, episode[i], attempt, 0, n_pairs)
+        pick = key_below(key, 0, n_pairs)
         start = np.searchsorted(pair_cumulative, pick, side="right")
         rank = pick - (pair_cumulative[start - 1] if start > 0 else 0)
         start_row, start_col = start // width, start % width
@@ -171,13 +211,13 @@ def _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others
         shuffle[goal_slot], shuffle[cells - 2] = shuffle[cells - 2], shuffle[goal_slot]
         free = cells - 2
         for j in range(n_obstacles + k):
-            swap = j + draw_below(seed[i], STREAM_MAP, episode[i], attempt, j + 1, free - j)
+            swap = j + key_below(key, j + 1, free - j)
             shuffle[j], shuffle[swap] = shuffle[swap], shuffle[j]
         obstacles[i] = False
         for j in range(n_obstacles):
             obstacles[i, shuffle[j] // width, shuffle[j] % width] = True
         goal_row, goal_col = goal_cell // width, goal_cell % width
-        if not is_reachable(obstacles[i], start_row, start_col, goal_row, goal_col):
+        if not is_reachable_with(obstacles[i], start_row, start_col, goal_row, goal_col, seen, queue):
             continue
         agent[i, 0], agent[i, 1] = start_row, start_col
         goal[i, 0], goal[i, 1] = goal_row, goal_col
@@ -205,9 +245,10 @@ def _step_env(i, ip, fp, action, seed, episode, steps, agent, goal, others, obst
         row, col = row0, col0
     goal_row, goal_col = goal[i, 0], goal[i, 1]
     step_index = steps[i]
+    key = draw_key(seed[i], STREAM_MOVERS, episode[i], step_index)
     swapped = False
     for m in range(k):
-        direction = draw_below(seed[i], STREAM_MOVERS, episode[i], step_index, m, 4)
+        direction = key_below(key, m, 4)
         old_row, old_col = others[i, m, 0], others[i, m, 1]
         new_row, new_col = old_row + ROW_DELTA[direction], old_col + COL_DELTA[direction]
         if new_row < 0 or new_row >= height or new_col < 0 or new_col >= width:
@@ -247,12 +288,23 @@ def _step_env(i, ip, fp, action, seed, episode, steps, agent, goal, others, obst
 
 
 @njit(cache=True, nogil=True)
+def _scratch(obstacles):
+    """Work arrays for `_reset_env`, allocated once per kernel call."""
+    height, width = obstacles.shape[1], obstacles.shape[2]
+    shuffle = np.empty(height * width, dtype=np.int64)
+    seen = np.empty((height, width), dtype=np.bool_)
+    queue = np.empty(height * width, dtype=np.int32)
+    return shuffle, seen, queue
+
+
+@njit(cache=True, nogil=True)
 def _reset_kernel(ip, pair_cumulative, mask, seed, episode, steps, agent, goal, others, obstacles,
                   t_agent, t_goal, t_others, t_obstacles):
     """Reset the envs where `mask`; returns the first env whose map could not be laid out, or -1."""
+    shuffle, seen, queue = _scratch(obstacles)
     for i in range(seed.shape[0]):
         if mask[i] and not _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others,
-                                      obstacles, t_agent, t_goal, t_others, t_obstacles):
+                                      obstacles, t_agent, t_goal, t_others, t_obstacles, shuffle, seen, queue):
             return i
     return -1
 
@@ -262,11 +314,12 @@ def _step_kernel(ip, fp, pair_cumulative, actions, autoreset, seed, episode, ste
                  obstacles, t_agent, t_goal, t_others, t_obstacles, reward, terminated, truncated, success,
                  cause):
     """Step every env; those in `autoreset` start their next episode instead (reward 0, not done)."""
+    shuffle, seen, queue = _scratch(obstacles)
     for i in range(seed.shape[0]):
         if autoreset[i]:
             episode[i] += 1
             if not _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others, obstacles,
-                              t_agent, t_goal, t_others, t_obstacles):
+                              t_agent, t_goal, t_others, t_obstacles, shuffle, seen, queue):
                 return i
             reward[i] = 0.0
             terminated[i] = False
@@ -348,9 +401,9 @@ def _as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
     return values.astype(np.uint64)
 
 
-def _raise_map_failure(params: EnvParams, state: EnvState, failed: int) -> None:
+def _raise_map_failure(state: EnvState, failed: int) -> None:
     if failed >= 0:
-        c = params.config
+        c = state.config
         raise RuntimeError(
             f"no map with a reachable goal found in {MAX_MAP_ATTEMPTS} attempts for seed {state.seed[failed]}, "
             f"episode {state.episode[failed]} ({c.height}x{c.width}, n_obstacles={c.n_obstacles}, "
@@ -358,29 +411,24 @@ def _raise_map_failure(params: EnvParams, state: EnvState, failed: int) -> None:
         )
 
 
-def _template_arrays(params: EnvParams) -> tuple[np.ndarray, ...]:
-    t = params.template
-    return t.agent, t.goal, t.others, t.obstacles
-
-
-def reset(params: EnvParams, seeds: np.ndarray | list[int], episodes: np.ndarray | None = None) -> EnvState:
-    """A new batch: env i lays out episode `episodes[i]` (default 0) of seed `seeds[i]`."""
+def reset(world: GridNavConfig | EnvParams, seeds: np.ndarray | list[int],
+          episodes: np.ndarray | list[int] | None = None) -> EnvState:
+    """A new batch in `world`: env i lays out episode `episodes[i]` (default 0) of seed `seeds[i]`."""
+    params = _as_params(world)
     seed = _as_seeds(seeds)
-    c = params.config
-    state = _empty_state(seed.shape[0], c.height, c.width, c.n_agents)
+    state = _empty_state(params, seed.shape[0])
     state.seed[:] = seed
     if episodes is not None:
         state.episode[:] = episodes
-    reset_inplace(params, state, np.ones(seed.shape[0], dtype=np.bool_))
+    reset_inplace(state, np.ones(seed.shape[0], dtype=np.bool_))
     return state
 
 
-def reset_inplace(params: EnvParams, state: EnvState, mask: np.ndarray) -> None:
+def reset_inplace(state: EnvState, mask: np.ndarray) -> None:
     """Lay out the current episode (`state.episode`) of the envs where `mask`, in place."""
-    s = state
-    failed = _reset_kernel(params.iparams, params.pair_cumulative, mask, s.seed, s.episode, s.steps, s.agent,
-                           s.goal, s.others, s.obstacles, *_template_arrays(params))
-    _raise_map_failure(params, state, failed)
+    params = state.params
+    failed = _reset_kernel(params.iparams, params.pair_cumulative, mask, *state.arrays(), *params.template)
+    _raise_map_failure(state, failed)
 
 
 @dataclass(frozen=True)
@@ -424,8 +472,7 @@ def _check_actions(actions: np.ndarray, batch: int) -> np.ndarray:
     return values.astype(np.int64, copy=False)
 
 
-def step_inplace(params: EnvParams, state: EnvState, actions: np.ndarray,
-                 autoreset: np.ndarray | None = None) -> StepResult:
+def step_inplace(state: EnvState, actions: np.ndarray, autoreset: np.ndarray | None = None) -> StepResult:
     """Advance `state` in place; envs in `autoreset` start their next episode instead of stepping."""
     batch = state.batch_size
     actions = _check_actions(actions, batch)
@@ -438,36 +485,40 @@ def step_inplace(params: EnvParams, state: EnvState, actions: np.ndarray,
         success=np.empty(batch, dtype=np.bool_),
         collision_cause=np.empty(batch, dtype=np.int8),
     )
-    s = state
-    failed = _step_kernel(params.iparams, params.fparams, params.pair_cumulative, actions, autoreset, s.seed,
-                          s.episode, s.steps, s.agent, s.goal, s.others, s.obstacles, *_template_arrays(params),
-                          result.reward, result.terminated, result.truncated, result.success,
-                          result.collision_cause)
-    _raise_map_failure(params, state, failed)
+    params = state.params
+    failed = _step_kernel(params.iparams, params.fparams, params.pair_cumulative, actions, autoreset,
+                          *state.arrays(), *params.template, result.reward, result.terminated, result.truncated,
+                          result.success, result.collision_cause)
+    _raise_map_failure(state, failed)
     return result
 
 
-def step(params: EnvParams, state: EnvState, actions: np.ndarray, autoreset: np.ndarray | None = None
+def step(state: EnvState, actions: np.ndarray, autoreset: np.ndarray | None = None
          ) -> tuple[EnvState, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Pure step: `(new_state, reward, terminated, truncated, info)`; `state` is left unchanged."""
+    """Pure step: `(new_state, reward, terminated, truncated, info)`; `state` is left unchanged.
+
+    Envs in `autoreset` (bool (B,)) start their next episode instead of stepping (reward 0, not done).
+    """
     new_state = state.copy()
-    result = step_inplace(params, new_state, actions, autoreset)
+    result = step_inplace(new_state, actions, autoreset)
     return new_state, result.reward, result.terminated, result.truncated, result.info(new_state)
 
 
-def observe_into(params: EnvParams, state: EnvState, out: np.ndarray, mask: np.ndarray | None = None) -> None:
+def observe_into(state: EnvState, out: np.ndarray, mask: np.ndarray | None = None) -> None:
     """Write the observations of the envs where `mask` (default all) into `out` (B, *observation_shape)."""
     if mask is None:
         mask = np.ones(state.batch_size, dtype=np.bool_)
-    if params.config.obs_mode == "grid":
+    config = state.config
+    if config.obs_mode == "grid":
         _observe_grid_kernel(mask, state.agent, state.goal, state.others, state.obstacles, out)
     else:
-        _observe_egocentric_kernel(params.config.view_size, mask, state.agent, state.goal, state.others,
+        _observe_egocentric_kernel(config.view_size, mask, state.agent, state.goal, state.others,
                                    state.obstacles, out)
 
 
-def observe(params: EnvParams, state: EnvState) -> np.ndarray:
+def observe(state: EnvState) -> np.ndarray:
     """Pure observation of every env: (B, *observation_shape) in the config's `obs_mode`."""
-    out = np.empty((state.batch_size, *observation_shape(params.config)), dtype=observation_dtype(params.config))
-    observe_into(params, state, out)
+    config = state.config
+    out = np.empty((state.batch_size, *observation_shape(config)), dtype=observation_dtype(config))
+    observe_into(state, out)
     return out

@@ -29,17 +29,24 @@ def _mix(z: np.uint64) -> np.uint64:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def draw(seed: np.uint64, stream: int, episode: int, counter: int, index: int) -> np.uint64:
-    """64 random bits for these coordinates."""
+def draw_key(seed: np.uint64, stream: int, episode: int, counter: int) -> np.uint64:
+    """The key of one (seed, stream, episode, counter): draws for several indices share it."""
     h = _mix(seed + _GOLDEN)
     h = _mix(h ^ np.uint64(stream))
     h = _mix(h ^ np.uint64(episode))
-    h = _mix(h ^ np.uint64(counter))
-    return _mix(h ^ np.uint64(index))
+    return _mix(h ^ np.uint64(counter))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def key_below(key: np.uint64, index: int, n: int) -> int:
+    """A uniform integer in [0, n) for draw `index` under `key` (multiply-shift for n < 2**32, else modulo)."""
+    bits = _mix(key ^ np.uint64(index))
+    if n < 4294967296:
+        return int(((bits >> _S32) * np.uint64(n)) >> _S32)
+    return int(bits % np.uint64(n))
 
 
 @njit(cache=True, nogil=True, inline="always")
 def draw_below(seed: np.uint64, stream: int, episode: int, counter: int, index: int, n: int) -> int:
-    """A uniform integer in [0, n) for these coordinates (n < 2**32; multiply-shift, no modulo bias)."""
-    bits = draw(seed, stream, episode, counter, index) >> _S32
-    return int((bits * np.uint64(n)) >> _S32)
+    """A uniform integer in [0, n) for these coordinates: `key_below(draw_key(...), index, n)`."""
+    return key_below(draw_key(seed, stream, episode, counter), index, n)

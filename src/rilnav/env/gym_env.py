@@ -95,8 +95,8 @@ class GridNavEnv(gymnasium.Env[np.ndarray, np.int64]):
             self._state = core.reset(self.params, [env_seed])
         else:
             self._state.episode[0] += 1
-            core.reset_inplace(self.params, self._state, np.ones(1, dtype=np.bool_))
-        core.observe_into(self.params, self._state, self._obs)
+            core.reset_inplace(self._state, np.ones(1, dtype=np.bool_))
+        core.observe_into(self._state, self._obs)
         if self.render_mode == "human":
             self.render()
         return self._obs[0].copy(), {"seed": int(self._state.seed[0]), "episode": int(self._state.episode[0])}
@@ -104,8 +104,8 @@ class GridNavEnv(gymnasium.Env[np.ndarray, np.int64]):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         state = self.state
         self._actions[0] = _action_index(action)
-        result = core.step_inplace(self.params, state, self._actions)
-        core.observe_into(self.params, state, self._obs)
+        result = core.step_inplace(state, self._actions)
+        core.observe_into(state, self._obs)
         cause = int(result.collision_cause[0])
         info = {
             "success": bool(result.success[0]),

@@ -42,12 +42,21 @@ def distance_field(blocked: np.ndarray, source_row: int, source_col: int, out: n
 
 @njit(cache=True, nogil=True)
 def is_reachable(blocked: np.ndarray, start_row: int, start_col: int, goal_row: int, goal_col: int) -> bool:
-    """True when a 4-neighbour path of unblocked cells joins start to goal (early exit on the goal)."""
+    """True when a 4-neighbour path of unblocked cells joins start to goal."""
+    height, width = blocked.shape
+    seen = np.empty((height, width), dtype=np.bool_)
+    queue = np.empty(height * width, dtype=np.int32)
+    return is_reachable_with(blocked, start_row, start_col, goal_row, goal_col, seen, queue)
+
+
+@njit(cache=True, nogil=True)
+def is_reachable_with(blocked, start_row, start_col, goal_row, goal_col, seen, queue) -> bool:
+    """`is_reachable` with caller-owned scratch (`seen` (H, W) bool, `queue` (H*W,) int32), for hot loops;
+    the search stops as soon as it meets the goal."""
     height, width = blocked.shape
     if start_row == goal_row and start_col == goal_col:
         return True
-    seen = np.zeros((height, width), dtype=np.bool_)
-    queue = np.empty(height * width, dtype=np.int32)
+    seen[:, :] = False
     seen[start_row, start_col] = True
     queue[0] = start_row * width + start_col
     head, tail = 0, 1

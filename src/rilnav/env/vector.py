@@ -101,28 +101,28 @@ class GridNavVectorEnv(VectorEnv):
             else:
                 state.seed[mask] = core._as_seeds(seeds)[mask]
                 state.episode[mask] = 0
-            core.reset_inplace(self.params, state, mask)
+            core.reset_inplace(state, mask)
         self._autoreset[mask] = False
-        core.observe_into(self.params, self._state, self._obs, mask)
+        core.observe_into(self._state, self._obs, mask)
         return self._observations(), {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         state = self.state
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
-            result = core.step_inplace(self.params, state, actions, self._autoreset)
+            result = core.step_inplace(state, actions, self._autoreset)
             np.logical_or(result.terminated, result.truncated, out=self._autoreset)
-            core.observe_into(self.params, state, self._obs)
+            core.observe_into(state, self._obs)
             infos = self._infos(result, state)
         else:
-            result = core.step_inplace(self.params, state, actions)
-            core.observe_into(self.params, state, self._obs)
+            result = core.step_inplace(state, actions)
+            core.observe_into(state, self._obs)
             infos = self._infos(result, state)
             done = result.terminated | result.truncated
             if self.autoreset_mode is AutoresetMode.SAME_STEP and done.any():
                 infos.update(self._final(infos, done))
                 state.episode[done] += 1
-                core.reset_inplace(self.params, state, done)
-                core.observe_into(self.params, state, self._obs, done)
+                core.reset_inplace(state, done)
+                core.observe_into(state, self._obs, done)
         return self._observations(), result.reward, result.terminated, result.truncated, infos
 
     def _infos(self, result: core.StepResult, state: core.EnvState) -> dict[str, Any]:
