@@ -70,7 +70,14 @@ def test_an_impossible_world_raises_a_clear_error():
         core.reset(config, [0])
 
 
-@pytest.mark.parametrize("seeds, message", [([], "non-empty"), ([-1], ">= 0"), ([1.5], "integers")])
+def test_seeds_span_the_whole_uint64_range():
+    state = core.reset(GridNavConfig(), [1, 2**63, 2**64 - 1])
+    assert state.seed.tolist() == [1, 2**63, 2**64 - 1]
+
+
+@pytest.mark.parametrize("seeds, message", [([], "non-empty"), ([-1], ">= 0"), ([1.5], "integers"),
+                                            ([2**64], "< 2\\*\\*64"), (np.array([-3]), ">= 0"),
+                                            (np.array([0.5]), "integers")])
 def test_bad_seeds(seeds, message):
     with pytest.raises(ValueError, match=message):
         core.reset(GridNavConfig(), seeds)

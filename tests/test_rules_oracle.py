@@ -171,6 +171,18 @@ B = 12
 STEPS = 400
 
 
+def random_actions(rng: np.random.Generator, state: core.EnvState) -> np.ndarray:
+    """Uniform actions, but half the time one towards the goal, so that successes happen too."""
+    actions = rng.integers(0, 4, size=state.batch_size)
+    d_row = state.goal[:, 0] - state.agent[:, 0]
+    d_col = state.goal[:, 1] - state.agent[:, 1]
+    greedy = np.where(rng.random(state.batch_size) < 0.5,
+                      np.where(d_row < 0, UP, DOWN), np.where(d_col < 0, LEFT, RIGHT))
+    greedy = np.where(d_row == 0, np.where(d_col < 0, LEFT, RIGHT), greedy)
+    greedy = np.where(d_col == 0, np.where(d_row < 0, UP, DOWN), greedy)
+    return np.where(rng.random(state.batch_size) < 0.5, greedy, actions).astype(np.int64)
+
+
 @pytest.mark.parametrize("name", sorted(RANDOM_CONFIGS))
 def test_core_step_matches_the_oracle_on_random_maps(name):
     cfg = RANDOM_CONFIGS[name]
@@ -181,10 +193,9 @@ def test_core_step_matches_the_oracle_on_random_maps(name):
     done = np.zeros(B, dtype=bool)
     seen = {"collision": 0, "agent": 0, "success": 0, "truncated": 0}
     for t in range(STEPS):
-        # Bias the agent towards the goal now and then, so successes happen too.
-        actions = rng.integers(0, 4, size=B)
+        actions = random_actions(rng, state)
         expected = {i: oracle_for(cfg, state, i, actions[i]) for i in range(B) if not done[i]}
-        new_state, reward, terminated, truncated, info = core.step(params, state, actions, autoreset=done)
+        new_state, reward, terminated, truncated, info = core.step(state, actions, autoreset=done)
         for i in range(B):
             if done[i]:
                 # The autoreset step lays out the next episode instead (reward 0, not done).
@@ -227,7 +238,7 @@ def test_core_step_matches_the_oracle_without_autoreset_when_collisions_go_on():
     for t in range(300):
         actions = rng.integers(0, 4, size=8)
         expected = {i: oracle_for(cfg, state, i, actions[i]) for i in range(8)}
-        new_state, reward, terminated, truncated, info = core.step(params, state, actions)
+        new_state, reward, terminated, truncated, info = core.step(state, actions)
         for i in range(8):
             if alive[i]:
                 assert_matches(expected[i], new_state, reward, terminated, truncated, info, i, context=f"t {t} env {i}")
@@ -263,7 +274,7 @@ def run_layout(layout: str, actions: list[int], seed: int = 0, **overrides):
     results = []
     for action in actions:
         expected = oracle_for(cfg, state, 0, action)
-        state, reward, terminated, truncated, info = core.step(params, state, np.array([action]))
+        state, reward, terminated, truncated, info = core.step(state, np.array([action]))
         assert_matches(expected, state, reward, terminated, truncated, info, 0, context=f"{layout!r} {action}")
         results.append((state, float(reward[0]), bool(terminated[0]), bool(truncated[0]),
                         {k: v[0] for k, v in info.items()}))
@@ -416,7 +427,7 @@ def test_mover_stays_off_the_grid_and_off_obstacles():
 
 def test_movers_see_earlier_movers_new_cells_and_later_movers_old_cells():
     # Mover 0 at (1,0) goes right to (1,1), the cell mover 1 leaves later: mover 1 has not moved yet,
-    # so mover 0 stays. Mover 1 then moves up. Mover 2 at (2,2) goes up to (1,2)...
+    # so mover 0 stays; mover 1 then moves up...
     layout = """
         A...
         oo..

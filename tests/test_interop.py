@@ -1,0 +1,55 @@
+"""Real clients: Stable-Baselines3 trainers and Gymnasium wrappers run on rilnav's envs."""
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+
+import rilnav  # noqa: F401
+
+
+@pytest.mark.parametrize("obs_mode", ["grid", "egocentric"])
+def test_stable_baselines3_dqn_trains_on_the_env(obs_mode):
+    from stable_baselines3 import DQN
+
+    torch.set_num_threads(1)
+    env = gymnasium.make("rilnav/GridNav-v0", obs_mode=obs_mode)
+    model = DQN("MlpPolicy", env, learning_starts=50, buffer_size=1000, seed=0, device="cpu")
+    model.learn(total_timesteps=300)
+    action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
+    assert env.action_space.contains(int(action))
+
+
+def test_stable_baselines3_ppo_on_a_vec_env():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    torch.set_num_threads(1)
+    vec = make_vec_env("rilnav/GridNav-v0", n_envs=2, seed=0, env_kwargs={"obs_mode": "egocentric"})
+    model = PPO("MlpPolicy", vec, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=128)
+
+
+def test_gymnasium_vector_wrappers_record_episode_statistics():
+    vec = gymnasium.make_vec("rilnav/GridNav-v0", num_envs=8, vectorization_mode="vector_entry_point")
+    vec = gymnasium.wrappers.vector.RecordEpisodeStatistics(vec)
+    vec.reset(seed=0)
+    finished = 0
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        _, _, _, _, info = vec.step(rng.integers(0, 4, size=8))
+        if "episode" in info:
+            finished += int(info["_episode"].sum())
+    assert finished > 0
+
+
+def test_gymnasium_single_env_wrappers():
+    env = gymnasium.make("rilnav/GridNav-v0", max_episode_steps=7)
+    env = gymnasium.wrappers.FlattenObservation(env)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (400,)
+    for step in range(7):
+        _, _, terminated, truncated, _ = env.step(0)
+        if terminated:
+            break
+    assert terminated or truncated
