@@ -87,3 +87,12 @@ def test_random_maps_are_uniform_enough_over_start_cells():
     state = core.reset(GridNavConfig(n_obstacles=0, n_agents=0), np.arange(20_000))
     counts = np.bincount(state.agent[:, 0] * 10 + state.agent[:, 1], minlength=100)
     assert counts.min() > 140 and counts.max() < 270  # 200 expected per cell
+
+
+def test_an_invalid_action_anywhere_in_the_batch_changes_nothing():
+    state = core.reset(GridNavConfig(), [0, 1, 2])
+    before = state.copy()
+    with pytest.raises(ValueError, match="action 9 of env 2"):
+        core.step_inplace(state, np.array([0, 1, 9]))
+    for now, then in zip(state.arrays(), before.arrays(), strict=True):
+        assert np.array_equal(now, then)

@@ -15,6 +15,7 @@ OBS_MODES = ["grid", "egocentric"]
 
 
 @pytest.mark.parametrize("obs_mode", OBS_MODES)
+@pytest.mark.filterwarnings("ignore:.*not having a spec")  # the registered-id test below covers render modes
 def test_gymnasium_check_env(obs_mode):
     gym_check_env(GridNavEnv(obs_mode=obs_mode, render_mode="ansi"), skip_render_check=False)
 

@@ -69,6 +69,8 @@ def test_save_gif_writes_every_frame(tmp_path):
     with Image.open(path) as gif:
         assert gif.n_frames == len(frames) and gif.size == (320, 320)
     assert [p.name for p in tmp_path.iterdir()] == ["episode.gif"]  # no temporary left behind
+    assert path.stat().st_mode & 0o044  # readable by others, as a plain open() would make it
+
 
 
 def test_save_gif_into_a_missing_folder_is_a_clear_error(tmp_path):

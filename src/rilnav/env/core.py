@@ -313,7 +313,13 @@ def _reset_kernel(ip, pair_cumulative, mask, seed, episode, steps, agent, goal, 
 def _step_kernel(ip, fp, pair_cumulative, actions, autoreset, seed, episode, steps, agent, goal, others,
                  obstacles, t_agent, t_goal, t_others, t_obstacles, reward, terminated, truncated, success,
                  cause):
-    """Step every env; those in `autoreset` start their next episode instead (reward 0, not done)."""
+    """Step every env; those in `autoreset` start their next episode instead (reward 0, not done).
+
+    Returns -1, or the first env whose map could not be laid out, or -2 - i for an invalid action of env i
+    (checked before anything changes)."""
+    for i in range(seed.shape[0]):
+        if not autoreset[i] and (actions[i] < 0 or actions[i] > 3):
+            return -2 - i
     shuffle, seen, queue = _scratch(obstacles)
     for i in range(seed.shape[0]):
         if autoreset[i]:
@@ -471,15 +477,15 @@ class StepResult:
 
 
 def _check_actions(actions: np.ndarray, batch: int) -> np.ndarray:
+    """Shape and dtype checks; the kernel checks the values (0..3) before it changes anything."""
     values = np.asarray(actions)
     if values.shape != (batch,):
         raise ValueError(f"actions must have shape ({batch},), got {values.shape}")
-    if not np.issubdtype(values.dtype, np.integer):
-        raise ValueError(f"actions must be integers 0..3 ({', '.join(ACTIONS)}), got dtype {values.dtype}")
-    if batch and (values.min() < 0 or values.max() > 3):
-        bad = values[(values < 0) | (values > 3)][0]
-        raise ValueError(f"action {bad} is invalid: allowed 0..3 ({', '.join(ACTIONS)})")
-    return values.astype(np.int64, copy=False)
+    if values.dtype != np.int64:
+        if not np.issubdtype(values.dtype, np.integer):
+            raise ValueError(f"actions must be integers 0..3 ({', '.join(ACTIONS)}), got dtype {values.dtype}")
+        values = values.astype(np.int64)
+    return values
 
 
 def step_inplace(state: EnvState, actions: np.ndarray, autoreset: np.ndarray | None = None) -> StepResult:
@@ -499,6 +505,9 @@ def step_inplace(state: EnvState, actions: np.ndarray, autoreset: np.ndarray | N
     failed = _step_kernel(params.iparams, params.fparams, params.pair_cumulative, actions, autoreset,
                           *state.arrays(), *params.template, result.reward, result.terminated, result.truncated,
                           result.success, result.collision_cause)
+    if failed <= -2:
+        bad = -2 - failed
+        raise ValueError(f"action {actions[bad]} of env {bad} is invalid: allowed 0..3 ({', '.join(ACTIONS)})")
     _raise_map_failure(state, failed)
     return result
 

@@ -6,12 +6,12 @@ Headless use never imports pygame; tests run it with `SDL_VIDEODRIVER=dummy`.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from rilnav.atomic import atomic_write
 from rilnav.env.core import EnvState
 from rilnav.env.layouts import grid_to_text
 
@@ -112,13 +112,7 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 8) -> Pa
         raise ValueError("no frames to save")
     path = check_output_path(path)
     images = [Image.fromarray(frame) for frame in frames]
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as file:
-            images[0].save(file, format="GIF", save_all=True, append_images=images[1:],
-                           duration=max(int(1000 / fps), 20), loop=0)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as file:
+        images[0].save(file, format="GIF", save_all=True, append_images=images[1:],
+                       duration=max(int(1000 / fps), 20), loop=0)
     return path
