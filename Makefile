@@ -8,6 +8,9 @@ STAMP := $(VENV)/.installed-dev
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet -c constraints.txt -e '.[dev]'
+	# imitation 1.0.1 pins gymnasium~=0.29 and stable-baselines3~=2.2; its data types and BC work with the
+	# newer ones (tests/test_demos_imitation.py proves it), so it goes in without its pins.
+	$(VENV)/bin/pip install --quiet --no-deps 'imitation==1.0.1'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -71,3 +71,58 @@ def test_bad_input_is_one_line_on_stderr_and_exit_2(tmp_path, args, message):
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "bad.txt"]  # nothing written
+
+
+def test_demos_collect_and_info(tmp_path, capsys):
+    out = tmp_path / "demos.npz"
+    assert main(["demos", "collect", "--episodes", "30", "--out", str(out), "--seed", "2", "--no-progress"]) == 0
+    assert "wrote 30 episodes" in capsys.readouterr().out
+    assert main(["demos", "info", str(out), "--json"]) == 0
+    import json
+
+    info = json.loads(capsys.readouterr().out)
+    assert info["episodes"] == 30 and info["transitions"] > 30
+    assert 0.9 <= info["success_rate"] <= 1.0 and info["collision_rate"] <= 0.1 and info["mean_length"] > 1
+    assert main(["demos", "info", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "episodes        30" in table and "config" in table
+
+
+def test_demos_collect_with_failures_reports_the_experts_success_rate(tmp_path, capsys):
+    out = tmp_path / "all.npz"
+    config = tmp_path / "hard.toml"
+    config.write_text("n_obstacles = 20\nn_agents = 6\n")
+    args = ["demos", "collect", "--episodes", "200", "--out", str(out), "--config", str(config),
+            "--include-failures", "--no-progress"]
+    assert main(args) == 0
+    capsys.readouterr()
+    main(["demos", "info", str(out), "--json"])
+    import json
+
+    info = json.loads(capsys.readouterr().out)
+    assert info["episodes"] == 200 and info["attempts"] == 200
+    assert 0.8 < info["success_rate"] < 1.0  # the expert fails now and then in the hard world
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["demos", "collect", "--episodes", "0", "--out", "d.npz"], "--episodes 0"),
+        (["demos", "collect", "--episodes", "x", "--out", "d.npz"], "invalid int value"),
+        (["demos", "collect", "--episodes", "5", "--out", "d.npz", "--seed", "-1"], "--seed -1"),
+        (["demos", "collect", "--episodes", "5"], "--out"),
+        (["demos", "collect", "--episodes", "5", "--out", "no/dir/d.npz"], "does not exist"),
+        (["demos", "collect", "--episodes", "5", "--out", "d.npz", "--config", "bad.toml"], "n_obstacles=500"),
+        (["demos", "info", "missing.npz"], "does not exist"),
+        (["demos", "info", "bad.toml"], "not a readable demonstrations file"),
+        (["play", "--config", "bad.toml"], "n_obstacles=500"),
+        (["play", "--seed", "-2"], "--seed -2"),
+    ],
+)
+def test_demos_and_play_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]

@@ -138,3 +138,15 @@ def test_layout_world_always_starts_the_same():
 
 def test_version_is_exposed():
     assert rilnav.__version__.count(".") == 2
+
+
+def test_reset_option_episode_replays_a_map():
+    env = GridNavEnv()
+    env.reset(seed=4)
+    env.reset()
+    second_map = env.state.obstacles.copy()
+    env.reset()
+    _, info = env.reset(options={"episode": 1})
+    assert info["episode"] == 1 and np.array_equal(env.state.obstacles, second_map)
+    with pytest.raises(ValueError, match="episode"):
+        env.reset(options={"episode": -1})

@@ -6,7 +6,7 @@ import os
 import sys
 
 from rilnav import __version__
-from rilnav.cli import env_show
+from rilnav.cli import demos_cmd, env_show, play_cmd
 from rilnav.cli.errors import EXIT_BAD_INPUT, ArgumentParser, UsageError
 
 
@@ -17,6 +17,8 @@ def build_parser() -> ArgumentParser:
     env = commands.add_parser("env", help="look at the grid world")
     env_commands = env.add_subparsers(title="env commands", metavar="COMMAND", required=True)
     env_show.add_parser(env_commands)
+    demos_cmd.add_parser(commands)
+    play_cmd.add_parser(commands)
     return parser
 
 

@@ -58,7 +58,8 @@ class GridNavEnv(gymnasium.Env[np.ndarray, np.int64]):
     `success` (bool), `collision` (bool), `collision_cause` ("none", "obstacle", "agent", "wall"), `steps`.
 
     ## Seeding
-    `reset(seed=s)` starts episode 0 of seed s; each later `reset()` starts the seed's next episode. What
+    `reset(seed=s)` starts episode 0 of seed s; each later `reset()` starts the seed's next episode;
+    `reset(options={"episode": k})` starts episode k of the current seed (to replay a map). What
     happens is a pure function of (seed, episode, step), so env i of `GridNavVectorEnv` seeded with s
     behaves exactly as this env seeded with s + i.
 
@@ -90,11 +91,12 @@ class GridNavEnv(gymnasium.Env[np.ndarray, np.int64]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        episode = _episode_option(options)
         if seed is not None or self._state is None:
             env_seed = seed if seed is not None else _seed_from(self.np_random)
-            self._state = core.reset(self.params, [env_seed])
+            self._state = core.reset(self.params, [env_seed], [episode or 0])
         else:
-            self._state.episode[0] += 1
+            self._state.episode[0] = self._state.episode[0] + 1 if episode is None else episode
             core.reset_inplace(self._state, np.ones(1, dtype=np.bool_))
         core.observe_into(self._state, self._obs)
         if self.render_mode == "human":
@@ -136,6 +138,16 @@ class GridNavEnv(gymnasium.Env[np.ndarray, np.int64]):
         if self._window is not None:
             self._window.close()
             self._window = None
+
+
+def _episode_option(options: dict[str, Any] | None) -> int | None:
+    """`options={"episode": k}` replays episode k of the seed (the same map again for k = current)."""
+    if not options or "episode" not in options:
+        return None
+    episode = options["episode"]
+    if isinstance(episode, bool) or not isinstance(episode, (int, np.integer)) or episode < 0:
+        raise ValueError(f"options['episode']={episode!r} must be an integer >= 0")
+    return int(episode)
 
 
 def _action_index(action: Any) -> int:

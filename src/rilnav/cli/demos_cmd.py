@@ -1,0 +1,77 @@
+"""`rilnav demos collect` and `rilnav demos info`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from rilnav import demos
+from rilnav.cli.world import add_world_options, load_world
+from rilnav.expert.collect import collect_demonstrations
+from rilnav.seeds import MAX_DATASET_SEED
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("demos", help="expert demonstrations: collect them, inspect a file")
+    commands = parser.add_subparsers(title="demos commands", metavar="COMMAND", required=True)
+
+    collect = commands.add_parser("collect", help="record the expert planner on training maps")
+    add_world_options(collect)
+    collect.add_argument("--episodes", type=int, required=True, help="episodes to keep")
+    collect.add_argument("--out", required=True, metavar="FILE", help="demonstrations file to write (.npz)")
+    collect.add_argument("--seed", type=int, default=0, help=f"dataset seed 0..{MAX_DATASET_SEED} (which training maps)")
+    collect.add_argument("--include-failures", action="store_true", help="keep failed episodes too")
+    collect.add_argument("--no-progress", action="store_true", help="no progress bar")
+    collect.set_defaults(run=run_collect)
+
+    info = commands.add_parser("info", help="summarise a demonstrations file")
+    info.add_argument("file", help="demonstrations file (.npz)")
+    info.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    info.set_defaults(run=run_info)
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise ValueError(f"--episodes {args.episodes} must be >= 1")
+    if not 0 <= args.seed <= MAX_DATASET_SEED:
+        raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
+    config = load_world(args)
+    demos.check_writable(args.out)
+    from tqdm import tqdm
+
+    with tqdm(total=args.episodes, unit="episode", disable=args.no_progress, file=sys.stderr) as bar:
+        def progress(kept: int, attempted: int, successes: int) -> None:
+            bar.set_postfix(attempted=attempted, expert_success=f"{successes / attempted:.3f}", refresh=False)
+            bar.update(kept - bar.n)
+
+        data = collect_demonstrations(config, args.episodes, seed=args.seed,
+                                      include_failures=args.include_failures, progress=progress)
+    path = demos.save(data, args.out)
+    summary = data.summary()
+    print(f"wrote {summary['episodes']} episodes, {summary['transitions']} transitions to {path} "
+          f"(expert success {summary['success_rate']:.3f} over {summary['attempts']} attempts)")
+    return 0
+
+
+def _json_ready(value: object) -> object:
+    return None if isinstance(value, float) and math.isnan(value) else value
+
+
+def run_info(args: argparse.Namespace) -> int:
+    summary = demos.load(args.file).summary()
+    if args.json:
+        print(json.dumps({key: _json_ready(value) for key, value in summary.items()}, indent=2))
+        return 0
+    print(f"file            {args.file}")
+    for key in ("episodes", "transitions", "attempts"):
+        print(f"{key:15s} {summary[key]}")
+    for key in ("success_rate", "collision_rate", "mean_length"):
+        print(f"{key:15s} {summary[key]:.4f}")
+    print(f"obs_mode        {summary['obs_mode']}")
+    config = {key: value for key, value in summary["config"].items() if key != "layout"}
+    print("config          " + ", ".join(f"{key}={value}" for key, value in config.items()))
+    if summary["config"]["layout"]:
+        print("layout\n" + summary["config"]["layout"].strip())
+    return 0

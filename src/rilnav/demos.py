@@ -1,0 +1,329 @@
+"""Demonstrations: a frozen, validated dataset of expert (or human) episodes, its `.npz` file format, a split
+by episode, and converters to and from the `imitation` library's trajectories (optional import).
+
+No torch here: the data layer is plain NumPy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from rilnav.atomic import atomic_write
+from rilnav.env import core
+from rilnav.env.config import GridNavConfig
+
+FORMAT_NAME = "rilnav-demonstrations"
+FORMAT_VERSION = 1
+_ARRAYS = ("observations", "actions", "rewards", "episode_starts", "final_observations", "episode_success",
+           "episode_collision", "map_seeds", "map_episodes")
+
+
+class DemosError(ValueError):
+    """A demonstrations file or dataset that cannot be used; the message says what is wrong."""
+
+
+def _frozen(array: np.ndarray, dtype: Any) -> np.ndarray:
+    out = np.array(array, dtype=dtype, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """E episodes, N transitions in total, in the world `config` (whose `obs_mode` the observations use)."""
+
+    observations: np.ndarray
+    """(N, *obs_shape): the observation before each action (uint8 planes or float32 vectors)."""
+    actions: np.ndarray
+    """(N,) int64 in 0..3: the demonstrator's action."""
+    rewards: np.ndarray
+    """(N,) float64: the reward that followed."""
+    episode_starts: np.ndarray
+    """(E,) int64: index of each episode's first transition; episode e spans [starts[e], starts[e+1])."""
+    final_observations: np.ndarray
+    """(E, *obs_shape): the observation after each episode's last action."""
+    episode_success: np.ndarray
+    """(E,) bool: the episode reached the goal."""
+    episode_collision: np.ndarray
+    """(E,) bool: the episode had a collision."""
+    map_seeds: np.ndarray
+    """(E,) uint64: each episode's map seed."""
+    map_episodes: np.ndarray
+    """(E,) int64: each episode's episode counter under its seed (0 for the first map of a seed)."""
+    config: GridNavConfig
+    """The world the episodes were recorded in."""
+    attempts: int = -1
+    """Episodes attempted to make this dataset (more than E when failures were dropped); -1 means E."""
+    attempt_successes: int = -1
+    """Attempted episodes that reached the goal; -1 means the kept successes."""
+    attempt_collisions: int = -1
+    """Attempted episodes with a collision; -1 means the kept collisions."""
+    obs_mode: str = field(init=False)
+    """The observation mode (the config's)."""
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if not isinstance(self.config, GridNavConfig):
+            raise DemosError(f"config must be a GridNavConfig, got {type(self.config).__name__}")
+        obs_shape = core.observation_shape(self.config)
+        obs_dtype = core.observation_dtype(self.config)
+        set_(self, "obs_mode", self.config.obs_mode)
+        set_(self, "observations", _frozen(self.observations, obs_dtype))
+        set_(self, "final_observations", _frozen(self.final_observations, obs_dtype))
+        for name, dtype in (("actions", np.int64), ("rewards", np.float64), ("episode_starts", np.int64),
+                            ("episode_success", np.bool_), ("episode_collision", np.bool_),
+                            ("map_seeds", np.uint64), ("map_episodes", np.int64)):
+            try:
+                set_(self, name, _frozen(getattr(self, name), dtype))
+            except (TypeError, ValueError, OverflowError) as error:
+                raise DemosError(f"{name}: cannot be read as {np.dtype(dtype).name}: {error}") from None
+        n, e = len(self.actions), len(self.episode_starts)
+        if self.observations.shape != (n, *obs_shape):
+            raise DemosError(f"observations have shape {self.observations.shape}, expected ({n}, "
+                             f"{', '.join(map(str, obs_shape))}) for {n} actions in obs_mode {self.obs_mode!r}")
+        if self.rewards.shape != (n,) or self.actions.ndim != 1:
+            raise DemosError(f"actions and rewards must both have shape ({n},), got {self.actions.shape} "
+                             f"and {self.rewards.shape}")
+        if n and (self.actions.min() < 0 or self.actions.max() > 3):
+            raise DemosError("actions must be in 0..3 (up, down, left, right)")
+        if not np.isfinite(self.rewards).all():
+            raise DemosError("rewards must be finite")
+        if e == 0 and n:
+            raise DemosError(f"{n} transitions but no episode boundaries")
+        if e:
+            if self.episode_starts[0] != 0 or (np.diff(self.episode_starts) <= 0).any() or self.episode_starts[-1] >= n:
+                raise DemosError("episode_starts must start at 0, increase strictly and stay below the number of "
+                                 f"transitions ({n}): every episode has at least one transition")
+        if self.final_observations.shape != (e, *obs_shape):
+            raise DemosError(f"final_observations have shape {self.final_observations.shape}, expected "
+                             f"({e}, {', '.join(map(str, obs_shape))})")
+        for name in ("episode_success", "episode_collision", "map_seeds", "map_episodes"):
+            if getattr(self, name).shape != (e,):
+                raise DemosError(f"{name} has shape {getattr(self, name).shape}, expected ({e},) for {e} episodes")
+        if (self.episode_success & self.episode_collision).any():
+            raise DemosError("an episode cannot both succeed and collide")
+        for name, kept in (("attempts", e), ("attempt_successes", int(self.episode_success.sum())),
+                           ("attempt_collisions", int(self.episode_collision.sum()))):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise DemosError(f"{name}={value!r} must be an integer")
+            set_(self, name, kept if value == -1 else int(value))
+            if getattr(self, name) < kept:
+                raise DemosError(f"{name}={value} is fewer than the {kept} kept")
+        if self.attempt_successes > self.attempts or self.attempt_collisions > self.attempts:
+            raise DemosError("attempt_successes and attempt_collisions cannot exceed attempts")
+
+    # -- views -------------------------------------------------------------------------------------------
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.episode_starts)
+
+    @property
+    def n_transitions(self) -> int:
+        return len(self.actions)
+
+    @property
+    def episode_lengths(self) -> np.ndarray:
+        """(E,) number of transitions of each episode."""
+        return np.diff(np.append(self.episode_starts, self.n_transitions))
+
+    def episode_index(self) -> np.ndarray:
+        """(N,) the episode each transition belongs to."""
+        return np.repeat(np.arange(self.n_episodes), self.episode_lengths)
+
+    def summary(self) -> dict[str, Any]:
+        """What `rilnav demos info` prints: rates over every attempted episode, length over the kept ones."""
+        attempts = max(self.attempts, 1)
+        return {
+            "episodes": self.n_episodes,
+            "transitions": self.n_transitions,
+            "success_rate": self.attempt_successes / attempts if self.attempts else float("nan"),
+            "collision_rate": self.attempt_collisions / attempts if self.attempts else float("nan"),
+            "mean_length": float(self.episode_lengths.mean()) if self.n_episodes else float("nan"),
+            "attempts": self.attempts,
+            "obs_mode": self.obs_mode,
+            "config": self.config.to_dict(),
+        }
+
+    def select_episodes(self, episodes: np.ndarray | Sequence[int]) -> Demonstrations:
+        """The dataset of the given episodes (in that order); attempt counts become those of the subset."""
+        chosen = np.asarray(episodes, dtype=np.int64)
+        lengths = self.episode_lengths[chosen]
+        rows = np.concatenate([np.arange(s, s + n) for s, n in zip(self.episode_starts[chosen], lengths)]) \
+            if len(chosen) else np.zeros(0, dtype=np.int64)
+        return Demonstrations(
+            observations=self.observations[rows], actions=self.actions[rows], rewards=self.rewards[rows],
+            episode_starts=np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(chosen) else np.zeros(0),
+            final_observations=self.final_observations[chosen], episode_success=self.episode_success[chosen],
+            episode_collision=self.episode_collision[chosen], map_seeds=self.map_seeds[chosen],
+            map_episodes=self.map_episodes[chosen], config=self.config,
+        )
+
+    def split(self, validation_fraction: float = 0.2, seed: int = 0) -> tuple[Demonstrations, Demonstrations]:
+        """(train, validation) by whole episodes, shuffled with `seed`; no episode is in both."""
+        if not 0.0 < validation_fraction < 1.0:
+            raise ValueError(f"validation_fraction={validation_fraction} must be between 0 and 1 (exclusive)")
+        if self.n_episodes < 2:
+            raise ValueError(f"cannot split {self.n_episodes} episode(s) into training and validation")
+        order = np.random.default_rng(seed).permutation(self.n_episodes)
+        n_val = min(max(1, round(validation_fraction * self.n_episodes)), self.n_episodes - 1)
+        return self.select_episodes(np.sort(order[n_val:])), self.select_episodes(np.sort(order[:n_val]))
+
+
+def concatenate(parts: Sequence[Demonstrations]) -> Demonstrations:
+    """One dataset from several recorded in the same world (attempt counts add up)."""
+    if not parts:
+        raise DemosError("nothing to concatenate")
+    config = parts[0].config
+    for part in parts[1:]:
+        if part.config != config:
+            raise DemosError("cannot join demonstrations recorded in different worlds (configs differ)")
+    lengths = [p.n_transitions for p in parts]
+    offsets = np.cumsum([0, *lengths[:-1]])
+    return Demonstrations(
+        observations=np.concatenate([p.observations for p in parts]),
+        actions=np.concatenate([p.actions for p in parts]),
+        rewards=np.concatenate([p.rewards for p in parts]),
+        episode_starts=np.concatenate([p.episode_starts + o for p, o in zip(parts, offsets)]),
+        final_observations=np.concatenate([p.final_observations for p in parts]),
+        episode_success=np.concatenate([p.episode_success for p in parts]),
+        episode_collision=np.concatenate([p.episode_collision for p in parts]),
+        map_seeds=np.concatenate([p.map_seeds for p in parts]),
+        map_episodes=np.concatenate([p.map_episodes for p in parts]),
+        config=config,
+        attempts=sum(p.attempts for p in parts),
+        attempt_successes=sum(p.attempt_successes for p in parts),
+        attempt_collisions=sum(p.attempt_collisions for p in parts),
+    )
+
+
+# -- the .npz file ---------------------------------------------------------------------------------------
+
+
+def check_writable(path: str | Path) -> Path:
+    """`path` as a Path whose folder exists and is writable (checked before collecting anything)."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise DemosError(f"cannot write {path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise DemosError(f"cannot write {path}: it is a folder")
+    if not os.access(path.parent, os.W_OK):
+        raise DemosError(f"cannot write {path}: folder {path.parent} is not writable")
+    return path
+
+
+def save(demos: Demonstrations, path: str | Path) -> Path:
+    """Write `demos` as a versioned `.npz` (format name and version, config as JSON), atomically."""
+    path = check_writable(path)
+    header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "config": demos.config.to_dict(),
+              "attempts": demos.attempts, "attempt_successes": demos.attempt_successes,
+              "attempt_collisions": demos.attempt_collisions}
+    arrays = {name: getattr(demos, name) for name in _ARRAYS}
+    with atomic_write(path) as file:
+        np.savez_compressed(file, header=np.array(json.dumps(header)), **arrays)
+    return path
+
+
+def load(path: str | Path) -> Demonstrations:
+    """Read a demonstrations file; a missing, truncated, foreign or wrong-version file raises `DemosError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise DemosError(f"demonstrations file {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if "header" not in data.files:
+                raise DemosError(f"{path} is not a rilnav demonstrations file (no header)")
+            header = json.loads(str(data["header"]))
+            if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+                raise DemosError(f"{path} is not a rilnav demonstrations file")
+            if header.get("version") != FORMAT_VERSION:
+                raise DemosError(f"{path} has format version {header.get('version')!r}; this rilnav reads "
+                                 f"version {FORMAT_VERSION}")
+            missing = [name for name in _ARRAYS if name not in data.files]
+            if missing:
+                raise DemosError(f"{path} lacks the arrays {', '.join(missing)}")
+            arrays = {name: data[name] for name in _ARRAYS}
+    except DemosError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError,
+            UnicodeDecodeError) as error:
+        raise DemosError(f"{path} is not a readable demonstrations file (truncated or corrupt?): {error}") from None
+    try:
+        config = GridNavConfig.from_dict(header["config"])
+        return Demonstrations(**arrays, config=config, attempts=header["attempts"],
+                              attempt_successes=header["attempt_successes"],
+                              attempt_collisions=header["attempt_collisions"])
+    except DemosError as error:
+        raise DemosError(f"{path}: {error}") from None
+    except (ValueError, KeyError, TypeError) as error:
+        raise DemosError(f"{path}: invalid header or config: {error}") from None
+
+
+# -- imitation's trajectories ----------------------------------------------------------------------------
+
+
+def to_trajectories(demos: Demonstrations) -> list[Any]:
+    """`imitation.data.types.TrajectoryWithRew` per episode (obs has one more row than acts; float rewards)."""
+    from imitation.data.types import TrajectoryWithRew
+
+    trajectories = []
+    for e, (start, length) in enumerate(zip(demos.episode_starts, demos.episode_lengths)):
+        rows = slice(start, start + length)
+        obs = np.concatenate([demos.observations[rows], demos.final_observations[e:e + 1]])
+        trajectories.append(TrajectoryWithRew(
+            obs=obs, acts=demos.actions[rows].copy(), infos=None,
+            terminal=bool(demos.episode_success[e] or demos.episode_collision[e]),
+            rews=demos.rewards[rows].astype(np.float32),
+        ))
+    return trajectories
+
+
+def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Demonstrations:
+    """Demonstrations from imitation trajectories recorded in `config`'s world (rewards default to 0).
+
+    Success and collision come from the trajectory's `infos` (`success`, `collision` keys, as rilnav's env
+    reports them) when it has them, else from its end: terminal with a final reward above
+    `reward_step + reward_goal / 2` is success, terminal otherwise is a collision.
+    """
+    if not trajectories:
+        raise DemosError("no trajectories to convert")
+    observations, actions, rewards, finals, success, collision, starts = [], [], [], [], [], [], []
+    offset = 0
+    for number, trajectory in enumerate(trajectories):
+        obs, acts = np.asarray(trajectory.obs), np.asarray(trajectory.acts)
+        if len(obs) != len(acts) + 1 or len(acts) == 0:
+            raise DemosError(f"trajectory {number}: obs must have one more row than acts (got {len(obs)} and "
+                             f"{len(acts)}), and acts at least one")
+        rews = getattr(trajectory, "rews", None)
+        rews = np.zeros(len(acts)) if rews is None else np.asarray(rews, dtype=np.float64)
+        last = float(rews[-1]) if len(rews) else 0.0
+        starts.append(offset)
+        offset += len(acts)
+        observations.append(obs[:-1])
+        finals.append(obs[-1:])
+        actions.append(acts)
+        rewards.append(rews)
+        infos = getattr(trajectory, "infos", None)
+        if infos is not None and len(infos) and isinstance(infos[-1], dict) and "success" in infos[-1]:
+            won = bool(infos[-1]["success"])
+            hit = any(bool(info.get("collision", False)) for info in infos)
+        else:  # no infos: read the outcome from the last reward
+            won = bool(trajectory.terminal) and last > config.reward_step + 0.5 * config.reward_goal
+            hit = bool(trajectory.terminal) and not won
+        success.append(won)
+        collision.append(hit and not won)
+    e = len(trajectories)
+    return Demonstrations(
+        observations=np.concatenate(observations), actions=np.concatenate(actions),
+        rewards=np.concatenate(rewards), episode_starts=np.array(starts), final_observations=np.concatenate(finals),
+        episode_success=np.array(success), episode_collision=np.array(collision),
+        map_seeds=np.zeros(e, dtype=np.uint64), map_episodes=np.zeros(e, dtype=np.int64), config=config,
+    )

@@ -1,0 +1,101 @@
+"""Evaluation on a fixed list of seeded test maps: every policy is measured on the same maps, all at once.
+
+Metrics (DESIGN.md, "Evaluation protocol"): success rate (share of episodes reaching the goal), collision rate
+(share with at least one collision), average reward (mean episode return), time to goal (mean steps of the
+successful episodes, and mean wall seconds the policy spent deciding them), timeout rate (share truncated).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from rilnav.env import core
+from rilnav.env.config import GridNavConfig
+from rilnav.policy import Policy, StatePolicy
+from rilnav.seeds import test_seeds as default_test_seeds
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Metrics over `episodes` test maps (one episode each)."""
+
+    success_rate: float
+    collision_rate: float
+    average_reward: float
+    time_to_goal_steps: float
+    """Mean steps of the successful episodes (NaN when none succeeded)."""
+    time_to_goal_seconds: float
+    """Mean wall seconds of the policy's decisions in the successful episodes (NaN when none succeeded)."""
+    timeout_rate: float
+    episodes: int
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        """JSON-ready (NaN becomes None)."""
+        return {key: (None if isinstance(v, float) and np.isnan(v) else v) for key, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class EpisodeOutcomes:
+    """Per-episode results of one evaluation, in test-seed order."""
+
+    returns: np.ndarray
+    steps: np.ndarray
+    success: np.ndarray
+    collided: np.ndarray
+    truncated: np.ndarray
+    decision_seconds: np.ndarray
+
+    def summary(self) -> EvalResult:
+        n = len(self.returns)
+        won = self.success
+        return EvalResult(
+            success_rate=float(won.mean()),
+            collision_rate=float(self.collided.mean()),
+            average_reward=float(self.returns.mean()),
+            time_to_goal_steps=float(self.steps[won].mean()) if won.any() else float("nan"),
+            time_to_goal_seconds=float(self.decision_seconds[won].mean()) if won.any() else float("nan"),
+            timeout_rate=float(self.truncated.mean()),
+            episodes=n,
+        )
+
+
+def run_episodes(policy: Policy | StatePolicy, config: GridNavConfig, seeds: np.ndarray) -> EpisodeOutcomes:
+    """One episode per seed, all envs stepped together until each has ended."""
+    state = core.reset(config, seeds)
+    batch = state.batch_size
+    obs = np.empty((batch, *core.observation_shape(config)), dtype=core.observation_dtype(config))
+    active = np.ones(batch, dtype=np.bool_)
+    returns = np.zeros(batch)
+    collided = np.zeros(batch, dtype=np.bool_)
+    success = np.zeros(batch, dtype=np.bool_)
+    truncated = np.zeros(batch, dtype=np.bool_)
+    steps = np.zeros(batch, dtype=np.int64)
+    seconds = np.zeros(batch)
+    uses_state = isinstance(policy, StatePolicy)
+    while active.any():
+        start = time.perf_counter()
+        if uses_state:
+            actions = policy.act_state(state)
+        else:
+            core.observe_into(state, obs)
+            actions = policy.act(obs)
+        seconds[active] += (time.perf_counter() - start) / active.sum()
+        result = core.step_inplace(state, np.asarray(actions, dtype=np.int64))
+        returns[active] += result.reward[active]
+        collided[active] |= result.collision[active]
+        steps[active] += 1
+        ended = active & (result.terminated | result.truncated)
+        success[ended] = result.success[ended]
+        truncated[ended] = result.truncated[ended]
+        active &= ~ended
+    return EpisodeOutcomes(returns, steps, success, collided, truncated, seconds)
+
+
+def evaluate(policy: Policy | StatePolicy, config: GridNavConfig, test_seeds: np.ndarray | None = None,
+             n_maps: int = 500) -> EvalResult:
+    """Metrics of `policy` on the test maps (default: the first `n_maps` of the fixed test range)."""
+    seeds = default_test_seeds(n_maps) if test_seeds is None else np.asarray(test_seeds, dtype=np.uint64)
+    return run_episodes(policy, config, seeds).summary()
