@@ -5,9 +5,23 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import BinaryIO
+
+
+def check_writable(path: str | Path) -> Path:
+    """`path` as a Path whose folder exists and is writable: a `ValueError` naming it otherwise, so a command
+    can check its output before doing any work."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise ValueError(f"cannot write {path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise ValueError(f"cannot write {path}: it is a folder")
+    if not os.access(path.parent, os.W_OK):
+        raise ValueError(f"cannot write {path}: folder {path.parent} is not writable")
+    return path
 
 
 def _default_mode() -> int:

@@ -7,15 +7,15 @@ No torch here: the data layer is plain NumPy.
 from __future__ import annotations
 
 import json
-import os
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from rilnav.atomic import atomic_write
+from rilnav import atomic
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 
@@ -209,15 +209,11 @@ def concatenate(parts: Sequence[Demonstrations]) -> Demonstrations:
 
 
 def check_writable(path: str | Path) -> Path:
-    """`path` as a Path whose folder exists and is writable (checked before collecting anything)."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise DemosError(f"cannot write {path}: folder {path.parent} does not exist")
-    if path.is_dir():
-        raise DemosError(f"cannot write {path}: it is a folder")
-    if not os.access(path.parent, os.W_OK):
-        raise DemosError(f"cannot write {path}: folder {path.parent} is not writable")
-    return path
+    """`path` as a Path that `save` can write (checked before collecting anything)."""
+    try:
+        return atomic.check_writable(path)
+    except ValueError as error:
+        raise DemosError(str(error)) from None
 
 
 def save(demos: Demonstrations, path: str | Path) -> Path:
@@ -227,7 +223,7 @@ def save(demos: Demonstrations, path: str | Path) -> Path:
               "attempts": demos.attempts, "attempt_successes": demos.attempt_successes,
               "attempt_collisions": demos.attempt_collisions}
     arrays = {name: getattr(demos, name) for name in _ARRAYS}
-    with atomic_write(path) as file:
+    with atomic.atomic_write(path) as file:
         np.savez_compressed(file, header=np.array(json.dumps(header)), **arrays)
     return path
 

@@ -21,7 +21,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_world_options(collect)
     collect.add_argument("--episodes", type=int, required=True, help="episodes to keep")
     collect.add_argument("--out", required=True, metavar="FILE", help="demonstrations file to write (.npz)")
-    collect.add_argument("--seed", type=int, default=0, help=f"dataset seed 0..{MAX_DATASET_SEED} (which training maps)")
+    collect.add_argument("--seed", type=int, default=0,
+                         help=f"dataset seed 0..{MAX_DATASET_SEED} (which training maps)")
     collect.add_argument("--include-failures", action="store_true", help="keep failed episodes too")
     collect.add_argument("--no-progress", action="store_true", help="no progress bar")
     collect.set_defaults(run=run_collect)

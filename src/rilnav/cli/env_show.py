@@ -6,6 +6,7 @@ import argparse
 
 import numpy as np
 
+from rilnav.atomic import check_writable
 from rilnav.cli.world import add_world_options, load_world
 from rilnav.env import core, render
 from rilnav.env.gym_env import GridNavEnv
@@ -24,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed {args.seed} must be >= 0")
     config = load_world(args)
     if args.gif:
-        render.check_output_path(args.gif)
+        check_writable(args.gif)
     env = GridNavEnv(config=config, render_mode="ansi")
     policy = np.random.default_rng(args.seed)
     env.reset(seed=args.seed)

@@ -20,7 +20,7 @@ A step, for each environment (DESIGN.md, "Environment semantics"):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np

@@ -6,12 +6,13 @@ Headless use never imports pygame; tests run it with `SDL_VIDEODRIVER=dummy`.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from rilnav.atomic import atomic_write
+from rilnav.atomic import atomic_write, check_writable
 from rilnav.env.core import EnvState
 from rilnav.env.layouts import grid_to_text
 
@@ -94,23 +95,13 @@ class Window:
             self._screen = None
 
 
-def check_output_path(path: str | Path) -> Path:
-    """`path` as a Path whose folder exists; a `ValueError` naming it otherwise (checked before any work)."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise ValueError(f"cannot write {path}: folder {path.parent} does not exist")
-    if path.is_dir():
-        raise ValueError(f"cannot write {path}: it is a folder")
-    return path
-
-
 def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 8) -> Path:
     """Write RGB frames as an animated GIF, atomically (a temporary file in the same folder, then rename)."""
     from PIL import Image
 
     if not frames:
         raise ValueError("no frames to save")
-    path = check_output_path(path)
+    path = check_writable(path)
     images = [Image.fromarray(frame) for frame in frames]
     with atomic_write(path) as file:
         images[0].save(file, format="GIF", save_all=True, append_images=images[1:],

@@ -4,7 +4,7 @@ first ones in attempt order)."""
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
