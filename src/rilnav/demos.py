@@ -7,7 +7,6 @@ No torch here: the data layer is plain NumPy.
 from __future__ import annotations
 
 import json
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +17,7 @@ import numpy as np
 from rilnav import atomic
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
+from rilnav.safe_npz import NpzError, read_npz
 
 FORMAT_NAME = "rilnav-demonstrations"
 FORMAT_VERSION = 1
@@ -35,7 +35,7 @@ def _frozen(array: np.ndarray, dtype: Any) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Demonstrations:
     """E episodes, N transitions in total, in the world `config` (whose `obs_mode` the observations use)."""
 
@@ -69,25 +69,59 @@ class Demonstrations:
     """The observation mode (the config's)."""
 
     def __post_init__(self) -> None:
-        set_ = object.__setattr__
         if not isinstance(self.config, GridNavConfig):
             raise DemosError(f"config must be a GridNavConfig, got {type(self.config).__name__}")
-        obs_shape = core.observation_shape(self.config)
+        object.__setattr__(self, "obs_mode", self.config.obs_mode)
+        float_grids = self._freeze_arrays()
+        self._check_observations(float_grids)
+        self._check_transitions_and_episodes()
+        self._check_attempt_counts()
+
+    def _freeze_arrays(self) -> list[str]:
+        """Replace every array field by a read-only copy of its dtype; returns grid observation fields that
+        arrived as floats (refused once their shapes are known to be right)."""
         obs_dtype = core.observation_dtype(self.config)
-        set_(self, "obs_mode", self.config.obs_mode)
-        set_(self, "observations", _frozen(self.observations, obs_dtype))
-        set_(self, "final_observations", _frozen(self.final_observations, obs_dtype))
-        for name, dtype in (("actions", np.int64), ("rewards", np.float64), ("episode_starts", np.int64),
+        seeds = np.asarray(self.map_seeds)
+        if seeds.dtype.kind == "i" and (seeds < 0).any():
+            raise DemosError("map_seeds must be >= 0")
+        float_grids: list[str] = []
+        for name, dtype in (("observations", obs_dtype), ("final_observations", obs_dtype),
+                            ("actions", np.int64), ("rewards", np.float64), ("episode_starts", np.int64),
                             ("episode_success", np.bool_), ("episode_collision", np.bool_),
                             ("map_seeds", np.uint64), ("map_episodes", np.int64)):
+            value = getattr(self, name)
+            if name.endswith("observations"):
+                if self.obs_mode == "grid" and np.asarray(value).dtype.kind == "f":
+                    float_grids.append(name)
             try:
-                set_(self, name, _frozen(getattr(self, name), dtype))
+                object.__setattr__(self, name, _frozen(value, dtype))
             except (TypeError, ValueError, OverflowError) as error:
                 raise DemosError(f"{name}: cannot be read as {np.dtype(dtype).name}: {error}") from None
+            if getattr(self, name).ndim == 0:
+                raise DemosError(f"{name} must be an array, got a scalar")
+        return float_grids
+
+    def _check_observations(self, float_grids: list[str]) -> None:
+        obs_shape = core.observation_shape(self.config)
         n, e = len(self.actions), len(self.episode_starts)
+        if e == 0 and n:
+            raise DemosError(f"{n} transitions but no episode boundaries")
         if self.observations.shape != (n, *obs_shape):
             raise DemosError(f"observations have shape {self.observations.shape}, expected ({n}, "
                              f"{', '.join(map(str, obs_shape))}) for {n} actions in obs_mode {self.obs_mode!r}")
+        if self.final_observations.shape != (e, *obs_shape):
+            raise DemosError(f"final_observations have shape {self.final_observations.shape}, expected "
+                             f"({e}, {', '.join(map(str, obs_shape))})")
+        if float_grids:
+            raise DemosError(f"{float_grids[0]}: grid observations must be integers 0 or 1, not floats")
+        for name in ("observations", "final_observations"):
+            values = getattr(self, name)
+            low, high = (0, 1) if self.obs_mode == "grid" else (-1.0, 1.0)
+            if values.size and (values.min() < low or values.max() > high):
+                raise DemosError(f"{name} must lie in [{low}, {high}] for obs_mode {self.obs_mode!r}")
+
+    def _check_transitions_and_episodes(self) -> None:
+        n, e = len(self.actions), len(self.episode_starts)
         if self.rewards.shape != (n,) or self.actions.ndim != 1:
             raise DemosError(f"actions and rewards must both have shape ({n},), got {self.actions.shape} "
                              f"and {self.rewards.shape}")
@@ -95,26 +129,24 @@ class Demonstrations:
             raise DemosError("actions must be in 0..3 (up, down, left, right)")
         if not np.isfinite(self.rewards).all():
             raise DemosError("rewards must be finite")
-        if e == 0 and n:
-            raise DemosError(f"{n} transitions but no episode boundaries")
         if e:
             if self.episode_starts[0] != 0 or (np.diff(self.episode_starts) <= 0).any() or self.episode_starts[-1] >= n:
                 raise DemosError("episode_starts must start at 0, increase strictly and stay below the number of "
                                  f"transitions ({n}): every episode has at least one transition")
-        if self.final_observations.shape != (e, *obs_shape):
-            raise DemosError(f"final_observations have shape {self.final_observations.shape}, expected "
-                             f"({e}, {', '.join(map(str, obs_shape))})")
         for name in ("episode_success", "episode_collision", "map_seeds", "map_episodes"):
             if getattr(self, name).shape != (e,):
                 raise DemosError(f"{name} has shape {getattr(self, name).shape}, expected ({e},) for {e} episodes")
         if (self.episode_success & self.episode_collision).any():
             raise DemosError("an episode cannot both succeed and collide")
+
+    def _check_attempt_counts(self) -> None:
+        e = len(self.episode_starts)
         for name, kept in (("attempts", e), ("attempt_successes", int(self.episode_success.sum())),
                            ("attempt_collisions", int(self.episode_collision.sum()))):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise DemosError(f"{name}={value!r} must be an integer")
-            set_(self, name, kept if value == -1 else int(value))
+            object.__setattr__(self, name, kept if value == -1 else int(value))
             if getattr(self, name) < kept:
                 raise DemosError(f"{name}={value} is fewer than the {kept} kept")
         if self.attempt_successes > self.attempts or self.attempt_collisions > self.attempts:
@@ -155,7 +187,12 @@ class Demonstrations:
 
     def select_episodes(self, episodes: np.ndarray | Sequence[int]) -> Demonstrations:
         """The dataset of the given episodes (in that order); attempt counts become those of the subset."""
-        chosen = np.asarray(episodes, dtype=np.int64)
+        chosen = np.asarray(episodes)
+        if chosen.dtype == np.bool_:
+            if chosen.shape != (self.n_episodes,):
+                raise ValueError(f"a boolean episode mask must have shape ({self.n_episodes},), got {chosen.shape}")
+            chosen = np.flatnonzero(chosen)
+        chosen = chosen.astype(np.int64)
         lengths = self.episode_lengths[chosen]
         rows = np.concatenate([np.arange(s, s + n) for s, n in zip(self.episode_starts[chosen], lengths)]) \
             if len(chosen) else np.zeros(0, dtype=np.int64)
@@ -229,33 +266,30 @@ def save(demos: Demonstrations, path: str | Path) -> Path:
 
 
 def load(path: str | Path) -> Demonstrations:
-    """Read a demonstrations file; a missing, truncated, foreign or wrong-version file raises `DemosError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise DemosError(f"demonstrations file {path} does not exist")
+    """Read a demonstrations file; a missing, truncated, corrupt, foreign or wrong-version file raises
+    `DemosError` (no pickle, no allocation beyond what the file holds)."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            if "header" not in data.files:
-                raise DemosError(f"{path} is not a rilnav demonstrations file (no header)")
-            header = json.loads(str(data["header"]))
-            if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
-                raise DemosError(f"{path} is not a rilnav demonstrations file")
-            if header.get("version") != FORMAT_VERSION:
-                raise DemosError(f"{path} has format version {header.get('version')!r}; this rilnav reads "
-                                 f"version {FORMAT_VERSION}")
-            missing = [name for name in _ARRAYS if name not in data.files]
-            if missing:
-                raise DemosError(f"{path} lacks the arrays {', '.join(missing)}")
-            arrays = {name: data[name] for name in _ARRAYS}
-    except DemosError:
-        raise
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError,
-            UnicodeDecodeError) as error:
-        raise DemosError(f"{path} is not a readable demonstrations file (truncated or corrupt?): {error}") from None
+        data = read_npz(path, what="demonstrations")
+    except NpzError as error:
+        raise DemosError(str(error)) from None
+    if "header" not in data:
+        raise DemosError(f"{path} is not a rilnav demonstrations file (no header)")
+    try:
+        header = json.loads(str(data["header"]))
+    except (ValueError, TypeError) as error:
+        raise DemosError(f"{path} is not a readable demonstrations file (its header is not JSON: {error})") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+        raise DemosError(f"{path} is not a rilnav demonstrations file")
+    if header.get("version") != FORMAT_VERSION:
+        raise DemosError(f"{path} has format version {header.get('version')!r}; this rilnav reads "
+                         f"version {FORMAT_VERSION}")
+    missing = [name for name in _ARRAYS if name not in data]
+    if missing:
+        raise DemosError(f"{path} lacks the arrays {', '.join(missing)}")
     try:
         config = GridNavConfig.from_dict(header["config"])
-        return Demonstrations(**arrays, config=config, attempts=header["attempts"],
-                              attempt_successes=header["attempt_successes"],
+        return Demonstrations(**{name: data[name] for name in _ARRAYS}, config=config,
+                              attempts=header["attempts"], attempt_successes=header["attempt_successes"],
                               attempt_collisions=header["attempt_collisions"])
     except DemosError as error:
         raise DemosError(f"{path}: {error}") from None
@@ -287,7 +321,8 @@ def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Dem
 
     Success and collision come from the trajectory's `infos` (`success`, `collision` keys, as rilnav's env
     reports them) when it has them, else from its end: terminal with a final reward above
-    `reward_step + reward_goal / 2` is success, terminal otherwise is a collision.
+    `reward_step + reward_goal / 2` is success, terminal otherwise is a collision. Trajectories do not say
+    which map they were played on, so `map_seeds` are 0 and the episodes cannot be replayed.
     """
     if not trajectories:
         raise DemosError("no trajectories to convert")
