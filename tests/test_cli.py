@@ -126,3 +126,60 @@ def test_demos_and_play_bad_input_is_one_line_and_exit_2(tmp_path, args, message
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_train_and_eval_every_algorithm(tmp_path, capsys):
+    import json
+
+    (tmp_path / "ego.toml").write_text('obs_mode = "egocentric"\n')
+    (tmp_path / "maze.txt").write_text("A..\n.X.\n..G\n")
+    runs = {
+        "il": ["train", "il", "--config", str(tmp_path / "ego.toml"), "--num-demos", "40"],
+        "rl": ["train", "rl", "--config", str(tmp_path / "ego.toml"), "--iterations", "30", "--no-progress"],
+        "qtable": ["train", "qtable", "--layout", str(tmp_path / "maze.txt"), "--episodes", "50"],
+    }
+    for algo, args in runs.items():
+        out = tmp_path / algo
+        assert main([*args, "--out", str(out)]) == 0
+        assert f"trained {algo}" in capsys.readouterr().out
+        assert main(["eval", str(out), "--test-maps", "20", "--json", str(tmp_path / f"{algo}.json")]) == 0
+        table = capsys.readouterr().out
+        assert "success_rate" in table and "timeout_rate" in table
+        metrics = json.loads((tmp_path / f"{algo}.json").read_text())
+        assert set(metrics) == {"success_rate", "collision_rate", "average_reward", "time_to_goal_steps",
+                                "time_to_goal_seconds", "timeout_rate", "episodes"} and metrics["episodes"] == 20
+    assert json.loads((tmp_path / "qtable.json").read_text())["success_rate"] == 1.0
+
+
+def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
+    demos = tmp_path / "d.npz"
+    assert main(["demos", "collect", "--episodes", "40", "--out", str(demos), "--no-progress"]) == 0
+    assert main(["train", "il", "--demos", str(demos), "--out", str(tmp_path / "run")]) == 0
+    assert "demonstrations 40" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", "rl", "--out", "r", "--episodes", "0"], "--episodes 0"),
+        (["train", "rl", "--out", "r", "--iterations", "-5"], "--iterations -5"),
+        (["train", "il", "--out", "r", "--num-demos", "0"], "--num-demos 0"),
+        (["train", "il", "--out", "r", "--demos", "missing.npz"], "does not exist"),
+        (["train", "il", "--out", "r", "--demos", "bad.toml"], "not a readable demonstrations file"),
+        (["train", "rl", "--out", "r", "--demos", "bad.toml"], "apply to il only"),
+        (["train", "qtable", "--out", "r"], "fixed text map"),
+        (["train", "rl", "--out", "no/such/dir/r"], "does not exist"),
+        (["train", "rl", "--out", "r", "--config", "bad.toml"], "n_obstacles=500"),
+        (["train", "rl", "--out", "r", "--seed", "-1"], "--seed -1"),
+        (["train", "ppo", "--out", "r"], "invalid choice"),
+        (["eval", "missing_run"], "does not exist"),
+        (["eval", ".", "--test-maps", "0"], "--test-maps 0"),
+    ],
+)
+def test_train_and_eval_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
+    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]

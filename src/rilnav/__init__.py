@@ -3,10 +3,23 @@
 Importing rilnav registers the Gymnasium id `rilnav/GridNav-v0` (single and native vector env).
 """
 
+from typing import Any
+
 from rilnav.env.config import GridNavConfig
 from rilnav.env.registration import register_envs
+from rilnav.evaluate import (
+    evaluate,  # the function; the module stays importable as rilnav.evaluate
+)
 
 __version__ = "0.1.0"
-__all__ = ["GridNavConfig", "__version__"]
+__all__ = ["GridNavConfig", "__version__", "evaluate", "train"]
 
 register_envs()
+
+
+def __getattr__(name: str) -> Any:
+    if name == "train":  # imported on first use: it brings in torch
+        from rilnav.agents.api import train
+
+        return train
+    raise AttributeError(f"module 'rilnav' has no attribute {name!r}")

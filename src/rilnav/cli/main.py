@@ -6,7 +6,7 @@ import os
 import sys
 
 from rilnav import __version__
-from rilnav.cli import demos_cmd, env_show, play_cmd
+from rilnav.cli import demos_cmd, env_show, play_cmd, train_cmd
 from rilnav.cli.errors import EXIT_BAD_INPUT, ArgumentParser, UsageError
 
 
@@ -19,6 +19,7 @@ def build_parser() -> ArgumentParser:
     env_show.add_parser(env_commands)
     demos_cmd.add_parser(commands)
     play_cmd.add_parser(commands)
+    train_cmd.add_parsers(commands)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""Learning modules: the networks, DQN (RL), behaviour cloning (IL), tabular Q-learning, checkpoints."""

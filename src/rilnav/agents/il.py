@@ -1,0 +1,145 @@
+"""The IL module: behaviour cloning from `Demonstrations` (paper Alg. 2).
+
+Default loss: the paper's Eq. 3, the squared error between the expert's action and the network's output,
+read for four discrete actions as the mean squared error between the one-hot expert action and the
+softmax of the policy logits, minimised by mini-batch SGD (Eq. 5; with momentum). Option: cross-entropy
+with Adam. The demonstrations are split by episode into training and validation; training stops when the
+validation accuracy (agreement with the expert) has not improved for `patience` epochs, and the best
+epoch's weights are kept.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from rilnav.agents.networks import PolicyNetwork
+from rilnav.demos import Demonstrations
+
+LOSSES = ("mse", "cross_entropy")
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour-cloning hyper-parameters; invalid values raise `ValueError` naming the field."""
+
+    loss: str = "mse"
+    """"mse" (paper Eq. 3, with SGD) or "cross_entropy" (with Adam)."""
+    learning_rate: float | None = None
+    """Step size; None picks the loss's default (SGD 0.5 with momentum 0.9 for mse, Adam 1e-3)."""
+    batch_size: int = 256
+    """Transitions per mini-batch."""
+    max_epochs: int = 60
+    """Upper bound on passes over the training split."""
+    patience: int = 8
+    """Epochs without a better validation accuracy before stopping."""
+    validation_fraction: float = 0.1
+    """Share of episodes held out for validation."""
+
+    def __post_init__(self) -> None:
+        if self.loss not in LOSSES:
+            raise ValueError(f"loss={self.loss!r} is unknown: allowed {' or '.join(map(repr, LOSSES))}")
+        if self.learning_rate is not None and not (isinstance(self.learning_rate, (int, float))
+                                                   and 0 < self.learning_rate <= 10):
+            raise ValueError(f"learning_rate={self.learning_rate!r} must be a number in (0, 10] or None")
+        for name in ("batch_size", "max_epochs", "patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if not 0 < self.validation_fraction < 1:
+            raise ValueError(f"validation_fraction={self.validation_fraction!r} must be between 0 and 1")
+
+    @property
+    def resolved_learning_rate(self) -> float:
+        if self.learning_rate is not None:
+            return float(self.learning_rate)
+        return 0.5 if self.loss == "mse" else 1e-3
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class BCLog:
+    """Per-epoch history of a behaviour-cloning run."""
+
+    train_loss: list[float] = field(default_factory=list)
+    validation_accuracy: list[float] = field(default_factory=list)
+    best_epoch: int = -1
+    samples_seen: int = 0
+    seconds: float = 0.0
+
+
+def _loss(logits: torch.Tensor, actions: torch.Tensor, kind: str) -> torch.Tensor:
+    if kind == "cross_entropy":
+        return nn.functional.cross_entropy(logits, actions)
+    one_hot = nn.functional.one_hot(actions, logits.shape[1]).float()
+    return ((torch.softmax(logits, dim=1) - one_hot) ** 2).sum(dim=1).mean()
+
+
+def accuracy(network: nn.Module, observations: np.ndarray, actions: np.ndarray, device: torch.device,
+             batch_size: int = 4096) -> float:
+    """Share of states where the network's greedy action equals the demonstrator's."""
+    correct = 0
+    with torch.no_grad():
+        for start in range(0, len(actions), batch_size):
+            obs = torch.tensor(observations[start:start + batch_size], device=device)  # copy: may be read-only
+            predicted = network(obs).argmax(dim=1).cpu().numpy()
+            correct += int((predicted == actions[start:start + batch_size]).sum())
+    return correct / max(len(actions), 1)
+
+
+def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",
+             max_updates: int | None = None) -> tuple[PolicyNetwork, BCLog]:
+    """Clone the demonstrator; returns the best-on-validation policy network and the log.
+
+    `max_updates` caps the gradient updates (the `iterations` budget); validation then runs at the cap.
+    """
+    device = torch.device(device)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    train, validation = demos.split(config.validation_fraction, seed=seed)
+    network = PolicyNetwork(demos.config).to(device)
+    if config.loss == "mse":
+        optimizer = torch.optim.SGD(network.parameters(), lr=config.resolved_learning_rate, momentum=0.9)
+    else:
+        optimizer = torch.optim.Adam(network.parameters(), lr=config.resolved_learning_rate)
+    obs_all = torch.tensor(train.observations, device=device)  # a copy: the dataset is read-only
+    actions_all = torch.tensor(train.actions, device=device)
+    log, best_state, best_accuracy, stale, updates = BCLog(), None, -1.0, 0, 0
+    start = time.perf_counter()
+    for epoch in range(config.max_epochs):
+        order = torch.as_tensor(rng.permutation(train.n_transitions), device=device)
+        total = 0.0
+        for first in range(0, len(order), config.batch_size):
+            rows = order[first:first + config.batch_size]
+            loss = _loss(network(obs_all[rows]), actions_all[rows], config.loss)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += float(loss.item()) * len(rows)
+            log.samples_seen += len(rows)
+            updates += 1
+            if max_updates is not None and updates >= max_updates:
+                break
+        log.train_loss.append(total / max(min(len(order), first + config.batch_size), 1))
+        val_accuracy = accuracy(network, validation.observations, validation.actions, device)
+        log.validation_accuracy.append(val_accuracy)
+        if val_accuracy > best_accuracy:
+            best_accuracy, stale, log.best_epoch = val_accuracy, 0, epoch
+            best_state = copy.deepcopy(network.state_dict())
+        else:
+            stale += 1
+            if stale >= config.patience:
+                break
+        if max_updates is not None and updates >= max_updates:
+            break
+    if best_state is not None:
+        network.load_state_dict(best_state)
+    log.seconds = time.perf_counter() - start
+    return network, log

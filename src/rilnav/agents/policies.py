@@ -1,0 +1,113 @@
+"""Trained policies: greedy actions for a batch in one forward pass, `save(dir)` and `load(dir)`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rilnav.agents import checkpoint
+from rilnav.agents.networks import PolicyNetwork, QNetwork
+from rilnav.agents.qtable import QTablePolicy
+from rilnav.env.config import GridNavConfig
+
+ALGOS = ("rl", "il", "qtable")
+
+
+class NetworkPolicy:
+    """A trained network (the DQN's Q-network or the BC policy network) acting greedily on observations."""
+
+    algo: str = ""
+
+    def __init__(self, network: torch.nn.Module, world: GridNavConfig, algo_config: dict, seed: int,
+                 metrics: dict | None = None, device: str | torch.device = "cpu") -> None:
+        self.network = network.to(device).eval()
+        self.world, self.algo_config, self.seed = world, algo_config, seed
+        self.metrics = metrics or {}
+        self.device = torch.device(device)
+
+    def _tensor(self, observations: np.ndarray) -> torch.Tensor:
+        array = np.asarray(observations)
+        return torch.as_tensor(array if array.flags.writeable else array.copy(), device=self.device)
+
+    def scores(self, observations: np.ndarray) -> torch.Tensor:
+        """Q-values (rl) or logits (il), (B, 4)."""
+        with torch.no_grad():
+            return self.network(self._tensor(observations))
+
+    def features(self, observations: np.ndarray) -> torch.Tensor:
+        """The encoder's feature vector h, (B, 256): what the RIL gate reads."""
+        with torch.no_grad():
+            return self.network.features(self._tensor(observations))
+
+    def act(self, observations: np.ndarray) -> np.ndarray:
+        return self.scores(observations).argmax(dim=1).cpu().numpy()
+
+    @classmethod
+    def load(cls, run_dir: str | Path, device: str | torch.device = "cpu") -> NetworkPolicy:
+        """The policy saved in `run_dir` (it must be of this class's algorithm)."""
+        return _load_as(cls, run_dir, device)
+
+    def save(self, run_dir: str | Path) -> Path:
+        tensors = {f"network.{name}": t for name, t in self.network.state_dict().items()}
+        return checkpoint.save_run(run_dir, self.algo, self.world, self.algo_config, self.seed, tensors,
+                                   self.metrics)
+
+
+class DQNPolicy(NetworkPolicy):
+    algo = "rl"
+
+
+class BCPolicy(NetworkPolicy):
+    algo = "il"
+
+    def probabilities(self, observations: np.ndarray) -> torch.Tensor:
+        return torch.softmax(self.scores(observations), dim=1)
+
+
+class TablePolicy(QTablePolicy):
+    """The tabular Q-learning policy with save/load."""
+
+    algo = "qtable"
+
+    def __init__(self, table: np.ndarray, world: GridNavConfig, algo_config: dict, seed: int,
+                 metrics: dict | None = None) -> None:
+        super().__init__(table, world)
+        self.algo_config, self.seed, self.metrics = algo_config, seed, metrics or {}
+
+    @classmethod
+    def load(cls, run_dir: str | Path) -> TablePolicy:
+        return _load_as(cls, run_dir, "cpu")
+
+    def save(self, run_dir: str | Path) -> Path:
+        return checkpoint.save_run(run_dir, self.algo, self.world, self.algo_config, self.seed,
+                                   {"q_table": torch.as_tensor(self.table)}, self.metrics)
+
+
+def load(run_dir: str | Path, device: str | torch.device = "cpu") -> NetworkPolicy | TablePolicy:
+    """The policy saved in `run_dir`; raises `CheckpointError` naming what is wrong."""
+    meta, world, tensors = checkpoint.load_run(run_dir)
+    where = Path(run_dir) / checkpoint.WEIGHTS_FILE
+    algo = meta["algo"]
+    metrics = checkpoint.read_metrics(run_dir)
+    if algo == "qtable":
+        table = tensors.get("q_table")
+        expected = (world.height * world.width, 4)
+        if table is None or tuple(table.shape) != expected or table.dtype != torch.float64:
+            raise checkpoint.CheckpointError(f"{where}: q_table missing or not a float64 {expected} tensor")
+        return TablePolicy(table.numpy().copy(), world, meta["algo_config"], meta["seed"], metrics)
+    if algo not in ("rl", "il"):
+        raise checkpoint.CheckpointError(f"{Path(run_dir) / checkpoint.CONFIG_FILE}: unknown algo {algo!r} "
+                                         f"(allowed {', '.join(ALGOS)})")
+    network = QNetwork(world) if algo == "rl" else PolicyNetwork(world)
+    checkpoint.load_state_dict_checked(network, tensors, "network", where)
+    cls = DQNPolicy if algo == "rl" else BCPolicy
+    return cls(network, world, meta["algo_config"], meta["seed"], metrics, device=device)
+
+
+def _load_as(cls: type, run_dir: str | Path, device: str | torch.device):
+    policy = load(run_dir, device)
+    if not isinstance(policy, cls):
+        raise checkpoint.CheckpointError(f"{run_dir} holds a {policy.algo!r} run, not {cls.algo!r}")
+    return policy

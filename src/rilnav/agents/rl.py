@@ -1,0 +1,193 @@
+"""The RL module: DQN (paper Alg. 1, Eq. 1, with a deep network) on the native batched vector env.
+
+Double DQN targets with a target network, Huber loss, Adam, gradient clipping, a linear epsilon-greedy
+schedule over a fixed number of env steps (never a share of the budget, so learning curves can be read
+off one run), a NumPy replay buffer. Truncation is not termination: a truncated transition bootstraps.
+With Gymnasium's NEXT_STEP autoreset the step after a done is the new episode's reset; it is not stored.
+Budgets: `episodes` (finished training episodes) and `iterations` (gradient updates); training stops at
+whichever is reached first.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from rilnav.agents.networks import QNetwork
+from rilnav.agents.replay import NStepReturns, ReplayBuffer
+from rilnav.env import core
+from rilnav.env.config import GridNavConfig
+from rilnav.seeds import train_seeds
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """DQN hyper-parameters; invalid values raise `ValueError` naming the field."""
+
+    episodes: int | None = 1000
+    """Stop after this many finished training episodes (None: no episode limit)."""
+    iterations: int | None = None
+    """Stop after this many gradient updates (None: no update limit)."""
+    num_envs: int = 16
+    """Environments stepped together to collect experience."""
+    replay_ratio: float = 2.0
+    """Gradient updates per collected transition."""
+    batch_size: int = 128
+    """Transitions per gradient update."""
+    buffer_size: int = 50_000
+    """Replay capacity in transitions."""
+    learning_starts: int = 1_000
+    """Transitions collected before the first update."""
+    learning_rate: float = 1e-3
+    """Adam step size."""
+    gamma: float = 0.9
+    """Discount (0.9 measured best: longer horizons made the greedy policy stall more; docs/algorithms.md)."""
+    n_step: int = 1
+    """Steps of real reward in each target before bootstrapping (n-step returns)."""
+    target_update_interval: int = 100
+    """Gradient updates between hard copies of the online network into the target network."""
+    epsilon_start: float = 1.0
+    """Exploration at the start."""
+    epsilon_end: float = 0.05
+    """Exploration after the decay."""
+    epsilon_decay_steps: int = 5_000
+    """Env transitions over which epsilon decays linearly (a fixed count, not a share of the budget)."""
+    max_grad_norm: float = 10.0
+    """Gradient clipping."""
+
+    def __post_init__(self) -> None:
+        for name in ("episodes", "iterations"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name}={value!r} must be an integer >= 1 or None")
+        if self.episodes is None and self.iterations is None:
+            raise ValueError("give a budget: episodes or iterations (or both)")
+        for name in ("num_envs", "batch_size", "buffer_size", "target_update_interval", "epsilon_decay_steps",
+                     "n_step"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
+            raise ValueError(f"learning_starts={self.learning_starts!r} must be an integer >= 0")
+        for name, low, high in (("replay_ratio", 1e-6, 1e3), ("learning_rate", 1e-8, 1.0), ("gamma", 0.0, 1.0),
+                                ("epsilon_start", 0.0, 1.0), ("epsilon_end", 0.0, 1.0),
+                                ("max_grad_norm", 1e-6, 1e6)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+                raise ValueError(f"{name}={value!r} is out of range: allowed {low}..{high}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def epsilon_at(config: DQNConfig, transitions: int) -> float:
+    """Linear decay from epsilon_start to epsilon_end over epsilon_decay_steps transitions."""
+    fraction = min(transitions / config.epsilon_decay_steps, 1.0)
+    return config.epsilon_start + fraction * (config.epsilon_end - config.epsilon_start)
+
+
+@dataclass
+class TrainingLog:
+    """What a training run reports as it goes (and returns at the end)."""
+
+    episodes: int = 0
+    transitions: int = 0
+    updates: int = 0
+    successes: int = 0
+    last_loss: float = float("nan")
+    seconds: float = 0.0
+
+
+def _to_tensor(obs: np.ndarray, device: torch.device) -> torch.Tensor:
+    return torch.as_tensor(obs, device=device)
+
+
+def greedy_actions(network: nn.Module, obs: np.ndarray, device: torch.device) -> np.ndarray:
+    """argmax_a Q(s, a) for a batch, in one forward pass."""
+    with torch.no_grad():
+        return network(_to_tensor(obs, device)).argmax(dim=1).cpu().numpy()
+
+
+def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
+              callback: Callable[[TrainingLog], bool | None] | None = None) -> tuple[QNetwork, TrainingLog]:
+    """Train a Q-network on training maps of dataset `seed`; returns it and the log.
+
+    `callback(log)` is called after every collected batch of steps; returning False stops training.
+    """
+    device = torch.device(device)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    q_net = QNetwork(world).to(device)
+    target_net = QNetwork(world).to(device)
+    target_net.load_state_dict(q_net.state_dict())
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
+    buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
+    n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
+
+    # Each env slot plays fresh training maps: slot i's k-th episode is map seed train_seeds(...)[i], episode k.
+    state = core.reset(world, train_seeds(config.num_envs, seed))
+    obs = core.observe(state)
+    log = TrainingLog()
+    start = time.perf_counter()
+    update_credit = 0.0
+    while True:
+        epsilon = epsilon_at(config, log.transitions)
+        actions = greedy_actions(q_net, obs, device)
+        explore = rng.random(config.num_envs) < epsilon
+        actions[explore] = rng.integers(0, 4, size=int(explore.sum()))
+        result = core.step_inplace(state, actions)
+        next_obs = core.observe(state)
+        done = result.terminated | result.truncated
+        finished = n_step.push(obs, actions, result.reward, next_obs, result.terminated, done)
+        if finished is not None:
+            buffer.add(*finished)
+        log.transitions += config.num_envs
+        log.episodes += int(done.sum())
+        log.successes += int(result.success.sum())
+        if done.any():  # reset finished envs now (the same as NEXT_STEP autoreset, without the dead step)
+            state.episode[done] += 1
+            core.reset_inplace(state, done)
+            core.observe_into(state, next_obs, done)
+        obs = next_obs
+
+        if buffer.size >= config.learning_starts:
+            update_credit += config.replay_ratio * config.num_envs
+            while update_credit >= 1.0:
+                update_credit -= 1.0
+                log.last_loss = _update(q_net, target_net, optimizer, buffer, config, rng, device)
+                log.updates += 1
+                if log.updates % config.target_update_interval == 0:
+                    target_net.load_state_dict(q_net.state_dict())
+                if config.iterations is not None and log.updates >= config.iterations:
+                    break
+        log.seconds = time.perf_counter() - start
+        if callback is not None and callback(log) is False:
+            break
+        if config.episodes is not None and log.episodes >= config.episodes:
+            break
+        if config.iterations is not None and log.updates >= config.iterations:
+            break
+    return q_net, log
+
+
+def _update(q_net: QNetwork, target_net: QNetwork, optimizer: torch.optim.Optimizer, buffer: ReplayBuffer,
+            config: DQNConfig, rng: np.random.Generator, device: torch.device) -> float:
+    """One Double-DQN gradient step on a sampled batch; returns the Huber loss."""
+    obs, actions, returns, next_obs, discounts = (torch.as_tensor(x, device=device)
+                                                  for x in buffer.sample(config.batch_size, rng))
+    with torch.no_grad():
+        next_actions = q_net(next_obs).argmax(dim=1, keepdim=True)
+        next_q = target_net(next_obs).gather(1, next_actions).squeeze(1)
+        target = returns + discounts * next_q
+    q = q_net(obs).gather(1, actions[:, None]).squeeze(1)
+    loss = nn.functional.smooth_l1_loss(q, target)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    nn.utils.clip_grad_norm_(q_net.parameters(), config.max_grad_norm)
+    optimizer.step()
+    return float(loss.item())

@@ -1,0 +1,155 @@
+"""Learning modules: DQN learns, tabular Q-learning finds the shortest path, BC imitates the expert,
+training is reproducible, configs are validated."""
+
+import numpy as np
+import pytest
+import torch
+
+import rilnav
+from rilnav import GridNavConfig
+from rilnav.agents.il import BCConfig, accuracy, train_bc
+from rilnav.agents.networks import GridEncoder, PolicyNetwork, QNetwork
+from rilnav.agents.policies import DQNPolicy, TablePolicy
+from rilnav.agents.qtable import QTableConfig, train_qtable
+from rilnav.agents.replay import NStepReturns, ReplayBuffer
+from rilnav.agents.rl import DQNConfig, epsilon_at, train_dqn
+from rilnav.env import core
+from rilnav.evaluate import evaluate
+from rilnav.expert.collect import collect_demonstrations
+from rilnav.policy import RandomPolicy
+
+torch.set_num_threads(1)
+EGO = GridNavConfig(obs_mode="egocentric")
+SMALL = GridNavConfig(height=5, width=5, n_obstacles=2, n_agents=1, obs_mode="egocentric", max_steps=30)
+MAZE = "A..X.....\n.X.X.XXX.\n.X...X...\n.XXX.X.X.\n.....X.XG"
+
+
+def test_dqn_beats_a_random_policy_on_a_small_world():
+    config = DQNConfig(episodes=None, iterations=1500, learning_starts=200, epsilon_decay_steps=1500)
+    network, log = train_dqn(SMALL, config, seed=0)
+    policy = DQNPolicy(network, SMALL, config.to_dict(), 0)
+    learned = evaluate(policy, SMALL, n_maps=300)
+    random = evaluate(RandomPolicy(0), SMALL, n_maps=300)
+    assert log.updates == 1500
+    assert learned.success_rate > random.success_rate + 0.3, (learned, random)
+
+
+def test_training_twice_with_the_same_seed_gives_identical_weights():
+    config = DQNConfig(episodes=None, iterations=60, learning_starts=64, batch_size=32)
+    first, _ = train_dqn(SMALL, config, seed=3)
+    second, _ = train_dqn(SMALL, config, seed=3)
+    other, _ = train_dqn(SMALL, config, seed=4)
+    for a, b in zip(first.state_dict().values(), second.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    assert not all(torch.equal(a, b) for a, b in zip(first.state_dict().values(), other.state_dict().values(),
+                                                       strict=True))
+
+
+def test_the_episode_budget_stops_training():
+    _, log = train_dqn(SMALL, DQNConfig(episodes=40, learning_starts=50, batch_size=16), seed=0)
+    assert 40 <= log.episodes < 40 + DQNConfig().num_envs
+
+
+def test_epsilon_decays_over_a_fixed_number_of_transitions():
+    config = DQNConfig(epsilon_start=1.0, epsilon_end=0.1, epsilon_decay_steps=100)
+    assert epsilon_at(config, 0) == 1.0 and epsilon_at(config, 50) == pytest.approx(0.55)
+    assert epsilon_at(config, 100) == pytest.approx(0.1) and epsilon_at(config, 10_000) == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("fields, name", [({"episodes": 0}, "episodes"), ({"episodes": None}, "budget"),
+                                          ({"gamma": 1.5}, "gamma"), ({"num_envs": 0}, "num_envs"),
+                                          ({"learning_rate": -1}, "learning_rate"), ({"n_step": 0}, "n_step")])
+def test_dqn_config_rejects_bad_values(fields, name):
+    with pytest.raises(ValueError, match=name):
+        DQNConfig(**fields)
+
+
+def test_replay_buffer_is_a_ring():
+    buffer = ReplayBuffer(4, (2,), np.dtype(np.uint8))
+    for step in range(3):
+        obs = np.full((2, 2), step, dtype=np.uint8)
+        buffer.add(obs, np.array([step, step]), np.zeros(2), obs, np.ones(2))
+    assert buffer.size == 4 and buffer.actions.tolist() == [2, 2, 1, 1]  # the third batch overwrote the first
+    assert buffer.obs.dtype == np.uint8
+
+
+def test_n_step_returns_sum_discounted_rewards_and_stop_at_termination():
+    n_step = NStepReturns(n=3, gamma=0.5, num_envs=1)
+    obs = [np.array([[float(t)]]) for t in range(5)]
+    out = [n_step.push(obs[t], np.array([t]), np.array([1.0]), obs[t + 1], np.array([t == 3]),
+                       np.array([t == 3])) for t in range(4)]
+    assert out[0] is None and out[1] is None
+    first_obs, first_action, ret, next_obs, discount = out[2]
+    assert first_action.tolist() == [0] and ret[0] == pytest.approx(1.75) and discount[0] == pytest.approx(0.125)
+    assert next_obs[0, 0] == 3.0
+    # The episode ends at t = 3: the three pending transitions are flushed, none bootstraps.
+    assert out[3][1].tolist() == [1, 2, 3] and out[3][4].tolist() == [0.0, 0.0, 0.0]
+    assert out[3][2].tolist() == pytest.approx([1.75, 1.5, 1.0])
+
+
+def test_tabular_q_learning_finds_the_shortest_path():
+    world = GridNavConfig(layout=MAZE)
+    table = train_qtable(world, QTableConfig(episodes=400), seed=0)
+    result = evaluate(TablePolicy(table, world, {}, 0), world, n_maps=3)
+    assert result.success_rate == 1.0 and result.time_to_goal_steps == 16  # the BFS distance A -> G
+
+
+def test_qtable_refuses_worlds_it_cannot_represent():
+    with pytest.raises(ValueError, match="fixed text map"):
+        train_qtable(GridNavConfig(), QTableConfig())
+    with pytest.raises(ValueError, match="moving agents"):
+        train_qtable(GridNavConfig(layout="A.o.G"), QTableConfig())
+
+
+@pytest.mark.parametrize("loss", ["mse", "cross_entropy"])
+def test_bc_matches_the_expert_on_held_out_demonstrations(loss):
+    train_demos = collect_demonstrations(EGO, 400, seed=0)
+    held_out = collect_demonstrations(EGO, 100, seed=1)
+    network, log = train_bc(train_demos, BCConfig(loss=loss, max_epochs=25), seed=0)
+    assert accuracy(network, held_out.observations, held_out.actions, torch.device("cpu")) > 0.8
+    assert log.best_epoch >= 0 and len(log.validation_accuracy) == len(log.train_loss)
+
+
+def test_bc_iterations_cap_the_updates():
+    demos = collect_demonstrations(EGO, 50, seed=0)
+    _, log = train_bc(demos, BCConfig(batch_size=32), seed=0, max_updates=5)
+    assert log.samples_seen == 5 * 32
+
+
+@pytest.mark.parametrize("fields, name", [({"loss": "hinge"}, "loss"), ({"batch_size": 0}, "batch_size"),
+                                          ({"validation_fraction": 1.0}, "validation_fraction")])
+def test_bc_config_rejects_bad_values(fields, name):
+    with pytest.raises(ValueError, match=name):
+        BCConfig(**fields)
+
+
+def test_grid_encoder_recentres_on_the_agent():
+    world = GridNavConfig(layout="A...\n.X.o\n...G")
+    window = GridEncoder(3, 4).recentre(torch.as_tensor(core.observe(core.reset(world, [0]))))
+    assert window.shape == (1, 3, 5, 7)
+    assert window[0, 0, :2].eq(1).all() and window[0, 0, 2:, :3].eq(1).all()  # outside reads as obstacle
+    assert window[0, 0, 3, 4] == 1 and window[0, 2, 4, 6] == 1 and window[0, 1, 3, 6] == 1
+
+
+@pytest.mark.parametrize("obs_mode", ["grid", "egocentric"])
+def test_networks_expose_features_and_act_on_a_batch_of_500_in_one_pass(obs_mode):
+    world = GridNavConfig(obs_mode=obs_mode)
+    obs = torch.as_tensor(core.observe(core.reset(world, np.arange(500))))
+    for network in (QNetwork(world), PolicyNetwork(world)):
+        assert network(obs).shape == (500, 4) and network.features(obs).shape == (500, 256)
+
+
+def test_rilnav_train_returns_policies_that_act_save_and_load(tmp_path):
+    policy = rilnav.train("il", EGO, num_demos=60, seed=0)
+    obs = core.observe(core.reset(EGO, np.arange(8)))
+    assert policy.act(obs).shape == (8,)
+    policy.save(tmp_path / "run")
+    again = type(policy).load(tmp_path / "run")
+    assert np.array_equal(again.act(obs), policy.act(obs))
+    with pytest.raises(ValueError, match="algo"):
+        rilnav.train("ppo", EGO)
+    with pytest.raises(ValueError, match="cuda"):
+        if not torch.cuda.is_available():
+            rilnav.train("il", EGO, num_demos=10, device="cuda")
+        else:
+            raise ValueError("cuda available: nothing to check")
