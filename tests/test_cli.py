@@ -14,6 +14,17 @@ def run_cli(*args, cwd=None):
                           timeout=120)
 
 
+def assert_refused(tmp_path, args, message):
+    """Bad input: exit 2, one line on stderr naming the problem, no traceback, nothing written."""
+    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
+    (tmp_path / "bad.txt").write_text("A..\nZ.G\n")
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "bad.txt"]
+
+
 def test_version():
     result = run_cli("--version")
     assert result.returncode == 0 and result.stdout.strip() == f"rilnav {__version__}"
@@ -64,13 +75,7 @@ def test_env_show_layout_file(tmp_path, capsys):
     ],
 )
 def test_bad_input_is_one_line_on_stderr_and_exit_2(tmp_path, args, message):
-    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
-    (tmp_path / "bad.txt").write_text("A..\nZ.G\n")
-    result = run_cli(*args, cwd=tmp_path)
-    assert result.returncode == 2
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert message in result.stderr and "Traceback" not in result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "bad.txt"]  # nothing written
+    assert_refused(tmp_path, args, message)
 
 
 def test_demos_collect_and_info(tmp_path, capsys):
@@ -120,12 +125,7 @@ def test_demos_collect_with_failures_reports_the_experts_success_rate(tmp_path, 
     ],
 )
 def test_demos_and_play_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
-    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
-    result = run_cli(*args, cwd=tmp_path)
-    assert result.returncode == 2, result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert message in result.stderr and "Traceback" not in result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+    assert_refused(tmp_path, args, message)
 
 
 def test_train_and_eval_every_algorithm(tmp_path, capsys):
@@ -177,9 +177,4 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
     ],
 )
 def test_train_and_eval_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
-    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
-    result = run_cli(*args, cwd=tmp_path)
-    assert result.returncode == 2, result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert message in result.stderr and "Traceback" not in result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+    assert_refused(tmp_path, args, message)

@@ -73,8 +73,8 @@ def make_encoder(config: GridNavConfig) -> nn.Module:
     return EgocentricEncoder(observation_shape(config)[0])
 
 
-class QNetwork(nn.Module):
-    """Encoder + linear Q head: Q(s, .) for the four actions; `features(obs)` is `h_rl`."""
+class EncoderWithHead(nn.Module):
+    """The observation mode's encoder and a linear head to four outputs; `features(obs)` is `h`."""
 
     def __init__(self, config: GridNavConfig) -> None:
         super().__init__()
@@ -88,16 +88,9 @@ class QNetwork(nn.Module):
         return self.head(self.encoder(obs))
 
 
-class PolicyNetwork(nn.Module):
-    """Encoder + linear policy head: action logits; `features(obs)` is `h_il`."""
+class QNetwork(EncoderWithHead):
+    """The RL network: outputs Q(s, .) for the four actions; its features are `h_rl`."""
 
-    def __init__(self, config: GridNavConfig) -> None:
-        super().__init__()
-        self.encoder = make_encoder(config)
-        self.head = nn.Linear(self.encoder.out_features, N_ACTIONS)
 
-    def features(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.encoder(obs)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.head(self.encoder(obs))
+class PolicyNetwork(EncoderWithHead):
+    """The IL network: outputs action logits; its features are `h_il`."""
