@@ -48,10 +48,14 @@ class NStepReturns:
         self._queues: list[deque] = [deque() for _ in range(num_envs)]
 
     def push(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-             terminated: np.ndarray, done: np.ndarray) -> tuple[np.ndarray, ...] | None:
-        """Add one vector step; returns the finished n-step transitions as arrays (or None)."""
+             terminated: np.ndarray, done: np.ndarray, envs: np.ndarray | None = None
+             ) -> tuple[np.ndarray, ...] | None:
+        """Add one vector step (row j of the arrays comes from env `envs[j]`, default j); returns the finished
+        n-step transitions as arrays (or None)."""
         out: list[tuple] = []
-        for i, queue in enumerate(self._queues):
+        envs = np.arange(len(actions)) if envs is None else envs
+        for i, env in enumerate(envs):
+            queue = self._queues[env]
             queue.append((obs[i], actions[i], rewards[i]))
             if done[i]:
                 while queue:

@@ -3,7 +3,8 @@
 Double DQN targets with a target network, Huber loss, Adam, gradient clipping, a linear epsilon-greedy
 schedule over a fixed number of env steps (never a share of the budget, so learning curves can be read
 off one run), a NumPy replay buffer. Truncation is not termination: a truncated transition bootstraps.
-With Gymnasium's NEXT_STEP autoreset the step after a done is the new episode's reset; it is not stored.
+Experience comes from the native `GridNavVectorEnv` with Gymnasium's NEXT_STEP autoreset: the step after a
+done is the new episode's reset, and that transition is not stored.
 Budgets: `episodes` (finished training episodes) and `iterations` (gradient updates); training stops at
 whichever is reached first.
 """
@@ -22,6 +23,7 @@ from rilnav.agents.networks import QNetwork
 from rilnav.agents.replay import NStepReturns, ReplayBuffer
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
+from rilnav.env.vector import GridNavVectorEnv
 from rilnav.seeds import train_seeds
 
 
@@ -129,9 +131,11 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
     buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
     n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
 
-    # Each env slot plays fresh training maps: slot i's k-th episode is map seed train_seeds(...)[i], episode k.
-    state = core.reset(world, train_seeds(config.num_envs, seed))
-    obs = core.observe(state)
+    # The native vector env, NEXT_STEP autoreset: env i starts on training map train_seeds(...)[i] and plays
+    # its next episodes; the step after a done only resets that env, and is not stored.
+    envs = GridNavVectorEnv(num_envs=config.num_envs, config=world)
+    obs, _ = envs.reset(seed=[int(s) for s in train_seeds(config.num_envs, seed)])
+    resetting = np.zeros(config.num_envs, dtype=np.bool_)
     log = TrainingLog()
     start = time.perf_counter()
     update_credit = 0.0
@@ -140,19 +144,17 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
         actions = greedy_actions(q_net, obs, device)
         explore = rng.random(config.num_envs) < epsilon
         actions[explore] = rng.integers(0, 4, size=int(explore.sum()))
-        result = core.step_inplace(state, actions)
-        next_obs = core.observe(state)
-        done = result.terminated | result.truncated
-        finished = n_step.push(obs, actions, result.reward, next_obs, result.terminated, done)
+        next_obs, rewards, terminated, truncated, info = envs.step(actions)
+        real = ~resetting
+        done = (terminated | truncated) & real
+        finished = n_step.push(obs[real], actions[real], rewards[real], next_obs[real], terminated[real],
+                               done[real], np.flatnonzero(real))
         if finished is not None:
             buffer.add(*finished)
-        log.transitions += config.num_envs
+        log.transitions += int(real.sum())
         log.episodes += int(done.sum())
-        log.successes += int(result.success.sum())
-        if done.any():  # reset finished envs now (the same as NEXT_STEP autoreset, without the dead step)
-            state.episode[done] += 1
-            core.reset_inplace(state, done)
-            core.observe_into(state, next_obs, done)
+        log.successes += int(info["success"][real].sum())
+        resetting = done
         obs = next_obs
 
         if buffer.size >= config.learning_starts:
