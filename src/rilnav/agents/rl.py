@@ -57,7 +57,7 @@ class DQNConfig:
     """Exploration at the start."""
     epsilon_end: float = 0.05
     """Exploration after the decay."""
-    epsilon_decay_steps: int = 5_000
+    epsilon_decay_steps: int = 2_500
     """Env transitions over which epsilon decays linearly (a fixed count, not a share of the budget)."""
     max_grad_norm: float = 10.0
     """Gradient clipping."""

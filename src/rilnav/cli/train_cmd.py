@@ -66,7 +66,7 @@ def run_train(args: argparse.Namespace) -> int:
     _check_counts(args)
     world = load_world(args)
     out = Path(args.out)
-    check_writable(out / "config.json") if out.is_dir() else check_writable(out)
+    check_writable(out / "config.json" if out.is_dir() else out)
     import torch
     from tqdm import tqdm
 
@@ -79,7 +79,7 @@ def run_train(args: argparse.Namespace) -> int:
     if demos is not None and demos.config != world:
         raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
     writer = _tensorboard(args.tensorboard)
-    total = args.episodes or (1000 if args.algo == "rl" else None)
+    total = args.episodes or (1000 if args.algo == "rl" and args.iterations is None else None)
     with tqdm(total=total, unit="episode", disable=args.no_progress or args.algo != "rl", file=sys.stderr) as bar:
         def progress(log) -> None:
             bar.set_postfix(success=f"{log.successes / max(log.episodes, 1):.2f}", loss=f"{log.last_loss:.4f}",
