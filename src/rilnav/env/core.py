@@ -396,7 +396,7 @@ def observation_dtype(config: GridNavConfig) -> np.dtype:
     return np.dtype(np.uint8 if config.obs_mode == "grid" else np.float32)
 
 
-def _as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
+def as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
     """Seeds as a (B,) uint64 array; each must be an integer in [0, 2**64)."""
     if isinstance(seeds, np.ndarray):
         if seeds.ndim != 1 or seeds.size == 0:
@@ -431,7 +431,7 @@ def reset(world: GridNavConfig | EnvParams, seeds: np.ndarray | list[int],
           episodes: np.ndarray | list[int] | None = None) -> EnvState:
     """A new batch in `world`: env i lays out episode `episodes[i]` (default 0) of seed `seeds[i]`."""
     params = _as_params(world)
-    seed = _as_seeds(seeds)
+    seed = as_seeds(seeds)
     state = _empty_state(params, seed.shape[0])
     state.seed[:] = seed
     if episodes is not None:

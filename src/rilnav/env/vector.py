@@ -85,7 +85,10 @@ class GridNavVectorEnv(VectorEnv):
             if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
                 raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},)")
         if seed is not None:
-            seeds = np.asarray(seed) if is_list else seed + np.arange(self.num_envs)
+            if is_list:
+                seeds = seed if isinstance(seed, np.ndarray) else list(seed)
+            else:
+                seeds = seed + np.arange(self.num_envs)
             if np.shape(seeds) != (self.num_envs,):
                 raise ValueError(f"seed must be an int or {self.num_envs} ints, got {seed!r}")
         elif self._state is None:
@@ -99,7 +102,7 @@ class GridNavVectorEnv(VectorEnv):
             if seeds is None:
                 state.episode[mask] += 1
             else:
-                state.seed[mask] = core._as_seeds(seeds)[mask]
+                state.seed[mask] = core.as_seeds(seeds)[mask]
                 state.episode[mask] = 0
             core.reset_inplace(state, mask)
         self._autoreset[mask] = False
