@@ -58,7 +58,8 @@ def test_epsilon_decays_over_a_fixed_number_of_transitions():
 
 @pytest.mark.parametrize("fields, name", [({"episodes": 0}, "episodes"), ({"episodes": None}, "budget"),
                                           ({"gamma": 1.5}, "gamma"), ({"num_envs": 0}, "num_envs"),
-                                          ({"learning_rate": -1}, "learning_rate"), ({"n_step": 0}, "n_step")])
+                                          ({"learning_rate": -1}, "learning_rate"), ({"n_step": 0}, "n_step"),
+                                          ({"target_tau": 2.0}, "target_tau")])
 def test_dqn_config_rejects_bad_values(fields, name):
     with pytest.raises(ValueError, match=name):
         DQNConfig(**fields)

@@ -53,6 +53,8 @@ class DQNConfig:
     """Steps of real reward in each target before bootstrapping (n-step returns)."""
     target_update_interval: int = 100
     """Gradient updates between hard copies of the online network into the target network."""
+    target_tau: float | None = None
+    """If set, a soft (Polyak) target update by this fraction after every gradient update instead."""
     epsilon_start: float = 1.0
     """Exploration at the start."""
     epsilon_end: float = 0.05
@@ -74,6 +76,8 @@ class DQNConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if self.target_tau is not None and not (isinstance(self.target_tau, float) and 0 < self.target_tau <= 1):
+            raise ValueError(f"target_tau={self.target_tau!r} must be a float in (0, 1] or None")
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
             raise ValueError(f"learning_starts={self.learning_starts!r} must be an integer >= 0")
         for name, low, high in (("replay_ratio", 1e-6, 1e3), ("learning_rate", 1e-8, 1.0), ("gamma", 0.0, 1.0),
@@ -163,7 +167,11 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
                 update_credit -= 1.0
                 log.last_loss = _update(q_net, target_net, optimizer, buffer, config, rng, device)
                 log.updates += 1
-                if log.updates % config.target_update_interval == 0:
+                if config.target_tau is not None:
+                    with torch.no_grad():
+                        for target, online in zip(target_net.parameters(), q_net.parameters(), strict=True):
+                            target.lerp_(online, config.target_tau)
+                elif log.updates % config.target_update_interval == 0:
                     target_net.load_state_dict(q_net.state_dict())
                 if config.iterations is not None and log.updates >= config.iterations:
                     break
