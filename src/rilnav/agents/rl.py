@@ -109,14 +109,10 @@ class TrainingLog:
     seconds: float = 0.0
 
 
-def _to_tensor(obs: np.ndarray, device: torch.device) -> torch.Tensor:
-    return torch.as_tensor(obs, device=device)
-
-
 def greedy_actions(network: nn.Module, obs: np.ndarray, device: torch.device) -> np.ndarray:
     """argmax_a Q(s, a) for a batch, in one forward pass."""
     with torch.no_grad():
-        return network(_to_tensor(obs, device)).argmax(dim=1).cpu().numpy()
+        return network(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
 
 
 def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
