@@ -171,6 +171,20 @@ class Demonstrations:
         """(N,) the episode each transition belongs to."""
         return np.repeat(np.arange(self.n_episodes), self.episode_lengths)
 
+    def transitions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(obs, actions, rewards, next_obs, terminated), one row per transition: what a replay buffer takes.
+
+        An episode's last transition is terminal when it reached the goal, or collided in a world where a
+        collision ends the episode; otherwise it was truncated and bootstraps."""
+        last = np.append(self.episode_starts[1:], self.n_transitions) - 1
+        next_obs = np.empty_like(self.observations)
+        next_obs[:-1] = self.observations[1:]
+        next_obs[last] = self.final_observations
+        terminated = np.zeros(self.n_transitions, dtype=np.bool_)
+        ended = self.episode_success | (self.episode_collision & self.config.collision_ends_episode)
+        terminated[last] = ended
+        return self.observations, self.actions, self.rewards, next_obs, terminated
+
     def summary(self) -> dict[str, Any]:
         """What `rilnav demos info` prints: rates over every attempted episode, length over the kept ones."""
         attempts = max(self.attempts, 1)

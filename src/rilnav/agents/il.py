@@ -100,21 +100,34 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
 
     `max_updates` caps the gradient updates (the `iterations` budget); validation then runs at the cap.
     """
-    device = torch.device(device)
     torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
     train, validation = demos.split(config.validation_fraction, seed=seed)
-    network = PolicyNetwork(demos.config).to(device)
+    network = PolicyNetwork(demos.config).to(torch.device(device))
+    log = fit_bc(network, (train.observations, train.actions), (validation.observations, validation.actions),
+                 config, seed=seed, device=device, max_updates=max_updates)
+    return network, log
+
+
+def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation: tuple[np.ndarray, np.ndarray],
+           config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",
+           max_updates: int | None = None) -> BCLog:
+    """Train `network` in place on (observations, actions) pairs, early-stopping on the validation pairs.
+
+    Used by `train_bc` and by RIL's DAgger fine-tuning (expert-labelled states the integrated policy visited).
+    """
+    device = torch.device(device)
+    rng = np.random.default_rng(seed)
     if config.loss == "mse":
         optimizer = torch.optim.SGD(network.parameters(), lr=config.resolved_learning_rate, momentum=0.9)
     else:
         optimizer = torch.optim.Adam(network.parameters(), lr=config.resolved_learning_rate)
-    obs_all = torch.tensor(train.observations, device=device)  # a copy: the dataset is read-only
-    actions_all = torch.tensor(train.actions, device=device)
+    obs_all = torch.tensor(train[0], device=device)  # a copy: the dataset is read-only
+    actions_all = torch.tensor(train[1], device=device)
+    val_obs, val_actions = validation
     log, best_state, best_accuracy, stale, updates = BCLog(), None, -1.0, 0, 0
     start = time.perf_counter()
     for epoch in range(config.max_epochs):
-        order = torch.as_tensor(rng.permutation(train.n_transitions), device=device)
+        order = torch.as_tensor(rng.permutation(len(actions_all)), device=device)
         total = 0.0
         for first in range(0, len(order), config.batch_size):
             rows = order[first:first + config.batch_size]
@@ -128,7 +141,7 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
             if max_updates is not None and updates >= max_updates:
                 break
         log.train_loss.append(total / max(min(len(order), first + config.batch_size), 1))
-        val_accuracy = accuracy(network, validation.observations, validation.actions, device)
+        val_accuracy = accuracy(network, val_obs, val_actions, device)
         log.validation_accuracy.append(val_accuracy)
         if val_accuracy > best_accuracy:
             best_accuracy, stale, log.best_epoch = val_accuracy, 0, epoch
@@ -142,4 +155,4 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
     if best_state is not None:
         network.load_state_dict(best_state)
     log.seconds = time.perf_counter() - start
-    return network, log
+    return log

@@ -7,6 +7,9 @@ Experience comes from the native `GridNavVectorEnv` with Gymnasium's NEXT_STEP a
 done is the new episode's reset, and that transition is not stored.
 Budgets: `episodes` (finished training episodes) and `iterations` (gradient updates); training stops at
 whichever is reached first.
+Options for RIL (paper Alg. 4): continue from a trained network on other maps (fine-tuning on validation
+maps), and `Guidance` (the guided variant: a guide policy picks some behaviour actions, with a decaying
+probability, and demonstrations seed the replay buffer).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from rilnav.agents.replay import NStepReturns, ReplayBuffer
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 from rilnav.env.vector import GridNavVectorEnv
+from rilnav.policy import Policy
 from rilnav.seeds import train_seeds
 
 
@@ -97,6 +101,29 @@ def epsilon_at(config: DQNConfig, transitions: int) -> float:
     return config.epsilon_start + fraction * (config.epsilon_end - config.epsilon_start)
 
 
+@dataclass(frozen=True)
+class Guidance:
+    """Guided exploration: each behaviour action is `policy`'s with probability `start`, falling linearly to 0
+    over `decay_steps` transitions (otherwise epsilon-greedy); `prefill` one-step transitions (obs, actions,
+    rewards, next_obs, terminated), e.g. the expert's demonstrations, are put in the replay buffer first."""
+
+    policy: Policy | None = None
+    start: float = 0.5
+    decay_steps: int = 5_000
+    prefill: tuple[np.ndarray, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.start <= 1.0:
+            raise ValueError(f"guidance start={self.start!r} must be in [0, 1]")
+        if isinstance(self.decay_steps, bool) or not isinstance(self.decay_steps, int) or self.decay_steps < 1:
+            raise ValueError(f"guidance decay_steps={self.decay_steps!r} must be an integer >= 1")
+
+    def probability(self, transitions: int) -> float:
+        if self.policy is None:
+            return 0.0
+        return self.start * max(0.0, 1.0 - transitions / self.decay_steps)
+
+
 @dataclass
 class TrainingLog:
     """What a training run reports as it goes (and returns at the end)."""
@@ -116,25 +143,39 @@ def greedy_actions(network: nn.Module, obs: np.ndarray, device: torch.device) ->
 
 
 def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
-              callback: Callable[[TrainingLog], bool | None] | None = None) -> tuple[QNetwork, TrainingLog]:
+              callback: Callable[[TrainingLog], bool | None] | None = None, *, q_net: QNetwork | None = None,
+              map_seeds: np.ndarray | None = None, guidance: Guidance | None = None
+              ) -> tuple[QNetwork, TrainingLog]:
     """Train a Q-network on training maps of dataset `seed`; returns it and the log.
 
     `callback(log)` is called after every collected batch of steps; returning False stops training.
+    `q_net`: go on training this network (a copy; the argument is left as it is). `map_seeds`: the envs'
+    seeds instead of the training maps (e.g. validation maps). `guidance`: see `Guidance`.
     """
     device = torch.device(device)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
+    initial = q_net
     q_net = QNetwork(world).to(device)
+    if initial is not None:
+        q_net.load_state_dict(initial.state_dict())
     target_net = QNetwork(world).to(device)
     target_net.load_state_dict(q_net.state_dict())
     optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
     buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
     n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
+    guidance = guidance or Guidance()
+    if guidance.prefill is not None:
+        obs_, actions_, rewards_, next_obs_, terminated_ = guidance.prefill
+        buffer.add(obs_, actions_, rewards_, next_obs_, np.where(terminated_, 0.0, config.gamma))
 
     # The native vector env, NEXT_STEP autoreset: env i starts on training map train_seeds(...)[i] and plays
     # its next episodes; the step after a done only resets that env, and is not stored.
     envs = GridNavVectorEnv(num_envs=config.num_envs, config=world)
-    obs, _ = envs.reset(seed=[int(s) for s in train_seeds(config.num_envs, seed)])
+    seeds = train_seeds(config.num_envs, seed) if map_seeds is None else np.asarray(map_seeds)[:config.num_envs]
+    if len(seeds) != config.num_envs:
+        raise ValueError(f"map_seeds has {len(seeds)} seeds, fewer than num_envs={config.num_envs}")
+    obs, _ = envs.reset(seed=[int(s) for s in seeds])
     resetting = np.zeros(config.num_envs, dtype=np.bool_)
     log = TrainingLog()
     start = time.perf_counter()
@@ -144,6 +185,10 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
         actions = greedy_actions(q_net, obs, device)
         explore = rng.random(config.num_envs) < epsilon
         actions[explore] = rng.integers(0, 4, size=int(explore.sum()))
+        guide_probability = guidance.probability(log.transitions)
+        if guide_probability > 0:  # no draw otherwise: unguided runs keep their random stream
+            guided = rng.random(config.num_envs) < guide_probability
+            actions[guided] = np.asarray(guidance.policy.act(obs))[guided]
         next_obs, rewards, terminated, truncated, info = envs.step(actions)
         real = ~resetting
         done = (terminated | truncated) & real
