@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import torch
 
 from rilnav.agents.il import BCConfig, accuracy, train_bc
-from rilnav.agents.policies import ALGOS, BCPolicy, DQNPolicy, TablePolicy
+from rilnav.agents.policies import ALGOS, BCPolicy, DQNPolicy, RILPolicy, TablePolicy
 from rilnav.agents.qtable import QTableConfig, train_qtable
+from rilnav.agents.ril import RILConfig, train_ril
 from rilnav.agents.rl import DQNConfig, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
@@ -29,33 +31,30 @@ def resolve_device(device: str) -> torch.device:
 
 def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iterations: int | None = None,
           demos: Demonstrations | None = None, num_demos: int = DEFAULT_NUM_DEMOS, seed: int = 0,
-          device: str = "cpu", algo_config: DQNConfig | BCConfig | QTableConfig | None = None,
-          callback: Callable[[TrainingLog], bool | None] | None = None) -> DQNPolicy | BCPolicy | TablePolicy:
-    """Train `algo` ("rl", "il" or "qtable") in world `config`; returns a policy with `act`, `save`, `load`.
+          device: str = "cpu", algo_config: DQNConfig | BCConfig | RILConfig | QTableConfig | None = None,
+          callback: Callable[[TrainingLog], bool | None] | None = None,
+          ) -> DQNPolicy | BCPolicy | RILPolicy | TablePolicy:
+    """Train `algo` ("rl", "il", "ril" or "qtable") in world `config`; returns a policy with `act`, `save`, `load`.
 
     rl: budgets `episodes` and/or `iterations` (gradient updates). il: `demos`, or `num_demos` expert episodes
-    collected on training maps of dataset `seed`; `iterations` caps the gradient updates. qtable: `episodes`.
+    collected on training maps of dataset `seed`; `iterations` caps the gradient updates. ril: both (its RL
+    part takes `episodes`/`iterations`, its IL part the demonstrations). qtable: `episodes`.
     """
     if algo not in ALGOS:
         raise ValueError(f"algo={algo!r} is unknown: allowed {', '.join(ALGOS)}")
     torch_device = resolve_device(device)
     if algo == "rl":
-        dqn = algo_config if isinstance(algo_config, DQNConfig) else DQNConfig()
-        if episodes is not None or iterations is not None:
-            dqn = DQNConfig(**{**dqn.to_dict(), "episodes": episodes, "iterations": iterations})
+        dqn = _with_budget(algo_config if isinstance(algo_config, DQNConfig) else DQNConfig(), episodes, iterations)
         network, log = train_dqn(config, dqn, seed=seed, device=torch_device, callback=callback)
-        metrics = {"episodes": log.episodes, "transitions": log.transitions, "updates": log.updates,
-                   "training_success_rate": log.successes / max(log.episodes, 1), "final_loss": log.last_loss,
-                   "seconds": log.seconds}
-        return DQNPolicy(network, config, dqn.to_dict(), seed, metrics, device=torch_device)
+        return DQNPolicy(network, config, dqn.to_dict(), seed, dqn_metrics(log), device=torch_device)
+    if algo in ("il", "ril"):
+        demos = _demonstrations(config, demos, num_demos, seed)
+    if algo == "ril":
+        ril = algo_config if isinstance(algo_config, RILConfig) else RILConfig()
+        ril = replace(ril, dqn=_with_budget(ril.dqn, episodes, iterations))
+        return train_ril_policy(config, ril, demos, seed, torch_device, callback=callback)
     if algo == "il":
         bc = algo_config if isinstance(algo_config, BCConfig) else BCConfig()
-        if demos is None:
-            from rilnav.expert.collect import collect_demonstrations
-
-            demos = collect_demonstrations(config, num_demos, seed=seed)
-        elif demos.config != config:
-            raise ValueError("the demonstrations were recorded in another world than the one given")
         network, log = train_bc(demos, bc, seed=seed, device=torch_device, max_updates=iterations)
         metrics = {"demonstrations": demos.n_episodes, "transitions": demos.n_transitions,
                    "epochs": len(log.train_loss), "best_epoch": log.best_epoch,
@@ -68,3 +67,48 @@ def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iter
         table_config = QTableConfig(**{**table_config.to_dict(), "episodes": episodes})
     table = train_qtable(config, table_config, seed=seed)
     return TablePolicy(table, config, table_config.to_dict(), seed, {"episodes": table_config.episodes})
+
+
+def _with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) -> DQNConfig:
+    if episodes is None and iterations is None:
+        return dqn
+    return DQNConfig(**{**dqn.to_dict(), "episodes": episodes, "iterations": iterations})
+
+
+def _demonstrations(config: GridNavConfig, demos: Demonstrations | None, num_demos: int, seed: int) -> Demonstrations:
+    if demos is None:
+        from rilnav.expert.collect import collect_demonstrations
+
+        return collect_demonstrations(config, num_demos, seed=seed)
+    if demos.config != config:
+        raise ValueError("the demonstrations were recorded in another world than the one given")
+    return demos
+
+
+def dqn_metrics(log: TrainingLog) -> dict:
+    """The training figures a DQN run directory's metrics.json holds."""
+    return {"episodes": log.episodes, "transitions": log.transitions, "updates": log.updates,
+            "training_success_rate": log.successes / max(log.episodes, 1), "final_loss": log.last_loss,
+            "seconds": log.seconds}
+
+
+def train_ril_policy(config: GridNavConfig, ril: RILConfig, demos: Demonstrations, seed: int,
+                     device: torch.device, callback: Callable[[TrainingLog], bool | None] | None = None,
+                     rl: DQNPolicy | None = None, il: BCPolicy | None = None) -> RILPolicy:
+    """RIL (Alg. 4) as a saveable policy; `rl`/`il` reuse already trained baselines as its starting parts."""
+    def make_rl(network: torch.nn.Module) -> DQNPolicy:
+        return DQNPolicy(network, config, ril.dqn.to_dict(), seed, device=device)
+
+    def make_il(network: torch.nn.Module) -> BCPolicy:
+        return BCPolicy(network, config, ril.bc.to_dict(), seed, device=device)
+
+    parts, log = train_ril(config, ril, demos, seed, make_rl, make_il, device=device, rl=rl, il=il,
+                           callback=callback)
+    metrics = {"variant": ril.variant, "demonstrations": demos.n_episodes, "seconds": log.seconds,
+               "rl": log.rl,
+               "fine_tune": log.fine_tune, "dagger_transitions": log.dagger_transitions,
+               "validation_before": log.validation_before,
+               "validation_after": log.gate["references"],
+               "gate_training": {key: log.gate[key] for key in ("mean_return", "best_return", "selection_return",
+                                                                 "kept", "seconds")}}
+    return RILPolicy(parts.rl, parts.il, parts.gate, config, ril.to_dict(), seed, metrics)

@@ -8,11 +8,12 @@ import numpy as np
 import torch
 
 from rilnav.agents import checkpoint
-from rilnav.agents.networks import PolicyNetwork, QNetwork
+from rilnav.agents.gate import Gate, IntegratedPolicy
+from rilnav.agents.networks import HIDDEN, PolicyNetwork, QNetwork
 from rilnav.agents.qtable import QTablePolicy
 from rilnav.env.config import GridNavConfig
 
-ALGOS = ("rl", "il", "qtable")
+ALGOS = ("rl", "il", "ril", "qtable")
 
 
 class NetworkPolicy:
@@ -66,6 +67,28 @@ class BCPolicy(NetworkPolicy):
         return torch.softmax(self.scores(observations), dim=1)
 
 
+class RILPolicy(IntegratedPolicy):
+    """The RIL policy (RL and IL policies mixed by the gate) with save/load: one run directory holds all three."""
+
+    algo = "ril"
+
+    def __init__(self, rl: DQNPolicy, il: BCPolicy, gate: Gate, world: GridNavConfig, algo_config: dict, seed: int,
+                 metrics: dict | None = None) -> None:
+        super().__init__(rl, il, gate.eval(), float(algo_config["gate"]["temperature"]))
+        self.world, self.algo_config, self.seed, self.metrics = world, algo_config, seed, metrics or {}
+
+    @classmethod
+    def load(cls, run_dir: str | Path, device: str | torch.device = "cpu") -> RILPolicy:
+        return _load_as(cls, run_dir, device)
+
+    def save(self, run_dir: str | Path) -> Path:
+        tensors = {f"rl.{name}": t for name, t in self.rl.network.state_dict().items()}
+        tensors |= {f"il.{name}": t for name, t in self.il.network.state_dict().items()}
+        tensors |= {f"gate.{name}": t for name, t in self.gate.state_dict().items()}
+        return checkpoint.save_run(run_dir, self.algo, self.world, self.algo_config, self.seed, tensors,
+                                   self.metrics)
+
+
 class TablePolicy(QTablePolicy):
     """The tabular Q-learning policy with save/load."""
 
@@ -85,7 +108,7 @@ class TablePolicy(QTablePolicy):
                                    {"q_table": torch.as_tensor(self.table)}, self.metrics)
 
 
-def load(run_dir: str | Path, device: str | torch.device = "cpu") -> NetworkPolicy | TablePolicy:
+def load(run_dir: str | Path, device: str | torch.device = "cpu") -> NetworkPolicy | RILPolicy | TablePolicy:
     """The policy saved in `run_dir`; raises `CheckpointError` naming what is wrong."""
     meta, world, tensors = checkpoint.load_run(run_dir)
     where = Path(run_dir) / checkpoint.WEIGHTS_FILE
@@ -97,6 +120,8 @@ def load(run_dir: str | Path, device: str | torch.device = "cpu") -> NetworkPoli
         if table is None or tuple(table.shape) != expected or table.dtype != torch.float64:
             raise checkpoint.CheckpointError(f"{where}: q_table missing or not a float64 {expected} tensor")
         return TablePolicy(table.numpy().copy(), world, meta["algo_config"], meta["seed"], metrics)
+    if algo == "ril":
+        return _load_ril(meta, world, tensors, metrics, where, device)
     if algo not in ("rl", "il"):
         raise checkpoint.CheckpointError(f"{Path(run_dir) / checkpoint.CONFIG_FILE}: unknown algo {algo!r} "
                                          f"(allowed {', '.join(ALGOS)})")
@@ -111,3 +136,20 @@ def _load_as(cls: type, run_dir: str | Path, device: str | torch.device):
     if not isinstance(policy, cls):
         raise checkpoint.CheckpointError(f"{run_dir} holds a {policy.algo!r} run, not {cls.algo!r}")
     return policy
+
+
+def _load_ril(meta: dict, world: GridNavConfig, tensors: dict, metrics: dict, where: Path,
+              device: str | torch.device) -> RILPolicy:
+    config = meta["algo_config"]
+    temperature = (config.get("gate") or {}).get("temperature") if isinstance(config, dict) else None
+    if not isinstance(temperature, (int, float)) or isinstance(temperature, bool) or not temperature > 0:
+        raise checkpoint.CheckpointError(f"{where.parent / checkpoint.CONFIG_FILE}: algo_config.gate.temperature "
+                                         f"missing or not a positive number")
+    q_network, policy_network, gate = QNetwork(world), PolicyNetwork(world), Gate(2 * HIDDEN)
+    checkpoint.load_state_dict_checked(q_network, tensors, "rl", where)
+    checkpoint.load_state_dict_checked(policy_network, tensors, "il", where)
+    checkpoint.load_state_dict_checked(gate, tensors, "gate", where)
+    seed = meta["seed"]
+    rl = DQNPolicy(q_network, world, config.get("dqn", {}), seed, device=device)
+    il = BCPolicy(policy_network, world, config.get("bc", {}), seed, device=device)
+    return RILPolicy(rl, il, gate.to(device), world, config, seed, metrics)

@@ -15,15 +15,18 @@ METRIC_KEYS = ("success_rate", "collision_rate", "average_reward", "time_to_goal
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.add_parser("train", help="train RL (DQN), IL (behaviour cloning) or tabular Q-learning")
-    train.add_argument("algo", choices=("rl", "il", "qtable"))
+    train = subparsers.add_parser("train", help="train RL (DQN), IL (behaviour cloning), RIL or tabular Q-learning")
+    train.add_argument("algo", choices=("rl", "il", "ril", "qtable"))
     train.add_argument("--out", required=True, metavar="RUN_DIR", help="run directory to write")
     add_world_options(train)
-    train.add_argument("--episodes", type=int, help="training episodes (rl, qtable)")
-    train.add_argument("--iterations", type=int, help="gradient updates (rl, il)")
+    train.add_argument("--episodes", type=int, help="training episodes (rl, ril, qtable)")
+    train.add_argument("--iterations", type=int, help="gradient updates (rl, il; ril: its RL part)")
     demos = train.add_mutually_exclusive_group()
-    demos.add_argument("--demos", metavar="FILE", help="demonstrations file for il")
-    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for il (default 2000)")
+    demos.add_argument("--demos", metavar="FILE", help="demonstrations file for il, ril")
+    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for il, ril (default 2000)")
+    train.add_argument("--variant", choices=("paper", "guided"),
+                       help="ril only: RL and IL trained apart (paper) or IL guiding RL (guided); default: the "
+                            "better measured")
     train.add_argument("--seed", type=int, default=0, help="training seed (also picks the training maps)")
     train.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"))
     train.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard scalars here (needs tensorboard)")
@@ -46,8 +49,10 @@ def _check_counts(args: argparse.Namespace) -> None:
         raise ValueError(f"--seed {args.seed} must be >= 0")
     if args.algo == "qtable" and args.iterations is not None:
         raise ValueError("--iterations does not apply to qtable (use --episodes)")
-    if args.algo != "il" and (args.demos or args.num_demos):
-        raise ValueError("--demos and --num-demos apply to il only")
+    if args.algo not in ("il", "ril") and (args.demos or args.num_demos):
+        raise ValueError("--demos and --num-demos apply to il and ril only")
+    if args.algo != "ril" and args.variant is not None:
+        raise ValueError("--variant applies to ril only")
     if args.algo == "il" and args.episodes is not None:
         raise ValueError("--episodes does not apply to il (use --num-demos or --iterations)")
 
@@ -79,8 +84,14 @@ def run_train(args: argparse.Namespace) -> int:
     if demos is not None and demos.config != world:
         raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
     writer = _tensorboard(args.tensorboard)
-    total = args.episodes or (1000 if args.algo == "rl" and args.iterations is None else None)
-    with tqdm(total=total, unit="episode", disable=args.no_progress or args.algo != "rl", file=sys.stderr) as bar:
+    algo_config = None
+    if args.algo == "ril" and args.variant is not None:
+        from rilnav.agents.ril import RILConfig
+
+        algo_config = RILConfig(variant=args.variant)
+    learns_online = args.algo in ("rl", "ril")
+    total = args.episodes or (1000 if learns_online and args.iterations is None else None)
+    with tqdm(total=total, unit="episode", disable=args.no_progress or not learns_online, file=sys.stderr) as bar:
         def progress(log) -> None:
             bar.set_postfix(success=f"{log.successes / max(log.episodes, 1):.2f}", loss=f"{log.last_loss:.4f}",
                             updates=log.updates, refresh=False)
@@ -91,12 +102,12 @@ def run_train(args: argparse.Namespace) -> int:
 
         policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
                        num_demos=args.num_demos or DEFAULT_NUM_DEMOS, seed=args.seed, device=args.device,
-                       callback=progress)
+                       algo_config=algo_config, callback=progress)
     if writer is not None:
         writer.close()
     policy.save(out)
     summary = ", ".join(f"{key} {value:.4g}" if isinstance(value, float) else f"{key} {value}"
-                        for key, value in policy.metrics.items())
+                        for key, value in policy.metrics.items() if not isinstance(value, (dict, list)))
     print(f"trained {args.algo} ({summary}); saved to {out}")
     return 0
 

@@ -1,0 +1,189 @@
+"""Fitting the gate's W and b on validation maps: a cross-entropy method (CEM) on the greedy return.
+
+Why CEM and not a policy gradient: the tested policy is greedy, argmax_a pi(a|s), a piecewise-constant function
+of W and b with no useful gradient, and a policy gradient on the sampled mixture optimises another policy
+(measured: it raised the sampled return while the greedy return fell, and on the default world it never
+beat the untrained w = 0.5 on any of 5 seeds; docs/algorithms.md). CEM scores candidates by the greedy return
+itself, every candidate on the same maps with the same moving-agent randomness (common random numbers), all
+candidates in one batched rollout.
+W has 512 entries, too many for CEM's few dozen candidates, so the search runs over W = V z + b: z in the span
+of the top principal directions V of the standardised features [h_rl; h_il] on validation states (each
+direction scaled to unit variance), a standard low-dimensional parametrisation of a linear map. The RL and IL
+networks are only read: no gradient is computed anywhere. The untrained gate (w = 0.5) is a candidate
+throughout, and the fitted gate replaces it only if it scores better on other validation maps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+
+from rilnav.agents.gate import IntegratedPolicy, mixture
+from rilnav.env import core
+from rilnav.env.config import GridNavConfig
+from rilnav.evaluate import run_episodes
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    """Gate-fitting hyper-parameters; invalid values raise `ValueError` naming the field."""
+
+    temperature: float = 0.05
+    """tau of softmax(Q / tau): Q-values of neighbouring actions differ by a few hundredths here."""
+    generations: int = 6
+    """CEM rounds."""
+    population: int = 16
+    """Candidates (z, b) scored per round; the best so far and the current mean are always two of them."""
+    elites: int = 4
+    """Best candidates that set the next round's mean and spread."""
+    directions: int = 16
+    """Principal directions of the gate's input that W is searched in."""
+    initial_std: float = 0.5
+    """Starting spread of each z coordinate (1 moves w's logit by one standard deviation of a direction)."""
+    initial_bias_std: float = 2.0
+    """Starting spread of b (w = 0.12 .. 0.88 within one spread of 0)."""
+    train_maps: int = 300
+    """Validation maps every candidate is scored on (greedy return)."""
+    selection_maps: int = 500
+    """Other validation maps on which the fitted gate must beat the untrained one (w = 0.5) to be kept."""
+
+    def __post_init__(self) -> None:
+        for name in ("generations", "population", "elites", "directions", "train_maps", "selection_maps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if self.elites > self.population:
+            raise ValueError(f"elites={self.elites} cannot exceed population={self.population}")
+        for name in ("temperature", "initial_std", "initial_bias_std"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 100:
+                raise ValueError(f"{name}={value!r} must be a number in (0, 100]")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class GateLog:
+    """What gate fitting saw: per round, the mean candidate's and the best candidate's return on the training
+    maps; on the selection maps, the untrained and fitted gates, and which was kept; the references."""
+
+    mean_return: list[float] = field(default_factory=list)
+    best_return: list[float] = field(default_factory=list)
+    selection_return: dict[str, float] = field(default_factory=dict)
+    kept: str = "untrained"
+    references: dict[str, dict] = field(default_factory=dict)
+    """Greedy metrics on the selection maps of "rl", "il", "fixed_0.5" and "gate" (the kept one)."""
+    seconds: float = 0.0
+
+
+def train_gate(policy: IntegratedPolicy, world: GridNavConfig, train_seeds: np.ndarray, selection_seeds: np.ndarray,
+               config: GateConfig, seed: int = 0) -> GateLog:
+    """Fit `policy.gate` in place to maximise the integrated policy's greedy return on validation maps."""
+    start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    gate, log = policy.gate, GateLog()
+    train_seeds = np.asarray(train_seeds, dtype=np.uint64)
+    untrained = {name: t.clone() for name, t in gate.state_dict().items()}
+
+    with torch.no_grad():
+        features = _visited_features(policy, world, train_seeds)
+        gate.standardise_with(features)
+        directions = _principal_directions((features - gate.mean) / gate.scale, config.directions)
+        k = directions.shape[1]
+        mean, std = np.zeros(k + 1), np.append(np.full(k, config.initial_std), config.initial_bias_std)
+        floor = 0.05 * std
+        best, best_score = mean.copy(), -math.inf
+        for _ in range(config.generations):
+            candidates = mean + std * rng.standard_normal((config.population, k + 1))
+            candidates[0] = best  # elitism: the best so far (at first the untrained gate) competes every round
+            if config.population > 1:
+                candidates[1] = mean
+            scores = _greedy_returns(policy, world, train_seeds, directions, candidates)
+            order = np.argsort(scores, kind="stable")[::-1]
+            if scores[order[0]] > best_score:
+                best, best_score = candidates[order[0]].copy(), float(scores[order[0]])
+            log.mean_return.append(float(scores[min(1, config.population - 1)]))
+            log.best_return.append(float(scores[order[0]]))
+            elite = candidates[order[:config.elites]]
+            mean, std = elite.mean(axis=0), elite.std(axis=0) + floor
+        gate.linear.weight.copy_((directions @ torch.as_tensor(best[:k], dtype=torch.float32))[None, :])
+        gate.linear.bias.fill_(float(best[k]))
+
+    fitted = {name: t.clone() for name, t in gate.state_dict().items()}
+    log.selection_return["fitted"] = run_episodes(policy, world, selection_seeds).summary().average_reward
+    gate.load_state_dict(untrained)
+    log.selection_return["untrained"] = run_episodes(policy, world, selection_seeds).summary().average_reward
+    if log.selection_return["fitted"] > log.selection_return["untrained"]:
+        gate.load_state_dict(fitted)
+        log.kept = "fitted"
+    log.references = _references(policy, world, selection_seeds)
+    log.seconds = time.perf_counter() - start
+    return log
+
+
+def _principal_directions(x: torch.Tensor, count: int) -> torch.Tensor:
+    """(features, k) top principal directions of the rows of x, each scaled so x's projection has unit variance."""
+    centred = x - x.mean(dim=0)
+    _, singular, vt = torch.linalg.svd(centred, full_matrices=False)
+    k = min(count, int((singular > 1e-6 * singular[0]).sum()))
+    spread = singular[:k] / math.sqrt(max(len(x) - 1, 1))
+    return vt[:k].T / spread
+
+
+def _visited_features(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.ndarray) -> torch.Tensor:
+    """[h_rl; h_il] of every state the policy visits, greedily, in one episode per map."""
+    state = core.reset(world, seeds)
+    obs = np.empty((state.batch_size, *core.observation_shape(world)), dtype=core.observation_dtype(world))
+    active = np.ones(state.batch_size, dtype=np.bool_)
+    seen = []
+    while active.any():
+        core.observe_into(state, obs)
+        rows = np.flatnonzero(active)
+        h, q_values, il_logits = policy.parts(obs[rows])
+        seen.append(h)
+        actions = np.zeros(state.batch_size, dtype=np.int64)
+        actions[rows] = mixture(policy.gate(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+        result = core.step_inplace(state, actions)
+        active &= ~(result.terminated | result.truncated)
+    return torch.cat(seen)
+
+
+def _greedy_returns(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.ndarray, directions: torch.Tensor,
+                    candidates: np.ndarray) -> np.ndarray:
+    """Mean greedy return of each candidate (z, b) over the maps: every candidate on every map, one batch."""
+    population, maps = len(candidates), len(seeds)
+    k = directions.shape[1]
+    z = torch.as_tensor(candidates[:, :k], dtype=torch.float32)
+    b = torch.as_tensor(candidates[:, k], dtype=torch.float32)
+    owner = np.repeat(np.arange(population), maps)
+    state = core.reset(world, np.tile(seeds, population))
+    obs = np.empty((state.batch_size, *core.observation_shape(world)), dtype=core.observation_dtype(world))
+    active = np.ones(state.batch_size, dtype=np.bool_)
+    returns = np.zeros(state.batch_size)
+    gate = policy.gate
+    while active.any():
+        core.observe_into(state, obs)
+        rows = np.flatnonzero(active)
+        h, q_values, il_logits = policy.parts(obs[rows])
+        projected = ((h - gate.mean) / gate.scale) @ directions
+        logits = (projected * z[owner[rows]]).sum(dim=1) + b[owner[rows]]
+        actions = np.zeros(state.batch_size, dtype=np.int64)
+        actions[rows] = mixture(torch.sigmoid(logits), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+        result = core.step_inplace(state, actions)
+        returns[rows] += result.reward[rows]
+        active &= ~(result.terminated | result.truncated)
+    return returns.reshape(population, maps).mean(axis=1)
+
+
+def _references(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.ndarray) -> dict[str, dict]:
+    """Greedy metrics of the pure policies, the fixed even mixture and the kept gate."""
+    out = {}
+    for name, weight in (("rl", 1.0), ("il", 0.0), ("fixed_0.5", 0.5), ("gate", None)):
+        variant = IntegratedPolicy(policy.rl, policy.il, policy.gate, policy.temperature, fixed_weight=weight)
+        out[name] = run_episodes(variant, world, seeds).summary().to_dict()
+    return out
