@@ -1,4 +1,4 @@
-# `make demo`: create .venv, install rilnav, run the main job.  `make test`: create/update .venv, run the tests.
+# `make demo`: create .venv, install rilnav, run the main job (`rilnav compare`, about 10 minutes).  `make test`: create/update .venv, run the tests.
 VENV ?= .venv
 PYTHON ?= python3
 STAMP := $(VENV)/.installed-dev
@@ -14,8 +14,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
-	mkdir -p out
-	$(VENV)/bin/rilnav env show --seed 0 --gif out/episode.gif
+	$(VENV)/bin/rilnav compare --out out/compare
 
 test: $(STAMP)
 	SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy $(VENV)/bin/python -m pytest

@@ -166,15 +166,78 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["train", "il", "--out", "r", "--num-demos", "0"], "--num-demos 0"),
         (["train", "il", "--out", "r", "--demos", "missing.npz"], "does not exist"),
         (["train", "il", "--out", "r", "--demos", "bad.toml"], "not a readable demonstrations file"),
-        (["train", "rl", "--out", "r", "--demos", "bad.toml"], "apply to il only"),
+        (["train", "rl", "--out", "r", "--demos", "bad.toml"], "apply to il and ril only"),
         (["train", "qtable", "--out", "r"], "fixed text map"),
         (["train", "rl", "--out", "no/such/dir/r"], "does not exist"),
         (["train", "rl", "--out", "r", "--config", "bad.toml"], "n_obstacles=500"),
         (["train", "rl", "--out", "r", "--seed", "-1"], "--seed -1"),
         (["train", "ppo", "--out", "r"], "invalid choice"),
+        (["train", "il", "--out", "r", "--variant", "paper"], "--variant applies to ril only"),
+        (["train", "ril", "--out", "r", "--variant", "both"], "invalid choice"),
+        (["train", "ril", "--out", "r", "--num-demos", "0"], "--num-demos 0"),
+        (["compare", "--seeds", "0"], "--seeds 0"),
+        (["compare", "--episodes", "-3"], "--episodes -3"),
+        (["compare", "--test-maps", "0"], "test_maps=0"),
+        (["compare", "--workers", "-1"], "workers=-1"),
+        (["compare", "--variant", "none"], "invalid choice"),
+        (["compare", "--config", "bad.toml"], "n_obstacles=500"),
+        (["compare", "--layout", "bad.txt"], "bad.txt"),
+        (["compare", "--out", "bad.toml"], "is a file"),
+        (["compare", "--json", "no/such/dir/x.json"], "does not exist"),
         (["eval", "missing_run"], "does not exist"),
         (["eval", ".", "--test-maps", "0"], "--test-maps 0"),
     ],
 )
 def test_train_and_eval_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     assert_refused(tmp_path, args, message)
+
+
+SMALL_WORLD = 'height = 6\nwidth = 6\nn_obstacles = 3\nn_agents = 2\nmax_steps = 30\nobs_mode = "egocentric"\n'
+
+
+@pytest.mark.slow
+def test_train_ril_and_eval_it(tmp_path, capsys):
+    import json
+
+    (tmp_path / "small.toml").write_text(SMALL_WORLD)
+    out = tmp_path / "ril"
+    args = ["train", "ril", "--config", str(tmp_path / "small.toml"), "--episodes", "60", "--num-demos", "100",
+            "--variant", "guided", "--no-progress", "--out", str(out)]
+    assert main(args) == 0
+    assert "trained ril" in capsys.readouterr().out
+    assert main(["eval", str(out), "--test-maps", "50", "--json", str(tmp_path / "ril.json")]) == 0
+    assert "ril run" in capsys.readouterr().out
+    assert json.loads((tmp_path / "ril.json").read_text())["success_rate"] > 0.3
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["algo"] == "ril" and meta["algo_config"]["variant"] == "guided"
+
+
+@pytest.mark.slow
+def test_compare_quick_writes_every_output(tmp_path, capsys):
+    import json
+
+    from PIL import Image
+
+    out = tmp_path / "cmp"
+    assert main(["compare", "--quick", "--out", str(out), "--json", str(tmp_path / "results.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "RIL" in printed and "expert" in printed and "random" in printed
+    document = json.loads((tmp_path / "results.json").read_text())
+    assert (out / "compare.json").read_text() == (tmp_path / "results.json").read_text()
+    assert set(document["results"]) == {"rl", "il", "ril", "expert", "random"} and "config" in document
+    for algo, metrics in document["results"].items():
+        assert set(metrics) >= {"success_rate", "collision_rate", "average_reward", "time_to_goal_steps"}
+        for summary in metrics.values():
+            assert set(summary) == {"mean", "ci_low", "ci_high", "per_seed"}
+        assert len(metrics["success_rate"]["per_seed"]) == 1, algo
+    results = document["results"]
+    assert results["expert"]["success_rate"]["mean"] > results["random"]["success_rate"]["mean"] + 0.5
+    assert results["ril"]["success_rate"]["mean"] > results["random"]["success_rate"]["mean"]
+    markdown = (out / "compare.md").read_text()
+    assert "## Significance" in markdown and "compare.png" in markdown and "ril.gif" in markdown
+    assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
+    with Image.open(out / "ril.gif") as gif:
+        assert gif.format == "GIF" and gif.n_frames >= 2
+    for algo in ("rl", "il", "ril"):
+        assert (out / "runs" / "seed0" / algo / "model.safetensors").is_file()
+    assert not [p for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]

@@ -1,0 +1,71 @@
+"""`rilnav compare`: the main job (RL vs IL vs RIL, with the expert and a random policy, over seeds)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from rilnav.atomic import check_writable
+from rilnav.cli.world import add_world_options, load_world
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    compare = subparsers.add_parser("compare", help="train RL, IL and RIL over seeds and compare them (main job)")
+    add_world_options(compare)
+    compare.add_argument("--quick", action="store_true", help="1 seed, small budgets (a smoke run, about a minute)")
+    compare.add_argument("--seeds", type=int, help="training seeds (default 5; --quick: 1)")
+    compare.add_argument("--episodes", type=int, help="RL training episodes (default 1000; --quick: 150)")
+    compare.add_argument("--num-demos", type=int, help="expert demonstrations for IL (default 2000; --quick: 300)")
+    compare.add_argument("--test-maps", type=int, default=500, help="fixed test maps (default 500)")
+    compare.add_argument("--variant", choices=("paper", "guided"), help="RIL variant (default: the better measured)")
+    compare.add_argument("--workers", type=int, default=0, help="processes for the seeds (default: one per core)")
+    compare.add_argument("--out", default="out/compare", metavar="DIR", help="output folder (default out/compare)")
+    compare.add_argument("--json", metavar="FILE", help="also write the JSON results here")
+    compare.set_defaults(run=run_compare_command)
+
+
+def _world(args: argparse.Namespace):
+    """The world from --config/--layout; without them the default world with egocentric observations, the
+    mode the learners are measured and tuned in (docs/algorithms.md)."""
+    world = load_world(args)
+    if args.config is None:
+        world = world.replace(obs_mode="egocentric")
+    return world
+
+
+def run_compare_command(args: argparse.Namespace) -> int:
+    from rilnav.experiments.compare import CompareConfig, run_compare, write_outputs
+
+    given = {name: getattr(args, name) for name in ("seeds", "episodes", "num_demos") if getattr(args, name) is not None}
+    for name, value in given.items():
+        if value < 1:
+            raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
+    extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers, **given}
+    config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
+    world = _world(args)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    if args.json:
+        check_writable(args.json)
+    out.mkdir(parents=True, exist_ok=True)
+    check_writable(out / "compare.json")
+
+    import torch
+
+    from rilnav.experiments.compare_report import format_table
+
+    torch.set_num_threads(1)
+    print(f"rilnav compare: {config.seeds} seed(s), RL {config.episodes} episodes, IL {config.num_demos} "
+          f"demonstrations, {config.test_maps} test maps", file=sys.stderr)
+
+    def progress(row: dict) -> None:
+        shown = ", ".join(f"{name} {row['metrics'][name]['success_rate']:.3f}" for name in ("rl", "il", "ril"))
+        print(f"  seed {row['seed']} done in {row['seconds']['total']:.0f} s: success {shown}", file=sys.stderr)
+
+    document = run_compare(world, config, out, progress=progress)
+    paths = write_outputs(document, out, args.json)
+    print(format_table(document["results"]))
+    print(f"wrote {', '.join(str(p) for p in paths.values())} in {document['seconds']:.0f} s")
+    return 0

@@ -1,0 +1,1 @@
+"""Experiments: comparisons, statistics, reports (above agents in the dependency direction)."""

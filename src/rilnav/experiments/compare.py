@@ -1,0 +1,244 @@
+"""`rilnav compare`, the main job: RL, IL and RIL trained on the same world with the same budgets, over several
+seeds, evaluated with the expert and a random policy on the same fixed test maps; mean and 95% bootstrap
+interval over seeds per metric; a JSON file, a markdown report, a bar chart and a GIF of RIL.
+
+Seeds run in a process pool (one torch thread each), so on a machine with more cores they spread out.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from rilnav.atomic import atomic_write
+from rilnav.env.config import GridNavConfig
+from rilnav.experiments import compare_report
+from rilnav.experiments.stats import summarise
+
+ALGOS = ("rl", "il", "ril")
+ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
+"""RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
+METRIC_KEYS = ("success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "time_to_goal_seconds",
+               "timeout_rate")
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """Budgets and sizes of a comparison; invalid values raise `ValueError` naming the field."""
+
+    seeds: int = 5
+    """Training seeds (each trains RL, IL and RIL on its own training maps and demonstrations)."""
+    episodes: int = 1000
+    """RL training episodes (RL alone and RIL's RL part)."""
+    num_demos: int = 2000
+    """Expert demonstrations (IL alone and RIL's IL part)."""
+    test_maps: int = 500
+    """Fixed test maps shared by every policy."""
+    variant: str | None = None
+    """RIL variant ("paper" or "guided"); None: the default (the better one measured)."""
+    workers: int = 0
+    """Processes for the seeds; 0: as many as there are cores (at most one per seed)."""
+    quick: bool = False
+    """Small budgets everywhere (a smoke run of the whole pipeline, about a minute)."""
+
+    def __post_init__(self) -> None:
+        for name, low in (("seeds", 1), ("episodes", 1), ("num_demos", 2), ("test_maps", 1), ("workers", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{name}={value!r} must be an integer >= {low}")
+        from rilnav.agents.ril import VARIANTS
+
+        if self.variant is not None and self.variant not in VARIANTS:
+            raise ValueError(f"variant={self.variant!r} is unknown: allowed {' or '.join(VARIANTS)}")
+
+    @classmethod
+    def for_quick(cls, **overrides: object) -> CompareConfig:
+        """`--quick`: one seed, 150 episodes, 300 demonstrations, small RIL fine-tuning and gate budgets."""
+        return cls(**{"seeds": 1, "episodes": 150, "num_demos": 300, "quick": True, **overrides})
+
+
+def _ril_config(config: CompareConfig, world: GridNavConfig):
+    from rilnav.agents.gate_training import GateConfig
+    from rilnav.agents.ril import DEFAULT_VARIANT, RILConfig
+    from rilnav.agents.rl import DQNConfig
+
+    ril = RILConfig(variant=config.variant or DEFAULT_VARIANT, dqn=DQNConfig(episodes=config.episodes))
+    if config.quick:
+        ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
+                      gate=GateConfig(generations=3, population=8, elites=2, train_maps=100, selection_maps=200))
+    return ril
+
+
+def run_seed(world: GridNavConfig, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
+    """Train RL, IL and RIL with one seed and evaluate them on the test maps (runs in a worker process)."""
+    import torch
+
+    from rilnav.agents.api import dqn_metrics, train_ril_policy
+    from rilnav.agents.gate import IntegratedPolicy
+    from rilnav.agents.il import BCConfig, train_bc
+    from rilnav.agents.policies import BCPolicy, DQNPolicy
+    from rilnav.agents.rl import train_dqn
+    from rilnav.evaluate import evaluate
+    from rilnav.expert.collect import collect_demonstrations
+    from rilnav.seeds import test_seeds
+
+    torch.set_num_threads(1)
+    start, seconds = time.perf_counter(), {}
+    ril_config = _ril_config(config, world)
+    demos = collect_demonstrations(world, config.num_demos, seed=seed)
+
+    clock = time.perf_counter()
+    network, _ = train_bc(demos, BCConfig(), seed=seed)
+    il = BCPolicy(network, world, BCConfig().to_dict(), seed, {"demonstrations": demos.n_episodes})
+    seconds["il"] = time.perf_counter() - clock
+
+    clock = time.perf_counter()
+    network, log = train_dqn(world, ril_config.dqn, seed=seed)
+    rl = DQNPolicy(network, world, ril_config.dqn.to_dict(), seed, dqn_metrics(log))
+    seconds["rl"] = time.perf_counter() - clock
+
+    # RIL starts from the same IL (and, in the paper variant, the same RL) as the baselines: its extra cost is
+    # fine-tuning on validation maps and the gate, which the report lists.
+    clock = time.perf_counter()
+    reuse_rl = rl if ril_config.variant == "paper" else None
+    ril = train_ril_policy(world, ril_config, demos, seed, torch.device("cpu"), rl=reuse_rl, il=il)
+    seconds["ril"] = time.perf_counter() - clock
+
+    maps = test_seeds(config.test_maps)
+    metrics = {name: evaluate(policy, world, maps).to_dict() for name, policy in (("rl", rl), ("il", il), ("ril", ril))}
+    # Where RIL's gain comes from: its fine-tuned parts alone, and its mixture with the gate fixed at w = 0.5.
+    even = IntegratedPolicy(ril.rl, ril.il, ril.gate, ril.temperature, fixed_weight=0.5)
+    ablations = {name: evaluate(policy, world, maps).to_dict()
+                 for name, policy in (("ril_rl_part", ril.rl), ("ril_il_part", ril.il), ("ril_fixed_0.5", even))}
+    if runs_dir is not None:
+        (Path(runs_dir) / f"seed{seed}").mkdir(parents=True, exist_ok=True)
+        for name, policy in (("rl", rl), ("il", il), ("ril", ril)):
+            policy.save(Path(runs_dir) / f"seed{seed}" / name)
+    seconds["total"] = time.perf_counter() - start
+    return {"seed": seed, "metrics": metrics, "ablations": ablations, "seconds": seconds,
+            "validation": ril.metrics["validation_after"], "validation_before": ril.metrics["validation_before"],
+            "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
+            "dagger_transitions": ril.metrics["dagger_transitions"],
+            "gate_kept": ril.metrics["gate_training"]["kept"]}
+
+
+def _worker_count(config: CompareConfig) -> int:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return min(config.seeds, config.workers or cores)
+
+
+def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path,
+                progress: Callable[[dict], None] | None = None) -> dict:
+    """Run the comparison; writes the run directories under `out_dir/runs` and returns the JSON document."""
+    from rilnav import __version__
+    from rilnav.evaluate import evaluate
+    from rilnav.expert.planner import ExpertPolicy
+    from rilnav.policy import RandomPolicy
+    from rilnav.seeds import test_seeds
+
+    start = time.perf_counter()
+    out_dir = Path(out_dir)
+    runs_dir = out_dir / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    workers = _worker_count(config)
+    per_seed: list[dict] = []
+    if workers == 1:
+        for seed in range(config.seeds):
+            per_seed.append(run_seed(world, config, seed, str(runs_dir)))
+            if progress is not None:
+                progress(per_seed[-1])
+    else:
+        context = multiprocessing.get_context("spawn")  # torch and numba are not fork-safe
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(run_seed, world, config, seed, str(runs_dir)) for seed in range(config.seeds)]
+            for future in as_completed(futures):
+                per_seed.append(future.result())
+                if progress is not None:
+                    progress(per_seed[-1])
+    per_seed.sort(key=lambda row: row["seed"])
+
+    maps = test_seeds(config.test_maps)
+    expert = evaluate(ExpertPolicy(world), world, maps).to_dict()
+    randoms = [evaluate(RandomPolicy(seed), world, maps).to_dict() for seed in range(config.seeds)]
+    by_algo = {name: [row["metrics"][name] for row in per_seed] for name in ALGOS}
+    by_algo["expert"] = [expert]
+    by_algo["random"] = randoms
+    results = {name: {key: summarise([m[key] for m in rows]) for key in METRIC_KEYS}
+               for name, rows in by_algo.items()}
+    ablations = {name: {key: summarise([row["ablations"][name][key] for row in per_seed]) for key in METRIC_KEYS}
+                 for name in ABLATIONS}
+    ril_config = _ril_config(config, world)
+    return {
+        "results": results,
+        "ablations": ablations,
+        "config": {"world": world.to_dict(), "compare": asdict(config), "ril": ril_config.to_dict(),
+                   "workers": workers, "rilnav": __version__},
+        "per_seed": per_seed,
+        "seconds": time.perf_counter() - start,
+    }
+
+
+def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | None = None) -> dict[str, Path]:
+    """compare.json (and `json_path`), compare.md, compare.png and ril.gif of RIL seed 0 on test map 0."""
+    out_dir = Path(out_dir)
+    paths = {"json": out_dir / "compare.json", "markdown": out_dir / "compare.md",
+             "chart": out_dir / "compare.png", "gif": out_dir / "ril.gif"}
+    text = json.dumps(document, indent=2, allow_nan=False) + "\n"
+    for path in {paths["json"], Path(json_path) if json_path else paths["json"]}:
+        with atomic_write(path) as file:
+            file.write(text.encode())
+    compare_report.bar_chart(paths["chart"], document["results"])
+    _ril_gif(out_dir / "runs" / "seed0" / "ril", paths["gif"])
+    compare_report.write_markdown(paths["markdown"], document["results"], title="rilnav compare: RL vs IL vs RIL",
+                                  config=document["config"], notes=report_notes(document),
+                                  chart=paths["chart"].name, gif=paths["gif"].name,
+                                  ablations=document.get("ablations"))
+    return paths
+
+
+def report_notes(document: dict) -> list[str]:
+    """What the table alone does not say: budgets, RIL's extra validation work, the gate's validation scores."""
+    config, per_seed = document["config"], document["per_seed"]
+    ril = config["ril"]
+    compare = config["compare"]
+    notes = [
+        f"Budgets per seed: RL {compare['episodes']} training episodes; IL {compare['num_demos']} expert "
+        f"demonstrations; RIL ({ril['variant']} variant) the same two, plus validation-map work: RL fine-tuning "
+        f"for {ril['fine_tune_episodes']} episodes (kept only if it raised the validation return: kept on "
+        f"{sum(row['rl_fine_tune_kept'] for row in per_seed)} of {len(per_seed)} seeds), {ril['dagger_rounds']} "
+        f"DAgger round(s) of {ril['dagger_maps']} maps labelled by the expert, and the gate's training.",
+        f"Test maps: the same {compare['test_maps']} fixed maps for every policy; wall time "
+        f"{document['seconds']:.0f} s with {config['workers']} worker process(es).",
+    ]
+    for row in per_seed:
+        val = row["validation"]
+        shown = ", ".join(f"{name} {val[name]['success_rate']:.3f}/{val[name]['average_reward']:.3f}"
+                          for name in ("rl", "il", "fixed_0.5", "gate"))
+        notes.append(f"Seed {row['seed']} validation (success/return, after fine-tuning): {shown}; kept gate: "
+                     f"{row['gate_kept']} (untrained means w = 0.5 everywhere).")
+    return notes
+
+
+def _ril_gif(run_dir: Path, path: Path) -> None:
+    from rilnav.agents.policies import load
+    from rilnav.env import core
+    from rilnav.env.render import rgb_frame, save_gif
+    from rilnav.seeds import test_seeds
+
+    policy = load(run_dir)
+    state = core.reset(policy.world, test_seeds(1))
+    frames = [rgb_frame(state)]
+    for _ in range(policy.world.max_steps):
+        result = core.step_inplace(state, np.asarray(policy.act(core.observe(state)), dtype=np.int64))
+        frames.append(rgb_frame(state))
+        if result.terminated[0] or result.truncated[0]:
+            break
+    save_gif(frames, path, fps=6)

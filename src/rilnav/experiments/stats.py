@@ -1,0 +1,63 @@
+"""Percentile-bootstrap intervals of the mean over seeds, so every comparison states its uncertainty."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+CONFIDENCE = 0.95
+"""The confidence level of every interval in a summary (reports quote it)."""
+Summary = dict[str, Any]
+"""`{"mean", "ci_low", "ci_high", "per_seed"}` with None for missing values: JSON-ready."""
+
+
+def _present(value: float | None) -> bool:
+    return value is not None and not math.isnan(float(value))
+
+
+def _json_number(value: float | None) -> float | None:
+    return float(value) if _present(value) else None
+
+
+def bootstrap_ci(
+    values: Iterable[float | None], confidence: float = CONFIDENCE, resamples: int = 10_000, seed: int = 0
+) -> tuple[float, float, float]:
+    """(mean, ci_low, ci_high) of the mean of `values` (None and NaN dropped), by a seeded percentile bootstrap."""
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence={confidence} must lie strictly between 0 and 1")
+    if resamples < 1:
+        raise ValueError(f"resamples={resamples} must be at least 1")
+    data = np.asarray([float(v) for v in values if _present(v)], dtype=np.float64)
+    if data.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(data.mean())
+    if data.size == 1 or np.ptp(data) == 0.0:
+        return mean, mean, mean
+    rng = np.random.default_rng(seed)
+    means = data[rng.integers(0, data.size, size=(resamples, data.size))].mean(axis=1)
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.quantile(means, [tail, 1.0 - tail])
+    return mean, float(low), float(high)
+
+
+def summarise(per_seed: Sequence[float | None]) -> Summary:
+    """Mean, 95% bootstrap interval and the per-seed values (order kept), with NaN as None for JSON."""
+    mean, low, high = bootstrap_ci(per_seed)
+    return {
+        "mean": _json_number(mean),
+        "ci_low": _json_number(low),
+        "ci_high": _json_number(high),
+        "per_seed": [_json_number(v) for v in per_seed],
+    }
+
+
+def intervals_disjoint(a: Summary, b: Summary) -> bool:
+    """True when both summaries have finite intervals and those intervals do not overlap."""
+    bounds = [a.get("ci_low"), a.get("ci_high"), b.get("ci_low"), b.get("ci_high")]
+    if not all(v is not None and math.isfinite(v) for v in bounds):
+        return False
+    a_low, a_high, b_low, b_high = bounds
+    return a_high < b_low or b_high < a_low
