@@ -1,7 +1,10 @@
 """The command line: --version, python -m rilnav, env show, and bad input as one line with exit 2."""
 
+import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -241,3 +244,48 @@ def test_compare_quick_writes_every_output(tmp_path, capsys):
     for algo in ("rl", "il", "ril"):
         assert (out / "runs" / "seed0" / algo / "model.safetensors").is_file()
     assert not [p for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
+
+
+def _children(pid):
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as stat:
+                    fields = stat.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(entry))
+    return found
+
+
+def _running(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGKILL])
+def test_stopping_compare_stops_its_seed_workers(tmp_path, stop):
+    command = [sys.executable, "-m", "rilnav", "compare", "--seeds", "2", "--workers", "2", "--episodes", "400",
+               "--num-demos", "50", "--test-maps", "20", "--out", str(tmp_path / "out")]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(_children(process.pid)) < 3 and time.monotonic() < deadline:  # 2 workers + the resource tracker
+        time.sleep(0.5)
+    workers = _children(process.pid)
+    assert len(workers) >= 3
+    time.sleep(3)  # let them get to work
+    process.send_signal(stop)
+    _, stderr = process.communicate(timeout=60)
+    if stop == signal.SIGINT:
+        assert process.returncode == 130 and stderr.strip().splitlines()[-1] == "rilnav: interrupted"
+    deadline = time.monotonic() + 20
+    while any(_running(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [pid for pid in workers if _running(pid)]

@@ -241,3 +241,11 @@ def test_il_network_of_the_baseline_is_not_modified_by_ril(demos):
     before = {k: v.clone() for k, v in network.state_dict().items()}
     train_ril_policy(SMALL, TINY_RIL, demos, 0, torch.device("cpu"), il=il)
     assert all(torch.equal(before[k], v) for k, v in network.state_dict().items())
+
+
+def test_sampling_follows_the_mixture(good_and_random):
+    good, bad = good_and_random
+    policy = IntegratedPolicy(bad, good, Gate(2 * HIDDEN), 0.05)
+    obs = np.repeat(_observations(1), 4000, axis=0)
+    counts = np.bincount(policy.sample(obs, np.random.default_rng(0)), minlength=4) / len(obs)
+    assert np.allclose(counts, policy.probabilities(obs[:1]).numpy()[0], atol=0.03)

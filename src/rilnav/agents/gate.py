@@ -88,4 +88,11 @@ class IntegratedPolicy:
             return mixture(self._weights(h), q_values, il_logits, self.temperature)
 
     def act(self, observations: np.ndarray) -> np.ndarray:
+        """Greedy: argmax_a pi(a|s), the test-time policy."""
         return self.probabilities(observations).argmax(dim=1).cpu().numpy()
+
+    def sample(self, observations: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Actions drawn from pi(.|s), for exploration in training."""
+        cumulative = self.probabilities(observations).cpu().numpy().cumsum(axis=1)
+        draws = rng.random((len(cumulative), 1)) * cumulative[:, -1:]
+        return (draws > cumulative).sum(axis=1).clip(0, cumulative.shape[1] - 1)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import signal
+import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -130,6 +132,18 @@ def run_seed(world: GridNavConfig, config: CompareConfig, seed: int, runs_dir: s
             "gate_kept": ril.metrics["gate_training"]["kept"]}
 
 
+def _init_worker(coordinator: int) -> None:
+    """A seed worker ignores Ctrl-C (the coordinator handles it) and dies with the coordinator (Linux)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+        if os.getppid() != coordinator:  # it died before the line above
+            os._exit(1)
+
+
 def _worker_count(config: CompareConfig) -> int:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return min(config.seeds, config.workers or cores)
@@ -157,12 +171,20 @@ def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path
                 progress(per_seed[-1])
     else:
         context = multiprocessing.get_context("spawn")  # torch and numba are not fork-safe
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                                   initargs=(os.getpid(),))
+        try:
             futures = [pool.submit(run_seed, world, config, seed, str(runs_dir)) for seed in range(config.seeds)]
             for future in as_completed(futures):
                 per_seed.append(future.result())
                 if progress is not None:
                     progress(per_seed[-1])
+        except BaseException:  # Ctrl-C or a failed seed: stop the other seeds now, not when they finish
+            for process in list(getattr(pool, "_processes", {}).values()):
+                process.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
     per_seed.sort(key=lambda row: row["seed"])
 
     maps = test_seeds(config.test_maps)
