@@ -70,7 +70,7 @@ def rilnav_dqn(learning_starts: int, timed_steps: int, replay_ratio: float, num_
                        batch_size=DQN_BATCH, buffer_size=BUFFER_SIZE, learning_starts=learning_starts,
                        learning_rate=LEARNING_RATE, gamma=GAMMA, target_update_interval=TARGET_UPDATE_UPDATES,
                        epsilon_start=1.0, epsilon_end=EPSILON_END, epsilon_decay_steps=EPSILON_DECAY_STEPS,
-                       max_grad_norm=10.0)
+                       max_grad_norm=10.0, augment=False)  # SB3 has no mirror augmentation: same work
     marks: dict[str, tuple[float, int, int]] = {}
 
     def callback(log: TrainingLog) -> bool:

@@ -19,7 +19,9 @@ import torch
 from torch import nn
 
 from rilnav.agents.networks import PolicyNetwork
+from rilnav.agents.symmetry import mirror_symmetries
 from rilnav.demos import Demonstrations
+from rilnav.env.config import GridNavConfig
 
 LOSSES = ("mse", "cross_entropy")
 
@@ -40,6 +42,8 @@ class BCConfig:
     """Epochs without a better validation accuracy before stopping."""
     validation_fraction: float = 0.1
     """Share of episodes held out for validation."""
+    augment: bool = False
+    """Train each sample in a random mirrored frame of the map (`symmetry`)."""
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -51,6 +55,8 @@ class BCConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if not isinstance(self.augment, bool):
+            raise ValueError(f"augment={self.augment!r} must be true or false")
         if not 0 < self.validation_fraction < 1:
             raise ValueError(f"validation_fraction={self.validation_fraction!r} must be between 0 and 1")
 
@@ -104,17 +110,20 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
     train, validation = demos.split(config.validation_fraction, seed=seed)
     network = PolicyNetwork(demos.config).to(torch.device(device))
     log = fit_bc(network, (train.observations, train.actions), (validation.observations, validation.actions),
-                 config, seed=seed, device=device, max_updates=max_updates)
+                 config, seed=seed, device=device, max_updates=max_updates, world=demos.config)
     return network, log
 
 
 def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation: tuple[np.ndarray, np.ndarray],
            config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",
-           max_updates: int | None = None) -> BCLog:
+           max_updates: int | None = None, world: GridNavConfig | None = None) -> BCLog:
     """Train `network` in place on (observations, actions) pairs, early-stopping on the validation pairs.
 
     Used by `train_bc` and by RIL's DAgger fine-tuning (expert-labelled states the integrated policy visited).
+    `world` is needed only with `config.augment` (it sets the mirror symmetries).
     """
+    if config.augment and world is None:
+        raise ValueError("BC with augment=True needs the world (for its mirror symmetries)")
     device = torch.device(device)
     rng = np.random.default_rng(seed)
     if config.loss == "mse":
@@ -123,6 +132,7 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
         optimizer = torch.optim.Adam(network.parameters(), lr=config.resolved_learning_rate)
     obs_all = torch.tensor(train[0], device=device)  # a copy: the dataset is read-only
     actions_all = torch.tensor(train[1], device=device)
+    symmetries = mirror_symmetries(world) if config.augment else None
     val_obs, val_actions = validation
     log, best_state, best_accuracy, stale, updates = BCLog(), None, -1.0, 0, 0
     start = time.perf_counter()
@@ -131,7 +141,12 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
         total = 0.0
         for first in range(0, len(order), config.batch_size):
             rows = order[first:first + config.batch_size]
-            loss = _loss(network(obs_all[rows]), actions_all[rows], config.loss)
+            obs, actions = obs_all[rows], actions_all[rows]
+            if symmetries is not None:
+                which = rng.integers(0, len(symmetries.actions), size=len(rows))
+                mirrored = symmetries.apply(obs.cpu().numpy(), actions.cpu().numpy(), which)
+                obs, actions = (torch.as_tensor(x, device=device) for x in mirrored)
+            loss = _loss(network(obs), actions, config.loss)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

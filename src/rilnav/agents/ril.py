@@ -208,7 +208,7 @@ def _dagger(world: GridNavConfig, config: RILConfig, demos: Demonstrations, seed
         log.dagger_transitions.append(len(labels))
         fit_bc(network, (np.concatenate(extra_obs), np.concatenate(extra_actions)),
                (np.concatenate(val_obs), np.concatenate(val_actions)), config.bc, seed=seed + round_ + 1,
-               device=device)
+               device=device, world=world)
         network.eval()
     return il
 

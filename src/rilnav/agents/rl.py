@@ -24,6 +24,7 @@ from torch import nn
 
 from rilnav.agents.networks import QNetwork
 from rilnav.agents.replay import NStepReturns, ReplayBuffer
+from rilnav.agents.symmetry import Symmetries, mirror_symmetries
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 from rilnav.env.vector import GridNavVectorEnv
@@ -67,6 +68,9 @@ class DQNConfig:
     """Env transitions over which epsilon decays linearly (a fixed count, not a share of the budget)."""
     max_grad_norm: float = 10.0
     """Gradient clipping."""
+    augment: bool = True
+    """Replay each sampled transition in a random mirrored frame of the map (`symmetry`; measured: median
+    success 0.886 -> 0.930 over 5 seeds, docs/algorithms.md)."""
 
     def __post_init__(self) -> None:
         for name in ("episodes", "iterations"):
@@ -80,6 +84,8 @@ class DQNConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if not isinstance(self.augment, bool):
+            raise ValueError(f"augment={self.augment!r} must be true or false")
         if self.target_tau is not None and not (isinstance(self.target_tau, float) and 0 < self.target_tau <= 1):
             raise ValueError(f"target_tau={self.target_tau!r} must be a float in (0, 1] or None")
         if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
@@ -165,6 +171,7 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
     buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
     n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
     guidance = guidance or Guidance()
+    symmetries = mirror_symmetries(world) if config.augment else None
     if guidance.prefill is not None:
         obs_, actions_, rewards_, next_obs_, terminated_ = guidance.prefill
         buffer.add(obs_, actions_, rewards_, next_obs_, np.where(terminated_, 0.0, config.gamma))
@@ -206,7 +213,7 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
             update_credit += config.replay_ratio * config.num_envs
             while update_credit >= 1.0:
                 update_credit -= 1.0
-                log.last_loss = _update(q_net, target_net, optimizer, buffer, config, rng, device)
+                log.last_loss = _update(q_net, target_net, optimizer, buffer, config, rng, device, symmetries)
                 log.updates += 1
                 if config.target_tau is not None:
                     with torch.no_grad():
@@ -227,10 +234,18 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
 
 
 def _update(q_net: QNetwork, target_net: QNetwork, optimizer: torch.optim.Optimizer, buffer: ReplayBuffer,
-            config: DQNConfig, rng: np.random.Generator, device: torch.device) -> float:
-    """One Double-DQN gradient step on a sampled batch; returns the Huber loss."""
-    obs, actions, returns, next_obs, discounts = (torch.as_tensor(x, device=device)
-                                                  for x in buffer.sample(config.batch_size, rng))
+            config: DQNConfig, rng: np.random.Generator, device: torch.device,
+            symmetries: Symmetries | None = None) -> float:
+    """One Double-DQN gradient step on a sampled batch (each row in a random mirrored frame when
+    `symmetries` is given); returns the Huber loss."""
+    batch = buffer.sample(config.batch_size, rng)
+    if symmetries is not None:
+        obs_, actions_, returns_, next_obs_, discounts_ = batch
+        which = rng.integers(0, len(symmetries.actions), size=len(actions_))
+        obs_, actions_ = symmetries.apply(obs_, actions_, which)
+        next_obs_, _ = symmetries.apply(next_obs_, actions_, which)
+        batch = (obs_, actions_, returns_, next_obs_, discounts_)
+    obs, actions, returns, next_obs, discounts = (torch.as_tensor(x, device=device) for x in batch)
     with torch.no_grad():
         next_actions = q_net(next_obs).argmax(dim=1, keepdim=True)
         next_q = target_net(next_obs).gather(1, next_actions).squeeze(1)
