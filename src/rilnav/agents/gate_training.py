@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from rilnav.agents.gate import IntegratedPolicy, mixture
+from rilnav.checks import require_ints, require_numbers
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 from rilnav.evaluate import run_episodes
@@ -52,16 +53,10 @@ class GateConfig:
     """Other validation maps on which the fitted gate must beat the untrained one (w = 0.5) to be kept."""
 
     def __post_init__(self) -> None:
-        for name in ("generations", "population", "elites", "directions", "train_maps", "selection_maps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        require_ints(self, ("generations", "population", "elites", "directions", "train_maps", "selection_maps"))
         if self.elites > self.population:
             raise ValueError(f"elites={self.elites} cannot exceed population={self.population}")
-        for name in ("temperature", "initial_std", "initial_bias_std"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 100:
-                raise ValueError(f"{name}={value!r} must be a number in (0, 100]")
+        require_numbers(self, ("temperature", "initial_std", "initial_bias_std"), 0, 100, low_open=True)
 
     def to_dict(self) -> dict:
         return asdict(self)

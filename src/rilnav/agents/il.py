@@ -20,6 +20,7 @@ from torch import nn
 
 from rilnav.agents.networks import PolicyNetwork
 from rilnav.agents.symmetry import mirror_symmetries
+from rilnav.checks import require_bools, require_ints
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
 
@@ -51,12 +52,8 @@ class BCConfig:
         if self.learning_rate is not None and not (isinstance(self.learning_rate, (int, float))
                                                    and 0 < self.learning_rate <= 10):
             raise ValueError(f"learning_rate={self.learning_rate!r} must be a number in (0, 10] or None")
-        for name in ("batch_size", "max_epochs", "patience"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}={value!r} must be an integer >= 1")
-        if not isinstance(self.augment, bool):
-            raise ValueError(f"augment={self.augment!r} must be true or false")
+        require_ints(self, ("batch_size", "max_epochs", "patience"))
+        require_bools(self, ("augment",))
         if not 0 < self.validation_fraction < 1:
             raise ValueError(f"validation_fraction={self.validation_fraction!r} must be between 0 and 1")
 

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from rilnav.checks import require_ints, require_numbers
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 
@@ -26,12 +27,8 @@ class QTableConfig:
     """Exploration probability (constant)."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes < 1:
-            raise ValueError(f"episodes={self.episodes!r} must be an integer >= 1")
-        for name in ("alpha", "gamma", "epsilon"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-                raise ValueError(f"{name}={value!r} must be between 0 and 1")
+        require_ints(self, ("episodes",))
+        require_numbers(self, ("alpha", "gamma", "epsilon"), 0, 1)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -26,6 +26,7 @@ from rilnav.agents.gate_training import GateConfig, train_gate
 from rilnav.agents.il import BCConfig, fit_bc, train_bc
 from rilnav.agents.networks import HIDDEN
 from rilnav.agents.rl import DQNConfig, Guidance, TrainingLog, train_dqn
+from rilnav.checks import require_ints, require_numbers
 from rilnav.demos import Demonstrations
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
@@ -67,17 +68,10 @@ class RILConfig:
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant={self.variant!r} is unknown: allowed {' or '.join(map(repr, VARIANTS))}")
-        for name, low in (("fine_tune_episodes", 0), ("dagger_rounds", 0), ("dagger_maps", 1),
-                          ("guide_decay_steps", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{name}={value!r} must be an integer >= {low}")
-        if not 0 < self.fine_tune_learning_rate <= 1:
-            raise ValueError(f"fine_tune_learning_rate={self.fine_tune_learning_rate!r} must be in (0, 1]")
-        for name in ("fine_tune_epsilon", "guide_start"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
-                raise ValueError(f"{name}={value!r} must be a number in [0, 1]")
+        require_ints(self, ("fine_tune_episodes", "dagger_rounds"), low=0)
+        require_ints(self, ("dagger_maps", "guide_decay_steps"))
+        require_numbers(self, ("fine_tune_learning_rate",), 0, 1, low_open=True)
+        require_numbers(self, ("fine_tune_epsilon", "guide_start"), 0, 1)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -25,6 +25,7 @@ from torch import nn
 from rilnav.agents.networks import QNetwork
 from rilnav.agents.replay import NStepReturns, ReplayBuffer
 from rilnav.agents.symmetry import Symmetries, mirror_symmetries
+from rilnav.checks import require_bools, require_ints, require_numbers
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 from rilnav.env.vector import GridNavVectorEnv
@@ -70,32 +71,22 @@ class DQNConfig:
     """Gradient clipping."""
     augment: bool = True
     """Replay each sampled transition in a random mirrored frame of the map (`symmetry`; measured: median
-    success 0.886 -> 0.930 over 5 seeds, docs/algorithms.md)."""
+    success 0.886 -> 0.928 over 5 seeds, docs/algorithms.md)."""
 
     def __post_init__(self) -> None:
-        for name in ("episodes", "iterations"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-                raise ValueError(f"{name}={value!r} must be an integer >= 1 or None")
+        require_ints(self, ("episodes", "iterations"), optional=True)
         if self.episodes is None and self.iterations is None:
             raise ValueError("give a budget: episodes or iterations (or both)")
-        for name in ("num_envs", "batch_size", "buffer_size", "target_update_interval", "epsilon_decay_steps",
-                     "n_step"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}={value!r} must be an integer >= 1")
-        if not isinstance(self.augment, bool):
-            raise ValueError(f"augment={self.augment!r} must be true or false")
+        require_ints(self, ("num_envs", "batch_size", "buffer_size", "target_update_interval", "epsilon_decay_steps",
+                            "n_step"))
+        require_ints(self, ("learning_starts",), low=0)
+        require_bools(self, ("augment",))
         if self.target_tau is not None and not (isinstance(self.target_tau, float) and 0 < self.target_tau <= 1):
             raise ValueError(f"target_tau={self.target_tau!r} must be a float in (0, 1] or None")
-        if not isinstance(self.learning_starts, int) or self.learning_starts < 0:
-            raise ValueError(f"learning_starts={self.learning_starts!r} must be an integer >= 0")
-        for name, low, high in (("replay_ratio", 1e-6, 1e3), ("learning_rate", 1e-8, 1.0), ("gamma", 0.0, 1.0),
-                                ("epsilon_start", 0.0, 1.0), ("epsilon_end", 0.0, 1.0),
-                                ("max_grad_norm", 1e-6, 1e6)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
-                raise ValueError(f"{name}={value!r} is out of range: allowed {low}..{high}")
+        require_numbers(self, ("replay_ratio",), 0, 1e3, low_open=True)
+        require_numbers(self, ("learning_rate",), 0, 1, low_open=True)
+        require_numbers(self, ("max_grad_norm",), 0, 1e6, low_open=True)
+        require_numbers(self, ("gamma", "epsilon_start", "epsilon_end"), 0, 1)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rilnav.atomic import atomic_write
+from rilnav.checks import require_bools, require_ints
 from rilnav.env.config import GridNavConfig
 from rilnav.experiments import compare_report
 from rilnav.experiments.stats import summarise
@@ -52,10 +53,10 @@ class CompareConfig:
     """Small budgets everywhere (a smoke run of the whole pipeline, about a minute)."""
 
     def __post_init__(self) -> None:
-        for name, low in (("seeds", 1), ("episodes", 1), ("num_demos", 2), ("test_maps", 1), ("workers", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{name}={value!r} must be an integer >= {low}")
+        require_ints(self, ("seeds", "episodes", "test_maps"))
+        require_ints(self, ("num_demos",), low=2)
+        require_ints(self, ("workers",), low=0)
+        require_bools(self, ("quick",))
         from rilnav.agents.ril import VARIANTS
 
         if self.variant is not None and self.variant not in VARIANTS:
