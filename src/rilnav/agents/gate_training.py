@@ -7,7 +7,7 @@ beat the untrained w = 0.5 on any of 5 seeds; docs/algorithms.md). CEM scores ca
 itself, every candidate on the same maps with the same moving-agent randomness (common random numbers), all
 candidates in one batched rollout.
 W has 512 entries, too many for CEM's few dozen candidates, so the search runs over W = V z + b: z in the span
-of the top principal directions V of the standardised features [h_rl; h_il] on validation states (each
+of the 4 top principal directions V of the standardised features [h_rl; h_il] on validation states (each
 direction scaled to unit variance), a standard low-dimensional parametrisation of a linear map. The RL and IL
 networks are only read: no gradient is computed anywhere. The untrained gate (w = 0.5) is a candidate
 throughout, and the fitted gate replaces it only if it scores better on other validation maps.
@@ -41,15 +41,15 @@ class GateConfig:
     """Candidates (z, b) scored per round; the best so far and the current mean are always two of them."""
     elites: int = 4
     """Best candidates that set the next round's mean and spread."""
-    directions: int = 16
-    """Principal directions of the gate's input that W is searched in."""
-    initial_std: float = 0.5
+    directions: int = 4
+    """Principal directions of the gate's input that W is searched in (16 overfitted the fitting maps)."""
+    initial_std: float = 0.25
     """Starting spread of each z coordinate (1 moves w's logit by one standard deviation of a direction)."""
     initial_bias_std: float = 2.0
     """Starting spread of b (w = 0.12 .. 0.88 within one spread of 0)."""
-    train_maps: int = 300
-    """Validation maps every candidate is scored on (greedy return)."""
-    selection_maps: int = 500
+    train_maps: int = 1500
+    """Validation maps every candidate is scored on (greedy return; with 300 the gains were map-specific)."""
+    selection_maps: int = 1000
     """Other validation maps on which the fitted gate must beat the untrained one (w = 0.5) to be kept."""
 
     def __post_init__(self) -> None:
