@@ -13,7 +13,7 @@ from rilnav.cli.world import add_world_options, load_world
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare = subparsers.add_parser("compare", help="train RL, IL and RIL over seeds and compare them (main job)")
     add_world_options(compare)
-    compare.add_argument("--quick", action="store_true", help="1 seed, small budgets (a smoke run, about a minute)")
+    compare.add_argument("--quick", action="store_true", help="1 seed, small budgets (a smoke run, about 30 s)")
     compare.add_argument("--seeds", type=int, help="training seeds (default 5; --quick: 1)")
     compare.add_argument("--episodes", type=int, help="RL training episodes (default 1000; --quick: 150)")
     compare.add_argument("--num-demos", type=int, help="expert demonstrations for IL (default 2000; --quick: 300)")

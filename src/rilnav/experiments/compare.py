@@ -50,7 +50,7 @@ class CompareConfig:
     workers: int = 0
     """Processes for the seeds; 0: as many as there are cores (at most one per seed)."""
     quick: bool = False
-    """Small budgets everywhere (a smoke run of the whole pipeline, about a minute)."""
+    """Small budgets everywhere (a smoke run of the whole pipeline, about 30 s)."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("seeds", "episodes", "test_maps"))
