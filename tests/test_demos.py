@@ -11,7 +11,6 @@ import zipfile
 import numpy as np
 import pytest
 
-from rilnav import demos as demos_module
 from rilnav.demos import Demonstrations, DemosError, concatenate, load, save
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig

@@ -8,6 +8,7 @@ successful episodes, and mean wall seconds the policy spent deciding them), time
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -92,6 +93,27 @@ def run_episodes(policy: Policy | StatePolicy, config: GridNavConfig, seeds: np.
         truncated[ended] = result.truncated[ended]
         active &= ~ended
     return EpisodeOutcomes(returns, steps, success, collided, truncated, seconds)
+
+
+def play_episodes(config: GridNavConfig, seeds: np.ndarray,
+                  choose: Callable[[core.EnvState, np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+    """One episode per seed, all stepped together; returns each episode's return.
+
+    `choose(state, obs, rows)` gives the actions of the envs still playing (`rows`; `obs` holds every env's
+    observation) and may record what it sees: the loop for rollouts that collect data rather than metrics."""
+    state = core.reset(config, seeds)
+    obs = np.empty((state.batch_size, *core.observation_shape(config)), dtype=core.observation_dtype(config))
+    active = np.ones(state.batch_size, dtype=np.bool_)
+    returns = np.zeros(state.batch_size)
+    while active.any():
+        core.observe_into(state, obs)
+        rows = np.flatnonzero(active)
+        actions = np.zeros(state.batch_size, dtype=np.int64)
+        actions[rows] = choose(state, obs, rows)
+        result = core.step_inplace(state, actions)
+        returns[rows] += result.reward[rows]
+        active &= ~(result.terminated | result.truncated)
+    return returns
 
 
 def evaluate(policy: Policy | StatePolicy, config: GridNavConfig, test_seeds: np.ndarray | None = None,

@@ -26,7 +26,7 @@ from rilnav.agents.gate import IntegratedPolicy, mixture
 from rilnav.checks import require_ints, require_numbers
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
-from rilnav.evaluate import run_episodes
+from rilnav.evaluate import play_episodes, run_episodes
 
 
 @dataclass(frozen=True)
@@ -132,19 +132,14 @@ def _principal_directions(x: torch.Tensor, count: int) -> torch.Tensor:
 
 def _visited_features(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.ndarray) -> torch.Tensor:
     """[h_rl; h_il] of every state the policy visits, greedily, in one episode per map."""
-    state = core.reset(world, seeds)
-    obs = np.empty((state.batch_size, *core.observation_shape(world)), dtype=core.observation_dtype(world))
-    active = np.ones(state.batch_size, dtype=np.bool_)
     seen = []
-    while active.any():
-        core.observe_into(state, obs)
-        rows = np.flatnonzero(active)
+
+    def choose(state: core.EnvState, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
         h, q_values, il_logits = policy.parts(obs[rows])
         seen.append(h)
-        actions = np.zeros(state.batch_size, dtype=np.int64)
-        actions[rows] = mixture(policy.gate(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
-        result = core.step_inplace(state, actions)
-        active &= ~(result.terminated | result.truncated)
+        return mixture(policy.gate(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+
+    play_episodes(world, seeds, choose)
     return torch.cat(seen)
 
 
@@ -156,22 +151,15 @@ def _greedy_returns(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.nd
     z = torch.as_tensor(candidates[:, :k], dtype=torch.float32)
     b = torch.as_tensor(candidates[:, k], dtype=torch.float32)
     owner = np.repeat(np.arange(population), maps)
-    state = core.reset(world, np.tile(seeds, population))
-    obs = np.empty((state.batch_size, *core.observation_shape(world)), dtype=core.observation_dtype(world))
-    active = np.ones(state.batch_size, dtype=np.bool_)
-    returns = np.zeros(state.batch_size)
     gate = policy.gate
-    while active.any():
-        core.observe_into(state, obs)
-        rows = np.flatnonzero(active)
+
+    def choose(state: core.EnvState, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
         h, q_values, il_logits = policy.parts(obs[rows])
         projected = ((h - gate.mean) / gate.scale) @ directions
         logits = (projected * z[owner[rows]]).sum(dim=1) + b[owner[rows]]
-        actions = np.zeros(state.batch_size, dtype=np.int64)
-        actions[rows] = mixture(torch.sigmoid(logits), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
-        result = core.step_inplace(state, actions)
-        returns[rows] += result.reward[rows]
-        active &= ~(result.terminated | result.truncated)
+        return mixture(torch.sigmoid(logits), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+
+    returns = play_episodes(world, np.tile(seeds, population), choose)
     return returns.reshape(population, maps).mean(axis=1)
 
 

@@ -30,7 +30,7 @@ from rilnav.checks import require_ints, require_numbers
 from rilnav.demos import Demonstrations
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
-from rilnav.evaluate import run_episodes
+from rilnav.evaluate import play_episodes, run_episodes
 from rilnav.expert.planner import ExpertPolicy
 from rilnav.seeds import DATASET_STRIDE, validation_seeds
 
@@ -131,14 +131,12 @@ def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, se
     log.seconds["il"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    if config.variant == "guided":
-        guidance = Guidance(il, config.guide_start, config.guide_decay_steps, prefill=demos.transitions())
+    if rl is None:
+        guidance = None
+        if config.variant == "guided":
+            guidance = Guidance(il, config.guide_start, config.guide_decay_steps, prefill=demos.transitions())
         q_network, dqn_log = train_dqn(world, config.dqn, seed=seed, device=device, callback=callback,
                                        guidance=guidance)
-        rl = make_rl(q_network)
-        log.rl = asdict(dqn_log)
-    elif rl is None:
-        q_network, dqn_log = train_dqn(world, config.dqn, seed=seed, device=device, callback=callback)
         rl = make_rl(q_network)
         log.rl = asdict(dqn_log)
     log.seconds["rl"] = time.perf_counter() - clock
@@ -211,16 +209,13 @@ def _visited_states(policy: IntegratedPolicy, expert: ExpertPolicy, world: GridN
                     seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every state `policy` visits in one episode per map: observations, the expert's actions there, and
     the index of the episode each belongs to."""
-    state = core.reset(world, seeds)
-    obs = np.empty((state.batch_size, *core.observation_shape(world)), dtype=core.observation_dtype(world))
-    active = np.ones(state.batch_size, dtype=np.bool_)
     seen_obs, seen_labels, seen_episode = [], [], []
-    while active.any():
-        core.observe_into(state, obs)
-        rows = np.flatnonzero(active)
+
+    def choose(state: core.EnvState, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
         seen_obs.append(obs[rows].copy())
         seen_labels.append(expert.act_state(state)[rows])
         seen_episode.append(rows)
-        result = core.step_inplace(state, np.asarray(policy.act(obs), dtype=np.int64))
-        active &= ~(result.terminated | result.truncated)
+        return policy.act(obs)[rows]
+
+    play_episodes(world, seeds, choose)
     return np.concatenate(seen_obs), np.concatenate(seen_labels).astype(np.int64), np.concatenate(seen_episode)

@@ -110,10 +110,8 @@ class Guidance:
     prefill: tuple[np.ndarray, ...] | None = None
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.start <= 1.0:
-            raise ValueError(f"guidance start={self.start!r} must be in [0, 1]")
-        if isinstance(self.decay_steps, bool) or not isinstance(self.decay_steps, int) or self.decay_steps < 1:
-            raise ValueError(f"guidance decay_steps={self.decay_steps!r} must be an integer >= 1")
+        require_numbers(self, ("start",), 0, 1)
+        require_ints(self, ("decay_steps",))
 
     def probability(self, transitions: int) -> float:
         if self.policy is None:

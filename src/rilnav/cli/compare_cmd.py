@@ -37,7 +37,8 @@ def _world(args: argparse.Namespace):
 def run_compare_command(args: argparse.Namespace) -> int:
     from rilnav.experiments.compare import CompareConfig, run_compare, write_outputs
 
-    given = {name: getattr(args, name) for name in ("seeds", "episodes", "num_demos") if getattr(args, name) is not None}
+    given = {name: getattr(args, name) for name in ("seeds", "episodes", "num_demos")
+             if getattr(args, name) is not None}
     for name, value in given.items():
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")

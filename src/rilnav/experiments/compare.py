@@ -29,8 +29,6 @@ from rilnav.experiments.stats import summarise
 ALGOS = ("rl", "il", "ril")
 ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
 """RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
-METRIC_KEYS = ("success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "time_to_goal_seconds",
-               "timeout_rate")
 
 
 @dataclass(frozen=True)
@@ -68,7 +66,7 @@ class CompareConfig:
         return cls(**{"seeds": 1, "episodes": 150, "num_demos": 300, "quick": True, **overrides})
 
 
-def _ril_config(config: CompareConfig, world: GridNavConfig):
+def _ril_config(config: CompareConfig):
     from rilnav.agents.gate_training import GateConfig
     from rilnav.agents.ril import DEFAULT_VARIANT, RILConfig
     from rilnav.agents.rl import DQNConfig
@@ -84,28 +82,23 @@ def run_seed(world: GridNavConfig, config: CompareConfig, seed: int, runs_dir: s
     """Train RL, IL and RIL with one seed and evaluate them on the test maps (runs in a worker process)."""
     import torch
 
-    from rilnav.agents.api import dqn_metrics, train_ril_policy
+    from rilnav.agents.api import train, train_ril_policy
     from rilnav.agents.gate import IntegratedPolicy
-    from rilnav.agents.il import BCConfig, train_bc
-    from rilnav.agents.policies import BCPolicy, DQNPolicy
-    from rilnav.agents.rl import train_dqn
     from rilnav.evaluate import evaluate
     from rilnav.expert.collect import collect_demonstrations
     from rilnav.seeds import test_seeds
 
     torch.set_num_threads(1)
     start, seconds = time.perf_counter(), {}
-    ril_config = _ril_config(config, world)
+    ril_config = _ril_config(config)
     demos = collect_demonstrations(world, config.num_demos, seed=seed)
 
     clock = time.perf_counter()
-    network, _ = train_bc(demos, BCConfig(), seed=seed)
-    il = BCPolicy(network, world, BCConfig().to_dict(), seed, {"demonstrations": demos.n_episodes})
+    il = train("il", world, demos=demos, seed=seed, algo_config=ril_config.bc)
     seconds["il"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    network, log = train_dqn(world, ril_config.dqn, seed=seed)
-    rl = DQNPolicy(network, world, ril_config.dqn.to_dict(), seed, dqn_metrics(log))
+    rl = train("rl", world, seed=seed, algo_config=ril_config.dqn)
     seconds["rl"] = time.perf_counter() - clock
 
     # RIL starts from the same IL (and, in the paper variant, the same RL) as the baselines: its extra cost is
@@ -194,11 +187,12 @@ def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path
     by_algo = {name: [row["metrics"][name] for row in per_seed] for name in ALGOS}
     by_algo["expert"] = [expert]
     by_algo["random"] = randoms
-    results = {name: {key: summarise([m[key] for m in rows]) for key in METRIC_KEYS}
+    results = {name: {key: summarise([m[key] for m in rows]) for key in compare_report.METRICS}
                for name, rows in by_algo.items()}
-    ablations = {name: {key: summarise([row["ablations"][name][key] for row in per_seed]) for key in METRIC_KEYS}
+    ablations = {name: {key: summarise([row["ablations"][name][key] for row in per_seed])
+                        for key in compare_report.METRICS}
                  for name in ABLATIONS}
-    ril_config = _ril_config(config, world)
+    ril_config = _ril_config(config)
     return {
         "results": results,
         "ablations": ablations,
