@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import torch
@@ -131,22 +131,59 @@ class TrainingLog:
     seconds: float = 0.0
 
 
+@dataclass
+class Snapshots:
+    """Copies of the network taken during one run, for learning curves: for each budget in `at`, the network at
+    the moment a run with that budget (`axis` "episodes" or "updates") would have stopped, so a snapshot is
+    bit-identical to training from scratch with that budget (no schedule depends on the total budget)."""
+
+    axis: str
+    at: tuple[int, ...]
+    taken: dict[int, tuple[dict[str, torch.Tensor], TrainingLog]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.axis not in ("episodes", "updates"):
+            raise ValueError(f"axis={self.axis!r} is unknown: allowed 'episodes' or 'updates'")
+
+    def observe(self, log: TrainingLog, network: nn.Module, seconds: float) -> None:
+        reached = getattr(log, self.axis)
+        for budget in self.at:
+            if budget not in self.taken and reached >= budget:
+                state = {key: value.detach().clone() for key, value in network.state_dict().items()}
+                self.taken[budget] = (state, replace(log, seconds=seconds))
+
+
 def greedy_actions(network: nn.Module, obs: np.ndarray, device: torch.device) -> np.ndarray:
     """argmax_a Q(s, a) for a batch, in one forward pass."""
     with torch.no_grad():
         return network(torch.as_tensor(obs, device=device)).argmax(dim=1).cpu().numpy()
 
 
-def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
-              callback: Callable[[TrainingLog], bool | None] | None = None, *, q_net: QNetwork | None = None,
-              map_seeds: np.ndarray | None = None, guidance: Guidance | None = None
-              ) -> tuple[QNetwork, TrainingLog]:
-    """Train a Q-network on training maps of dataset `seed`; returns it and the log.
+@dataclass
+class DQNRun:
+    """A DQN training run's whole state between two collection steps. A training checkpoint saves it
+    (`training_checkpoint`), and a run resumed from it continues exactly as the uninterrupted run would."""
 
-    `callback(log)` is called after every collected batch of steps; returning False stops training.
-    `q_net`: go on training this network (a copy; the argument is left as it is). `map_seeds`: the envs'
-    seeds instead of the training maps (e.g. validation maps). `guidance`: see `Guidance`.
-    """
+    q_net: QNetwork
+    target_net: QNetwork
+    optimizer: torch.optim.Optimizer
+    buffer: ReplayBuffer
+    n_step: NStepReturns
+    rng: np.random.Generator
+    envs: GridNavVectorEnv
+    obs: np.ndarray
+    """The observations the next actions are chosen from."""
+    resetting: np.ndarray
+    """(num_envs,) bool: the env's next step is the reset after a done (not stored)."""
+    log: TrainingLog
+    update_credit: float = 0.0
+    """Fractional gradient updates owed (replay_ratio * transitions so far - updates done)."""
+
+
+def start_run(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
+              q_net: QNetwork | None = None, map_seeds: np.ndarray | None = None,
+              prefill: tuple[np.ndarray, ...] | None = None) -> DQNRun:
+    """A fresh run: networks, optimiser, replay buffer (with `prefill` transitions) and envs on their first maps."""
     device = torch.device(device)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -158,13 +195,9 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
     target_net.load_state_dict(q_net.state_dict())
     optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
     buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
-    n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
-    guidance = guidance or Guidance()
-    symmetries = mirror_symmetries(world) if config.augment else None
-    if guidance.prefill is not None:
-        obs_, actions_, rewards_, next_obs_, terminated_ = guidance.prefill
+    if prefill is not None:
+        obs_, actions_, rewards_, next_obs_, terminated_ = prefill
         buffer.add(obs_, actions_, rewards_, next_obs_, np.where(terminated_, 0.0, config.gamma))
-
     # The native vector env, NEXT_STEP autoreset: env i starts on training map train_seeds(...)[i] and plays
     # its next episodes; the step after a done only resets that env, and is not stored.
     envs = GridNavVectorEnv(num_envs=config.num_envs, config=world)
@@ -172,54 +205,87 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
     if len(seeds) != config.num_envs:
         raise ValueError(f"map_seeds has {len(seeds)} seeds, fewer than num_envs={config.num_envs}")
     obs, _ = envs.reset(seed=[int(s) for s in seeds])
-    resetting = np.zeros(config.num_envs, dtype=np.bool_)
-    log = TrainingLog()
-    start = time.perf_counter()
-    update_credit = 0.0
+    return DQNRun(q_net, target_net, optimizer, buffer, NStepReturns(config.n_step, config.gamma, config.num_envs),
+                  rng, envs, obs, np.zeros(config.num_envs, dtype=np.bool_), TrainingLog())
+
+
+def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
+              callback: Callable[[TrainingLog], bool | None] | None = None, *, q_net: QNetwork | None = None,
+              map_seeds: np.ndarray | None = None, guidance: Guidance | None = None,
+              snapshots: Snapshots | None = None, run: DQNRun | None = None,
+              on_step: Callable[[DQNRun], None] | None = None) -> tuple[QNetwork, TrainingLog]:
+    """Train a Q-network on training maps of dataset `seed`; returns it and the log.
+
+    `callback(log)` is called after every collected batch of steps; returning False stops training.
+    `q_net`: go on training this network (a copy; the argument is left as it is). `map_seeds`: the envs'
+    seeds instead of the training maps (e.g. validation maps). `guidance`: see `Guidance`. `snapshots`: filled
+    with the network at each budget on the way (a learning curve from one run). `run`: continue this run (e.g.
+    restored from a checkpoint) instead of starting one. `on_step(run)`: called after every collected batch,
+    before `callback`, with the run's state (to write checkpoints).
+    """
+    device = torch.device(device)
+    guidance = guidance or Guidance()
+    if run is None:
+        run = start_run(world, config, seed, device, q_net, map_seeds, guidance.prefill)
+    symmetries = mirror_symmetries(world) if config.augment else None
+    log = run.log
+    start = time.perf_counter() - log.seconds
     while True:
         epsilon = epsilon_at(config, log.transitions)
-        actions = greedy_actions(q_net, obs, device)
-        explore = rng.random(config.num_envs) < epsilon
-        actions[explore] = rng.integers(0, 4, size=int(explore.sum()))
+        actions = greedy_actions(run.q_net, run.obs, device)
+        explore = run.rng.random(config.num_envs) < epsilon
+        actions[explore] = run.rng.integers(0, 4, size=int(explore.sum()))
         guide_probability = guidance.probability(log.transitions)
         if guide_probability > 0:  # no draw otherwise: unguided runs keep their random stream
-            guided = rng.random(config.num_envs) < guide_probability
-            actions[guided] = np.asarray(guidance.policy.act(obs))[guided]
-        next_obs, rewards, terminated, truncated, info = envs.step(actions)
-        real = ~resetting
+            guided = run.rng.random(config.num_envs) < guide_probability
+            actions[guided] = np.asarray(guidance.policy.act(run.obs))[guided]
+        next_obs, rewards, terminated, truncated, info = run.envs.step(actions)
+        real = ~run.resetting
         done = (terminated | truncated) & real
-        finished = n_step.push(obs[real], actions[real], rewards[real], next_obs[real], terminated[real],
-                               done[real], np.flatnonzero(real))
+        finished = run.n_step.push(run.obs[real], actions[real], rewards[real], next_obs[real], terminated[real],
+                                   done[real], np.flatnonzero(real))
         if finished is not None:
-            buffer.add(*finished)
+            run.buffer.add(*finished)
         log.transitions += int(real.sum())
         log.episodes += int(done.sum())
         log.successes += int(info["success"][real].sum())
-        resetting = done
-        obs = next_obs
+        run.resetting = done
+        run.obs = next_obs
 
-        if buffer.size >= config.learning_starts:
-            update_credit += config.replay_ratio * config.num_envs
-            while update_credit >= 1.0:
-                update_credit -= 1.0
-                log.last_loss = _update(q_net, target_net, optimizer, buffer, config, rng, device, symmetries)
+        if run.buffer.size >= config.learning_starts:
+            run.update_credit += config.replay_ratio * config.num_envs
+            while run.update_credit >= 1.0:
+                run.update_credit -= 1.0
+                log.last_loss = _update(run.q_net, run.target_net, run.optimizer, run.buffer, config, run.rng,
+                                        device, symmetries)
                 log.updates += 1
                 if config.target_tau is not None:
                     with torch.no_grad():
-                        for target, online in zip(target_net.parameters(), q_net.parameters(), strict=True):
+                        for target, online in zip(run.target_net.parameters(), run.q_net.parameters(),
+                                                  strict=True):
                             target.lerp_(online, config.target_tau)
                 elif log.updates % config.target_update_interval == 0:
-                    target_net.load_state_dict(q_net.state_dict())
+                    run.target_net.load_state_dict(run.q_net.state_dict())
+                if snapshots is not None and snapshots.axis == "updates":
+                    snapshots.observe(log, run.q_net, time.perf_counter() - start)
                 if config.iterations is not None and log.updates >= config.iterations:
                     break
         log.seconds = time.perf_counter() - start
+        if snapshots is not None and snapshots.axis == "episodes":
+            snapshots.observe(log, run.q_net, log.seconds)
+        if on_step is not None:
+            on_step(run)
         if callback is not None and callback(log) is False:
             break
-        if config.episodes is not None and log.episodes >= config.episodes:
+        if finished_budget(config, log):
             break
-        if config.iterations is not None and log.updates >= config.iterations:
-            break
-    return q_net, log
+    return run.q_net, log
+
+
+def finished_budget(config: DQNConfig, log: TrainingLog) -> bool:
+    """Whether the run has reached its episode or update budget."""
+    return ((config.episodes is not None and log.episodes >= config.episodes)
+            or (config.iterations is not None and log.updates >= config.iterations))
 
 
 def _update(q_net: QNetwork, target_net: QNetwork, optimizer: torch.optim.Optimizer, buffer: ReplayBuffer,

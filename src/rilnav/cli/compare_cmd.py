@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from rilnav.atomic import check_writable
-from rilnav.cli.world import add_world_options, load_world
+from rilnav.cli.world import add_world_options, load_learning_world
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -25,15 +25,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare.set_defaults(run=run_compare_command)
 
 
-def _world(args: argparse.Namespace):
-    """The world from --config/--layout; without them the default world with egocentric observations, the
-    mode the learners are measured and tuned in (docs/algorithms.md)."""
-    world = load_world(args)
-    if args.config is None:
-        world = world.replace(obs_mode="egocentric")
-    return world
-
-
 def run_compare_command(args: argparse.Namespace) -> int:
     from rilnav.experiments.compare import CompareConfig, run_compare, write_outputs
 
@@ -44,7 +35,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
     extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers, **given}
     config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
-    world = _world(args)
+    world = load_learning_world(args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")

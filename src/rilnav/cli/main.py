@@ -6,7 +6,7 @@ import os
 import sys
 
 from rilnav import __version__
-from rilnav.cli import compare_cmd, demos_cmd, env_show, play_cmd, train_cmd
+from rilnav.cli import compare_cmd, demos_cmd, env_show, play_cmd, sweep_cmd, train_cmd
 from rilnav.cli.errors import EXIT_BAD_INPUT, ArgumentParser, UsageError
 
 
@@ -21,6 +21,7 @@ def build_parser() -> ArgumentParser:
     play_cmd.add_parser(commands)
     train_cmd.add_parsers(commands)
     compare_cmd.add_parser(commands)
+    sweep_cmd.add_parsers(commands)
     return parser
 
 

@@ -29,3 +29,12 @@ def load_world(args: argparse.Namespace) -> GridNavConfig:
         except ValueError as error:
             raise ValueError(f"layout file {path}: {error}") from None
     return config
+
+
+def load_learning_world(args: argparse.Namespace) -> GridNavConfig:
+    """The world for commands that train learners: as `load_world`, but without --config the default world with
+    egocentric observations, the mode the learners are measured and tuned in (docs/algorithms.md)."""
+    world = load_world(args)
+    if args.config is None:
+        world = world.replace(obs_mode="egocentric")
+    return world

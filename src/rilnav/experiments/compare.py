@@ -8,13 +8,8 @@ Seeds run in a process pool (one torch thread each), so on a machine with more c
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
-import signal
-import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -24,6 +19,7 @@ from rilnav.atomic import atomic_write
 from rilnav.checks import require_bools, require_ints
 from rilnav.env.config import GridNavConfig
 from rilnav.experiments import compare_report
+from rilnav.experiments.backends import cores, run_tasks
 from rilnav.experiments.stats import summarise
 
 ALGOS = ("rl", "il", "ril")
@@ -126,23 +122,6 @@ def run_seed(world: GridNavConfig, config: CompareConfig, seed: int, runs_dir: s
             "gate_kept": ril.metrics["gate_training"]["kept"]}
 
 
-def _init_worker(coordinator: int) -> None:
-    """A seed worker ignores Ctrl-C (the coordinator handles it) and dies with the coordinator (Linux)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        pr_set_pdeathsig = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-        if os.getppid() != coordinator:  # it died before the line above
-            os._exit(1)
-
-
-def _worker_count(config: CompareConfig) -> int:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return min(config.seeds, config.workers or cores)
-
-
 def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path,
                 progress: Callable[[dict], None] | None = None) -> dict:
     """Run the comparison; writes the run directories under `out_dir/runs` and returns the JSON document."""
@@ -156,29 +135,13 @@ def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
-    workers = _worker_count(config)
+    workers = min(config.seeds, config.workers or cores())
     per_seed: list[dict] = []
-    if workers == 1:
-        for seed in range(config.seeds):
-            per_seed.append(run_seed(world, config, seed, str(runs_dir)))
-            if progress is not None:
-                progress(per_seed[-1])
-    else:
-        context = multiprocessing.get_context("spawn")  # torch and numba are not fork-safe
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
-                                   initargs=(os.getpid(),))
-        try:
-            futures = [pool.submit(run_seed, world, config, seed, str(runs_dir)) for seed in range(config.seeds)]
-            for future in as_completed(futures):
-                per_seed.append(future.result())
-                if progress is not None:
-                    progress(per_seed[-1])
-        except BaseException:  # Ctrl-C or a failed seed: stop the other seeds now, not when they finish
-            for process in list(getattr(pool, "_processes", {}).values()):
-                process.terminate()
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown()
+    tasks = [(world, config, seed, str(runs_dir)) for seed in range(config.seeds)]
+    for row in run_tasks(run_seed, tasks, "process", workers):
+        per_seed.append(row)
+        if progress is not None:
+            progress(row)
     per_seed.sort(key=lambda row: row["seed"])
 
     maps = test_seeds(config.test_maps)

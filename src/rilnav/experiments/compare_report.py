@@ -175,6 +175,17 @@ def bar_chart(path: str | Path, results: Results) -> Path:
             axis.set_xlim(-0.6, len(names) - 0.4)
             direction = "higher" if HIGHER_IS_BETTER[metric] else "lower"
             axis.set_title(f"{metric.replace('_', ' ')} ({direction} is better)")
+    except BaseException:
+        plt.close(figure)
+        raise
+    return save_figure(figure, path)
+
+
+def save_figure(figure: Any, path: Path) -> Path:
+    """Render a matplotlib figure to PNG in memory, close it, then write the bytes atomically."""
+    import matplotlib.pyplot as plt
+
+    try:
         figure.tight_layout()
         buffer = io.BytesIO()
         figure.savefig(buffer, format="png")

@@ -1,0 +1,144 @@
+"""`rilnav sweep`, `rilnav results export`, `rilnav report` and `rilnav reproduce`: the paper's experiments."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from rilnav.cli.world import add_world_options, load_learning_world
+
+SWEEPS = ("episodes", "iterations", "demos")
+DEFAULT_DB = "out/results.db"
+
+
+def add_parsers(subparsers: argparse._SubParsersAction) -> None:
+    sweep = subparsers.add_parser("sweep", help="run one of the paper's sweeps into a results database (resumable)")
+    sweep.add_argument("sweep", choices=SWEEPS, help="the x axis: training episodes, gradient updates or demonstrations")
+    sweep.add_argument("--range", metavar="START:STOP:STEP", help="x values (default: the paper's axis)")
+    sweep.add_argument("--db", default=DEFAULT_DB, metavar="FILE", help=f"results database (default {DEFAULT_DB})")
+    _add_run_options(sweep)
+    sweep.set_defaults(run=run_sweep_command)
+
+    results = subparsers.add_parser("results", help="work with a results database")
+    results_commands = results.add_subparsers(title="results commands", metavar="COMMAND", required=True)
+    export = results_commands.add_parser("export", help="write a results database's rows as CSV")
+    export.add_argument("db", metavar="FILE", help="results database")
+    export.add_argument("--csv", required=True, metavar="OUT", help="CSV file to write")
+    export.set_defaults(run=run_export_command)
+
+    report = subparsers.add_parser("report", help="figures and REPORT.md from a results database")
+    report.add_argument("db", metavar="FILE", help="results database")
+    report.add_argument("--out", required=True, metavar="DIR", help="folder for the figures and REPORT.md")
+    report.set_defaults(run=run_report_command)
+
+    reproduce = subparsers.add_parser("reproduce", help="the three sweeps and the report in one command")
+    reproduce.add_argument("--out", metavar="DIR",
+                           help="folder for results.db and the report (default out/reproduce; --quick: "
+                                "out/reproduce-quick)")
+    _add_run_options(reproduce)
+    reproduce.set_defaults(run=run_reproduce_command)
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    add_world_options(parser)
+    parser.add_argument("--quick", action="store_true",
+                        help="2 seeds, 3 points per axis, 200 test maps, small budgets (a smoke run)")
+    parser.add_argument("--seeds", type=int, help="training seeds per point (default 5; --quick: 2)")
+    parser.add_argument("--test-maps", type=int, help="fixed test maps (default 500; --quick: 200)")
+    parser.add_argument("--backend", default="process", choices=("process", "ray"),
+                        help="process: a local process pool (default); ray: Ray tasks")
+    parser.add_argument("--workers", type=int, default=0, help="processes or Ray CPUs (default: one per core)")
+    parser.add_argument("--address", help="Ray cluster to use (auto, or ray://host:port); default: a local Ray")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _configs(args: argparse.Namespace, sweeps: tuple[str, ...], xs: tuple[int, ...] = ()) -> list:
+    from rilnav.experiments.sweep import SweepConfig
+
+    for name in ("seeds", "test_maps"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
+    if args.workers < 0:
+        raise ValueError(f"--workers {args.workers} must be >= 0")
+    given = {name: getattr(args, name) for name in ("seeds", "test_maps") if getattr(args, name) is not None}
+    if xs:
+        given["xs"] = xs
+    make = SweepConfig.for_quick if args.quick else SweepConfig
+    return [make(sweep, **given) for sweep in sweeps]
+
+
+def _run(args: argparse.Namespace, configs: list, db: Path) -> int:
+    from tqdm import tqdm
+
+    from rilnav.atomic import check_writable
+    from rilnav.experiments.backends import check_backend
+    from rilnav.experiments.sweep import run_sweeps
+
+    world = load_learning_world(args)
+    check_backend(args.backend, args.address)
+    db.parent.mkdir(parents=True, exist_ok=True)
+    check_writable(db)
+
+    import torch
+
+    torch.set_num_threads(1)
+    names = ", ".join(config.sweep for config in configs)
+    print(f"rilnav: sweep(s) {names}, {configs[0].seeds} seed(s), {configs[0].test_maps} test maps, "
+          f"backend {args.backend}, results in {db}", file=sys.stderr)
+    with tqdm(unit="cell", disable=args.no_progress, file=sys.stderr) as bar:
+        def progress(update) -> None:
+            bar.total = update.cells_total
+            bar.n = update.cells_done
+            if update.sweep is not None:
+                bar.set_postfix_str(f"{update.sweep} seed {update.seed} done")
+            bar.refresh()
+
+        written = run_sweeps(world, configs, db, args.backend, args.workers, args.address, progress)
+    print(f"wrote {written} row(s) to {db}", file=sys.stderr)
+    return 0
+
+
+def run_sweep_command(args: argparse.Namespace) -> int:
+    from rilnav.experiments.sweep import parse_range
+
+    xs = parse_range(args.range) if args.range is not None else ()
+    return _run(args, _configs(args, (args.sweep,), xs), Path(args.db))
+
+
+def run_export_command(args: argparse.Namespace) -> int:
+    from rilnav.experiments.store import ResultsStore
+
+    count = ResultsStore(args.db, create=False).export_csv(args.csv)
+    print(f"wrote {count} row(s) to {args.csv}", file=sys.stderr)
+    return 0
+
+
+def run_report_command(args: argparse.Namespace) -> int:
+    from rilnav.experiments.report import build_report
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    paths = build_report(args.db, out)
+    print(f"wrote {len(paths)} file(s) to {out}: {out / 'REPORT.md'}", file=sys.stderr)
+    return 0
+
+
+def run_reproduce_command(args: argparse.Namespace) -> int:
+    import time
+
+    from rilnav.experiments.report import build_report
+
+    start = time.perf_counter()
+    out = Path(args.out or ("out/reproduce-quick" if args.quick else "out/reproduce"))
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    configs = _configs(args, SWEEPS)
+    out.mkdir(parents=True, exist_ok=True)
+    _run(args, configs, out / "results.db")
+    paths = build_report(out / "results.db", out)
+    print(f"wrote {len(paths)} file(s) to {out} ({out / 'REPORT.md'}) in {time.perf_counter() - start:.0f} s",
+          file=sys.stderr)
+    return 0

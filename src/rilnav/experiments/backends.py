@@ -1,0 +1,113 @@
+"""Where experiment tasks run: `process` (a local spawn process pool, the default) or `ray` (Ray tasks on a
+local Ray or an existing cluster). Either way the coordinator gets each task's result as it finishes and is
+the only process that writes results; a task is a plain function of its arguments, so both give the same
+results."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+BACKENDS = ("process", "ray")
+
+
+def cores() -> int:
+    """The cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def check_backend(backend: str, address: str | None = None) -> None:
+    """A `ValueError` naming the problem when `backend` is unknown or cannot run here."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is unknown: allowed {' or '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ValueError("--address is for --backend ray only")
+    if backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ValueError("--backend ray needs Ray: pip install 'rilnav[ray]'") from None
+
+
+def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], backend: str = "process", workers: int = 0,
+              address: str | None = None) -> Iterator[Any]:
+    """Yield `function(*task)` for every task, in the order they finish.
+
+    process: `workers` processes (0: one per core; 1: in this process). ray: a local Ray with `workers` CPUs
+    (0: every core) when `address` is None, else the cluster at `address` ("auto", "ray://host:port")."""
+    check_backend(backend, address)
+    if backend == "ray":
+        yield from _run_ray(function, tasks, workers, address)
+        return
+    workers = min(len(tasks), workers or cores())
+    if workers <= 1:
+        for task in tasks:
+            yield function(*task)
+        return
+    yield from _run_pool(function, tasks, workers)
+
+
+def init_worker(coordinator: int) -> None:
+    """A worker ignores Ctrl-C (the coordinator handles it), uses one torch thread, and dies with the
+    coordinator (Linux: PR_SET_PDEATHSIG), so a killed run leaves no orphans behind."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+        if os.getppid() != coordinator:  # it died before the line above
+            os._exit(1)
+
+
+def _run_pool(function: Callable[..., Any], tasks: Sequence[tuple], workers: int) -> Iterator[Any]:
+    context = multiprocessing.get_context("spawn")  # torch and numba are not fork-safe
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_worker,
+                               initargs=(os.getpid(),))
+    try:
+        futures = [pool.submit(function, *task) for task in tasks]
+        for future in as_completed(futures):
+            yield future.result()
+    except BaseException:  # Ctrl-C, a failed task or a consumer that stopped: stop the other tasks now
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], workers: int, address: str | None
+             ) -> Iterator[Any]:
+    import ray
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                   "configure_logging": False}
+        if address is None:
+            options["num_cpus"] = workers or cores()
+        else:
+            options["address"] = address
+        try:
+            ray.init(**options)
+        except ConnectionError as error:
+            raise ValueError(f"cannot reach the Ray cluster at {address}: {error}") from None
+    remote = ray.remote(num_cpus=1, max_retries=0)(function)
+    pending = [remote.remote(*task) for task in tasks]
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,549 @@
+"""The report of the paper's sweeps, built from a results database: per sweep and metric a figure of each
+algorithm's curve over x with its 95% bootstrap band and the expert and random reference lines, markdown
+tables of every point, which differences are significant, interquartile means over the whole sweep, RIL's gate
+weights, and how far the paper's claim (RIL best on every metric at every point) holds.
+
+Every number of a point is the mean over seeds with a percentile-bootstrap interval (`stats`); two results
+differ significantly when their intervals are disjoint. Figures are written first and REPORT.md last, each
+atomically, so a failed build never leaves a report that looks complete. matplotlib is imported only inside
+the plotting functions; nothing here needs torch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rilnav.atomic import atomic_write, check_writable
+from rilnav.experiments.compare_report import (
+    CHART_METRICS,
+    HIGHER_IS_BETTER,
+    METRICS,
+    format_cell,
+    label,
+    ordered,
+    save_figure,
+)
+from rilnav.experiments.stats import CONFIDENCE, Summary, intervals_disjoint, summarise
+from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
+
+SWEEPS = ("episodes", "iterations", "demos")
+"""The paper's sweeps, in report order; other sweeps found in a database follow, by name."""
+SUBJECT = "ril"
+"""The algorithm whose claims are tested against every other one of its sweep."""
+REFERENCES = ("expert", "random")
+"""The algorithms of the reference pseudo-sweep, drawn as horizontal lines."""
+REPORT_NAME = "REPORT.md"
+GATE_FIGURE = "gate_weight.png"
+RESAMPLES = 10_000
+"""Bootstrap resamples of every interval (as in `stats.bootstrap_ci`)."""
+NONE = "—"
+
+Row = dict[str, Any]
+Curve = dict[int, Summary]
+"""x -> summary over the seeds at that x."""
+Interval = tuple[float, float, float]
+"""(estimate, ci_low, ci_high)."""
+
+
+@dataclass(frozen=True)
+class SweepData:
+    """One sweep's configuration and rows, with each algorithm's curve per metric."""
+
+    name: str
+    config: dict[str, Any]
+    rows: list[Row]
+    algos: list[str]
+    xs: list[int]
+    curves: dict[str, dict[str, Curve]]
+    """algo -> metric -> curve."""
+
+
+@dataclass(frozen=True)
+class GateRow:
+    """RIL's mean gate weight over seeds at one near-agent count, at the largest x of a sweep."""
+
+    sweep: str
+    x: int
+    near_agents: int
+    steps: int
+    summary: Summary
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """Everything the report shows, read once from the database."""
+
+    db_path: Path
+    sweeps: list[SweepData]
+    references: dict[str, dict[str, float | None]]
+    """Reference algo -> metric -> mean over its rows."""
+    gate: list[GateRow]
+    registered_only: list[str]
+    """Sweeps whose configuration is stored but which have no result rows."""
+
+
+# ---------------------------------------------------------------------------------------------------- entry
+
+
+def build_report(db_path: str | Path, out_dir: str | Path) -> list[Path]:
+    """Write the figures, then REPORT.md, into `out_dir` (created if missing); returns the paths written."""
+    data = load_report_data(db_path)
+    out = _prepare_folder(out_dir)
+    report_path = check_writable(out / REPORT_NAME)
+    text = report_markdown(data)
+    colours = _colours(data.sweeps)
+    written = [line_figure(out / figure_name(sweep.name, metric), sweep, metric, data.references, colours)
+               for sweep in data.sweeps for metric in CHART_METRICS]
+    if data.gate:
+        written.append(gate_figure(out / GATE_FIGURE, data.gate))
+    with atomic_write(report_path) as file:
+        file.write(text.encode("utf-8"))
+    return [*written, report_path]
+
+
+def figure_name(sweep: str, metric: str) -> str:
+    """The file name of one sweep's figure of one metric."""
+    return f"{sweep}_{metric}.png"
+
+
+def _prepare_folder(out_dir: str | Path) -> Path:
+    """`out_dir` as an existing folder, or a one-line `ValueError` saying why it cannot be one."""
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"cannot create report folder {out}: {error.strerror or error}") from None
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------- data
+
+
+def load_report_data(db_path: str | Path) -> ReportData:
+    """Read the database's rows, configurations and gate weights; `ValueError` when it holds no sweep rows."""
+    store = ResultsStore(db_path, create=False)
+    rows, configs = store.rows(), store.sweep_configs()
+    by_sweep: dict[str, list[Row]] = defaultdict(list)
+    for row in rows:
+        by_sweep[row["sweep"]].append(row)
+    names = _sweep_order(name for name in by_sweep if name != REFERENCE)
+    if not names:
+        raise ValueError(f"results database {store.path} holds no sweep results")
+    sweeps = [sweep_data(name, configs.get(name) or {}, by_sweep[name]) for name in names]
+    registered_only = [name for name in _sweep_order(configs) if name not in by_sweep and name != REFERENCE]
+    return ReportData(db_path=store.path, sweeps=sweeps, references=reference_means(by_sweep.get(REFERENCE, [])),
+                      gate=gate_rows(store.gate_weights()), registered_only=registered_only)
+
+
+def _sweep_order(names: Iterable[str]) -> list[str]:
+    """The paper's sweeps in their order, then any others by name."""
+    found = set(names)
+    return [name for name in SWEEPS if name in found] + sorted(found - set(SWEEPS))
+
+
+def _algo_order(names: Iterable[str]) -> list[str]:
+    """Known algorithms in display order, then unknown ones by name."""
+    return ordered({name: {} for name in sorted(set(names))})
+
+
+def sweep_data(name: str, config: dict[str, Any], rows: list[Row]) -> SweepData:
+    """Group one sweep's rows into a curve per algorithm and metric."""
+    algos = _algo_order(row["algo"] for row in rows)
+    curves = {algo: {metric: curve(rows, algo, metric) for metric in METRICS} for algo in algos}
+    return SweepData(name=name, config=config, rows=rows, algos=algos,
+                     xs=sorted({int(row["x"]) for row in rows}), curves=curves)
+
+
+def curve(rows: Sequence[Row], algo: str, metric: str) -> Curve:
+    """x -> summary (mean and bootstrap interval over seeds) of `metric` for `algo`; missing values dropped."""
+    per_x: dict[int, list[float | None]] = defaultdict(list)
+    for row in sorted(rows, key=lambda r: (r["x"], r["seed"])):
+        if row["algo"] == algo:
+            per_x[int(row["x"])].append(row.get(metric))
+    return {x: summarise(values) for x, values in sorted(per_x.items())}
+
+
+def _mean(values: Iterable[float | None]) -> float | None:
+    """The mean of the present values (None and NaN dropped), None when there is none."""
+    present = [float(v) for v in values if v is not None and not math.isnan(float(v))]
+    return float(np.mean(present)) if present else None
+
+
+def reference_means(rows: Sequence[Row]) -> dict[str, dict[str, float | None]]:
+    """Reference algo -> metric -> mean over its rows (over seeds for the random policy)."""
+    algos = _algo_order(row["algo"] for row in rows)
+    return {algo: {metric: _mean(row.get(metric) for row in rows if row["algo"] == algo) for metric in METRICS}
+            for algo in algos}
+
+
+def gate_rows(weights: Sequence[GateWeight]) -> list[GateRow]:
+    """Per sweep, at its largest x with gate weights: per near-agent count, the mean over seeds of w."""
+    table = []
+    for sweep in _sweep_order({w.sweep for w in weights}):
+        largest = max(w.x for w in weights if w.sweep == sweep)
+        chosen = [w for w in weights if w.sweep == sweep and w.x == largest and w.steps > 0]
+        for near in sorted({w.near_agents for w in chosen}):
+            cells = sorted((w for w in chosen if w.near_agents == near), key=lambda w: w.seed)
+            table.append(GateRow(sweep=sweep, x=largest, near_agents=near, steps=sum(w.steps for w in cells),
+                                 summary=summarise([w.mean_weight for w in cells])))
+    return table
+
+
+# ---------------------------------------------------------------------------------------------------- statistics
+
+
+def _trimmed_means(batch: np.ndarray) -> np.ndarray:
+    """Row-wise interquartile mean of a 2-D array, NaN ignored: sort, drop floor(n/4) from each end, average."""
+    ordered_rows = np.sort(batch, axis=1)  # NaN sorts last
+    count = np.sum(~np.isnan(batch), axis=1)
+    cut = count // 4
+    position = np.arange(batch.shape[1])
+    keep = (position >= cut[:, None]) & (position < (count - cut)[:, None])
+    kept = np.maximum(count - 2 * cut, 1)
+    means = np.where(keep, np.nan_to_num(ordered_rows), 0.0).sum(axis=1) / kept
+    return np.where(count > 0, means, np.nan)
+
+
+def interquartile_mean(values: Iterable[float | None]) -> float:
+    """The IQM of `values` (None and NaN dropped) as rliable computes it (scipy's trim_mean at 0.25); NaN if empty."""
+    data = np.asarray([np.nan if v is None else float(v) for v in values], dtype=np.float64)
+    return float(_trimmed_means(data[None, :])[0]) if data.size else math.nan
+
+
+def bootstrap_iqm(scores: np.ndarray, confidence: float = CONFIDENCE, resamples: int = RESAMPLES,
+                  seed: int = 0) -> Interval:
+    """(IQM, ci_low, ci_high) of a seeds x points array (NaN = missing), resampling whole seeds (rows)."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if scores.ndim != 2:
+        raise ValueError(f"scores must be a seeds x points array, got shape {scores.shape}")
+    present = scores[~np.isnan(scores)]
+    if present.size == 0:
+        return math.nan, math.nan, math.nan
+    estimate = interquartile_mean(present)
+    if len(scores) == 1 or np.ptp(present) == 0.0:
+        return estimate, estimate, estimate
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(scores), size=(resamples, len(scores)))
+    iqms = _trimmed_means(scores[picks].reshape(resamples, -1))
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.nanquantile(iqms, [tail, 1.0 - tail])
+    return estimate, float(low), float(high)
+
+
+def seed_matrix(sweep: SweepData, algo: str, metric: str) -> np.ndarray:
+    """`metric` of `algo` as a seeds x points array over the sweep's x values, NaN where missing."""
+    cells = {(int(r["seed"]), int(r["x"])): r.get(metric) for r in sweep.rows if r["algo"] == algo}
+    seeds = sorted({seed for seed, _ in cells})
+    return np.asarray([[np.nan if cells.get((s, x)) is None else float(cells[(s, x)]) for x in sweep.xs]
+                       for s in seeds], dtype=np.float64).reshape(len(seeds), len(sweep.xs))
+
+
+def _seeds(summary: Summary | None) -> int:
+    """How many seeds have a value in a summary."""
+    return sum(v is not None for v in (summary or {}).get("per_seed", []))
+
+
+def verdict(subject: Summary | None, other: Summary | None, metric: str) -> str | None:
+    """"better", "worse", "not significant" or "one seed" for subject vs other on `metric`; None if one is missing."""
+    if subject is None or other is None or subject.get("mean") is None or other.get("mean") is None:
+        return None
+    if min(_seeds(subject), _seeds(other)) < 2:
+        return "one seed"
+    if not intervals_disjoint(subject, other):
+        return "not significant"
+    return "better" if (subject["mean"] > other["mean"]) == HIGHER_IS_BETTER[metric] else "worse"
+
+
+def _is_best(sweep: SweepData, x: int, metric: str) -> bool:
+    """Whether RIL's mean at x is at least as good as every other algorithm's mean there."""
+    own = sweep.curves[SUBJECT][metric][x]["mean"]
+    means = [s["mean"] for s in (sweep.curves[a][metric].get(x) for a in _others(sweep)) if s and s["mean"] is not None]
+    return all(own >= m if HIGHER_IS_BETTER[metric] else own <= m for m in means)
+
+
+def _others(sweep: SweepData) -> list[str]:
+    """The algorithms RIL is compared with in a sweep."""
+    return [algo for algo in sweep.algos if algo != SUBJECT]
+
+
+def _compared_points(sweep: SweepData, metric: str) -> list[int]:
+    """The x values where RIL and at least one other algorithm have a mean of `metric`."""
+    def has(algo: str, x: int) -> bool:
+        return (sweep.curves[algo][metric].get(x) or {}).get("mean") is not None
+    return [x for x in sweep.xs if has(SUBJECT, x) and any(has(a, x) for a in _others(sweep))]
+
+
+# ---------------------------------------------------------------------------------------------------- markdown
+
+
+def _name(metric: str) -> str:
+    """A metric as words."""
+    return metric.replace("_", " ")
+
+
+def _direction(metric: str) -> str:
+    """"higher" or "lower", whichever is better for `metric`."""
+    return "higher" if HIGHER_IS_BETTER[metric] else "lower"
+
+
+def _table(header: Sequence[str], body: Iterable[Sequence[str]]) -> str:
+    """A GitHub markdown table, first column left-aligned, the others right-aligned."""
+    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in body])
+
+
+def compact_points(points: Sequence[int], xs: Sequence[int]) -> str:
+    """x values as a short list: runs of three or more neighbours in `xs` as "a..b"; "—" when empty."""
+    chosen, runs, run = set(points), [], []
+    for x in xs:
+        if x in chosen:
+            run.append(x)
+        elif run:
+            runs, run = runs + [run], []
+    runs += [run] if run else []
+    parts = [f"{r[0]}..{r[-1]}" if len(r) >= 3 else ", ".join(map(str, r)) for r in runs]
+    return ", ".join(parts) or NONE
+
+
+def significance_lines(sweep: SweepData) -> list[str]:
+    """Per other algorithm and chart metric, the x values where RIL is better, worse or not distinguishable."""
+    if SUBJECT not in sweep.curves:
+        return [f"{label(SUBJECT)} has no results in this sweep."]
+    lines = []
+    for other in _others(sweep):
+        for metric in CHART_METRICS:
+            found: dict[str, list[int]] = defaultdict(list)
+            for x in sweep.xs:
+                result = verdict(sweep.curves[SUBJECT][metric].get(x), sweep.curves[other][metric].get(x), metric)
+                if result is not None:
+                    found[result].append(x)
+            if not found:
+                continue
+            line = (f"{label(SUBJECT)} vs {label(other)} on {_name(metric)}: better at x = "
+                    f"{compact_points(found['better'], sweep.xs)}; worse at {compact_points(found['worse'], sweep.xs)}"
+                    f"; not significant at {compact_points(found['not significant'], sweep.xs)}")
+            if found["one seed"]:
+                line += f"; not tested (one seed) at {compact_points(found['one seed'], sweep.xs)}"
+            lines.append(line)
+    return lines or ["No other algorithm to compare with."]
+
+
+def _seed_counts(sweeps: Sequence[SweepData]) -> list[int]:
+    """The number of seeds behind every (sweep, algo, x) point."""
+    return [_seeds(summary) for sweep in sweeps for metrics in sweep.curves.values()
+            for summary in metrics["success_rate"].values()]
+
+
+def _intro(data: ReportData) -> list[str]:
+    """Title, what the numbers are, and the reference lines."""
+    counts = _seed_counts(data.sweeps) or [0]
+    seeds = f"{min(counts)}" if min(counts) == max(counts) else f"{min(counts)} to {max(counts)}"
+    parts = [
+        "# Sweeps: RIL against its baselines",
+        (f"From `{data.db_path}`. Each point is the mean over {seeds} seeds at that x; intervals are "
+        f"{CONFIDENCE:.0%} percentile bootstrap intervals of that mean over seeds ({RESAMPLES:,} resamples). Two "
+        "results differ significantly when their intervals are disjoint; a point with one seed is not tested. "
+        "Missing values (time to goal when no episode succeeded) are left out of the means."),
+    ]
+    if data.references:
+        names = list(data.references)
+        body = [[_name(m), *(format_cell({"mean": data.references[n][m]}, m) for n in names)] for m in METRICS]
+        parts += ["Reference policies (dashed lines in every figure; mean over their rows):",
+                  _table(["metric", *(label(n) for n in names)], body)]
+    else:
+        parts.append("No reference rows (expert, random) in the database: the figures have no reference lines.")
+    if data.registered_only:
+        parts.append("Sweeps registered but without results (skipped): " + ", ".join(data.registered_only) + ".")
+    return parts
+
+
+def _metric_table(sweep: SweepData, metric: str) -> str:
+    """Rows = x, columns = algorithms, cells "mean [low, high]"."""
+    body = [[str(x), *(format_cell(sweep.curves[a][metric].get(x), metric) for a in sweep.algos)] for x in sweep.xs]
+    return _table(["x", *(label(a) for a in sweep.algos)], body)
+
+
+def _sweep_section(sweep: SweepData) -> list[str]:
+    """One sweep: method, config, a table per metric, its figures and its significance list."""
+    axis = sweep.config.get("axis", "x")
+    parts = [f"## Sweep `{sweep.name}`: x = {axis}",
+             str(sweep.config.get("method", "No method recorded for this sweep.")),
+             f"Algorithms: {', '.join(label(a) for a in sweep.algos)}; x = {compact_points(sweep.xs, sweep.xs)}."]
+    for metric in METRICS:
+        parts += [f"### {_name(metric)} ({_direction(metric)} is better)", _metric_table(sweep, metric)]
+    parts.append(" ".join(f"![{_name(m)} vs {axis}]({figure_name(sweep.name, m)})" for m in CHART_METRICS))
+    parts += ["### Significance", "\n".join(f"- {line}" for line in significance_lines(sweep))]
+    parts += ["### Config", "```json\n" + json.dumps(sweep.config, indent=2, sort_keys=True, default=str) + "\n```"]
+    return parts
+
+
+def _iqm_section(sweeps: Sequence[SweepData]) -> list[str]:
+    """Per sweep, algorithm and chart metric: the IQM of all its (x, seed) scores with a seed-bootstrap interval."""
+    parts = ["## Interquartile mean",
+             ("Per sweep and algorithm, the interquartile mean (IQM) of all its (x, seed) scores: sort them, drop "
+             "floor(n/4) from each end and average the rest (a plain trim, rliable's definition: scipy's "
+             f"`trim_mean` at 0.25). Intervals: {CONFIDENCE:.0%} percentile bootstrap over seeds ({RESAMPLES:,} "
+             "resamples), a resampled seed bringing all its x points with it.")]
+    for sweep in sweeps:
+        body = [[label(a), *(format_cell(_iqm_summary(sweep, a, m), m) for m in CHART_METRICS)] for a in sweep.algos]
+        parts += [f"### `{sweep.name}`", _table(["algorithm", *(_name(m) for m in CHART_METRICS)], body)]
+    return parts
+
+
+def _iqm_summary(sweep: SweepData, algo: str, metric: str) -> Summary:
+    """The IQM interval of one algorithm's metric over a sweep, as a summary for `format_cell`."""
+    estimate, low, high = bootstrap_iqm(seed_matrix(sweep, algo, metric))
+    return {"mean": None if math.isnan(estimate) else estimate, "ci_low": low, "ci_high": high}
+
+
+def _gate_kept(sweeps: Sequence[SweepData]) -> list[str]:
+    """Per sweep, how many RIL cells kept a fitted gate (details["gate_kept"])."""
+    lines = []
+    for sweep in sweeps:
+        flags = [row.get("details", {}).get("gate_kept") for row in sweep.rows if row["algo"] == SUBJECT]
+        if flags:
+            unknown = sum(flag is None for flag in flags)
+            line = (f"`{sweep.name}`: {sum(flag is True for flag in flags)} of {len(flags)} RIL cells kept a fitted "
+                    f"gate; {sum(flag is False for flag in flags)} left it untrained (w = 0.5 everywhere)")
+            lines.append(line + (f"; {unknown} did not say" if unknown else "") + ".")
+    return lines
+
+
+def _gate_section(data: ReportData) -> list[str]:
+    """The gate figure, the numbers behind it, and how often the fitted gate was kept."""
+    parts = ["## Gate",
+             ("RIL's mean gate weight w on the RL policy (1 - w on the IL policy) by the number of moving agents "
+             "within Manhattan distance 2 of the agent, at each sweep's largest x: per count, the mean over seeds "
+             "of each seed's mean w over those decisions, with its interval.")]
+    if data.gate:
+        body = [[f"`{g.sweep}`", str(g.x), str(g.near_agents), str(_seeds(g.summary)), str(g.steps),
+                 format_cell(g.summary, "gate_weight")] for g in data.gate]
+        parts += [f"![gate weight by near agents]({GATE_FIGURE})",
+                  _table(["sweep", "x", "near agents", "seeds", "decisions", "mean w"], body)]
+    else:
+        parts.append("No gate weights recorded in the database: no gate figure.")
+    kept = _gate_kept(data.sweeps)
+    parts.append("\n".join(f"- {line}" for line in kept) if kept else "No RIL cells in the database.")
+    return parts
+
+
+def claim_lines(sweep: SweepData) -> list[str]:
+    """Per chart metric: at how many points RIL's mean is the best, and at how many significantly so."""
+    if SUBJECT not in sweep.curves or not _others(sweep):
+        return [f"Nothing to test: the sweep needs {label(SUBJECT)} and another algorithm."]
+    lines, held = [], 0
+    for metric in CHART_METRICS:
+        points = _compared_points(sweep, metric)
+        best = [x for x in points if _is_best(sweep, x, metric)]
+        significant = [x for x in points if all(
+            verdict(sweep.curves[SUBJECT][metric][x], sweep.curves[a][metric].get(x), metric) in ("better", None)
+            for a in _others(sweep))]
+        held += bool(points) and len(significant) == len(points)
+        lines.append(f"{_name(metric)}: {label(SUBJECT)}'s mean is the best (ties count) at {len(best)} of "
+                     f"{len(points)} points; significantly better than every other algorithm at {len(significant)} "
+                     f"of {len(points)}.")
+    lines.append(f"The claim holds significantly at every point for {held} of {len(CHART_METRICS)} metrics.")
+    return lines
+
+
+def _claims_section(sweeps: Sequence[SweepData]) -> list[str]:
+    """Per sweep, how far the paper's claim (RIL best on every metric at every point) holds."""
+    parts = ["## Claims",
+             ("The paper claims RIL is best on every metric at every point of every sweep. Per sweep and metric: at "
+             "how many x points RIL's mean is the best of the sweep's algorithms, and at how many its interval is "
+             "disjoint from, and better than, every other algorithm's there.")]
+    for sweep in sweeps:
+        parts += [f"### `{sweep.name}`", "\n".join(f"- {line}" for line in claim_lines(sweep))]
+    return parts
+
+
+def report_markdown(data: ReportData) -> str:
+    """The whole REPORT.md text."""
+    parts = _intro(data)
+    for sweep in data.sweeps:
+        parts += _sweep_section(sweep)
+    parts += _iqm_section(data.sweeps) + _gate_section(data) + _claims_section(data.sweeps)
+    return "\n\n".join(parts) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------------- figures
+
+
+def _colours(sweeps: Sequence[SweepData]) -> dict[str, str]:
+    """One matplotlib colour per algorithm, the same in every figure."""
+    return {algo: f"C{i}" for i, algo in enumerate(_algo_order(a for s in sweeps for a in s.algos))}
+
+
+def _band(axes: Any, xs: list[int], curve_: Curve, colour: str, name: str) -> None:
+    """Draw one curve: the means as a line with markers, the interval as a shaded band."""
+    points = [(x, s) for x, s in zip(xs, (curve_.get(x) for x in xs)) if s and s["mean"] is not None]
+    if not points:
+        return
+    x_values = [x for x, _ in points]
+    axes.plot(x_values, [s["mean"] for _, s in points], marker="o", color=colour, label=name)
+    low = [s["mean"] if s.get("ci_low") is None else s["ci_low"] for _, s in points]
+    high = [s["mean"] if s.get("ci_high") is None else s["ci_high"] for _, s in points]
+    axes.fill_between(x_values, low, high, color=colour, alpha=0.2, linewidth=0)
+
+
+def line_figure(path: Path, sweep: SweepData, metric: str, references: Mapping[str, Mapping[str, float | None]],
+                colours: Mapping[str, str]) -> Path:
+    """Write one sweep's figure of one metric: a curve and band per algorithm, dashed reference lines."""
+    path = check_writable(path)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=100)
+    try:
+        for algo in sweep.algos:
+            _band(axes, sweep.xs, sweep.curves[algo][metric], colours.get(algo, "C0"), label(algo))
+        for i, (name, means) in enumerate(references.items()):
+            if means.get(metric) is not None:
+                axes.axhline(means[metric], linestyle="--", linewidth=1, label=label(name),
+                             color="black" if name == "expert" else "grey" if name == "random" else f"C{i + 5}")
+        axis_name = sweep.config.get("axis", "x")
+        axes.set(xlabel=axis_name, ylabel=_name(metric))
+        axes.set_title(f"{_name(metric)} vs {axis_name} ({_direction(metric)} is better)", fontsize="medium")
+        if len(sweep.xs) <= 10:
+            axes.set_xticks(sweep.xs)
+        axes.legend(fontsize="small")
+    except BaseException:
+        plt.close(figure)
+        raise
+    return save_figure(figure, path)
+
+
+def gate_figure(path: Path, gate: Sequence[GateRow]) -> Path:
+    """Write the gate figure: mean w against near moving agents, one line and band per sweep, 0.5 dotted."""
+    path = check_writable(path)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=100)
+    try:
+        for i, sweep in enumerate(_sweep_order({g.sweep for g in gate})):
+            rows = [g for g in gate if g.sweep == sweep]
+            curve_ = {g.near_agents: g.summary for g in rows}
+            _band(axes, sorted(curve_), curve_, f"C{i}", f"{sweep} (x = {rows[0].x})")
+        axes.axhline(0.5, linestyle=":", color="grey", linewidth=1, label="w = 0.5")
+        axes.set(xlabel="moving agents within distance 2", ylabel="mean gate weight w on RL", ylim=(0.0, 1.0))
+        axes.set_title("RIL's gate weight by nearby moving agents", fontsize="medium")
+        axes.xaxis.set_major_locator(MaxNLocator(integer=True))
+        axes.legend(fontsize="small")
+    except BaseException:
+        plt.close(figure)
+        raise
+    return save_figure(figure, path)

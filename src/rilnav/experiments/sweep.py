@@ -1,0 +1,398 @@
+"""The paper's sweeps (Section 4): RIL, RL and IL over training episodes, RIL and RL over gradient updates, RIL
+and IL over expert demonstrations, each point over several seeds on the same fixed test maps.
+
+How cells are trained (the report quotes `method`):
+- RL over episodes or updates is a learning curve: one DQN run per seed to the largest budget, its network
+  copied at each budget on the way (`rl.Snapshots`). No schedule depends on the total budget, so each copy is
+  bit-identical to a run trained from scratch with that budget (tests/test_sweep.py proves it).
+- IL over demonstrations trains once per x on the first x demonstrations of one collection per seed (the same
+  episodes a collection of x would give). In the episodes sweep IL's x is expert episodes: every algorithm
+  gets x episodes of experience (RL its own interaction, IL the expert's, RIL both).
+- RIL at x starts from the RL and IL of that cell (the paper variant), then fine-tunes on validation maps and
+  fits its gate with the smaller budgets of `sweep_ril_config`.
+A task is one (sweep, seed) with the cells still missing; it returns rows, and only the coordinator writes them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from rilnav.checks import require_bools, require_ints
+from rilnav.env.config import GridNavConfig
+from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
+
+
+@dataclass(frozen=True)
+class Axis:
+    """A sweep's x axis and the algorithms it compares."""
+
+    algos: tuple[str, ...]
+    points: tuple[int, int, int]
+    """start, stop, step (inclusive) of the paper's axis."""
+    quick_points: tuple[int, int, int]
+    label: str
+
+
+AXES = {
+    "episodes": Axis(("rl", "il", "ril"), (100, 1000, 100), (100, 300, 100), "training episodes"),
+    "iterations": Axis(("rl", "ril"), (1000, 10000, 1000), (1000, 3000, 1000), "gradient updates"),
+    "demos": Axis(("il", "ril"), (500, 5000, 500), (500, 1500, 500), "expert demonstrations"),
+}
+SWEEPS = tuple(AXES)
+
+
+def points(start: int, stop: int, step: int) -> tuple[int, ...]:
+    """start, start + step, ..., stop (inclusive)."""
+    if min(start, stop, step) < 1 or stop < start:
+        raise ValueError(f"range {start}:{stop}:{step} is not valid: need 1 <= start <= stop and step >= 1")
+    return tuple(range(start, stop + 1, step))
+
+
+def parse_range(text: str) -> tuple[int, ...]:
+    """"START:STOP:STEP" (or "START:STOP" with step 1, or one number) as the points of an axis."""
+    try:
+        numbers = [int(part) for part in text.split(":")]
+    except ValueError:
+        numbers = []
+    if not 1 <= len(numbers) <= 3:
+        raise ValueError(f"--range {text!r} is not valid: give START:STOP:STEP, e.g. 100:1000:100")
+    if len(numbers) == 1:
+        numbers *= 2
+    return points(*numbers[:2], numbers[2] if len(numbers) == 3 else 1)
+
+
+def sweep_ril_config(quick: bool = False):
+    """RIL's budgets in the sweeps: smaller validation-map work than `rilnav compare`'s (50 fine-tuning episodes,
+    one DAgger round of 500 maps, a gate fitted on 500 maps) so 150 RIL cells fit the time target."""
+    from rilnav.agents.gate_training import GateConfig
+    from rilnav.agents.ril import RILConfig
+
+    if quick:
+        return RILConfig(fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
+                         gate=GateConfig(generations=3, population=8, elites=2, train_maps=200, selection_maps=300))
+    return RILConfig(fine_tune_episodes=50, dagger_rounds=1, dagger_maps=500,
+                     gate=GateConfig(generations=4, population=8, elites=2, train_maps=500, selection_maps=500))
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """One sweep's axis, seeds and budgets; invalid values raise `ValueError` naming the field."""
+
+    sweep: str
+    xs: tuple[int, ...] = ()
+    """The x values; empty: the paper's axis (or the quick one)."""
+    seeds: int = 5
+    """Training seeds per point."""
+    test_maps: int = 500
+    """Fixed test maps shared by every cell and the references."""
+    quick: bool = False
+    """Small budgets: the quick axis and RIL's quick validation budgets."""
+    episodes: int = 1000
+    """RL's training episodes where the axis is not episodes (RIL's RL part in the demos sweep)."""
+    num_demos: int = 2000
+    """Expert demonstrations where the axis is not demonstrations (RIL's IL part in the iterations sweep)."""
+    ril: Any = None
+    """A `RILConfig` (paper variant); None: `sweep_ril_config(quick)`."""
+
+    def __post_init__(self) -> None:
+        if self.sweep not in AXES:
+            raise ValueError(f"sweep={self.sweep!r} is unknown: allowed {', '.join(SWEEPS)}")
+        require_ints(self, ("seeds", "test_maps", "episodes"))
+        require_ints(self, ("num_demos",), low=2)
+        require_bools(self, ("quick",))
+        xs = tuple(self.xs) or points(*(AXES[self.sweep].quick_points if self.quick else AXES[self.sweep].points))
+        if any(isinstance(x, bool) or not isinstance(x, int) or x < 1 for x in xs) or list(xs) != sorted(set(xs)):
+            raise ValueError(f"xs={xs!r} must be distinct increasing integers >= 1")
+        if self.sweep == "demos" and xs[0] < 2:
+            raise ValueError("the demos sweep needs at least 2 demonstrations per point (one is held out)")
+        object.__setattr__(self, "xs", xs)
+        ril = self.ril if self.ril is not None else sweep_ril_config(self.quick)
+        if ril.variant != "paper":
+            raise ValueError(f"the sweeps run RIL's paper variant (its RL part is the cell's RL), not {ril.variant!r}")
+        object.__setattr__(self, "ril", ril)
+
+    @classmethod
+    def for_quick(cls, sweep: str, **overrides: Any) -> SweepConfig:
+        """`--quick`: 2 seeds, 3 points per axis, 200 test maps, RL 300 episodes, IL 500 demonstrations."""
+        return cls(**{"sweep": sweep, "seeds": 2, "test_maps": 200, "quick": True, "episodes": 300,
+                      "num_demos": 500, **overrides})
+
+    @property
+    def algos(self) -> tuple[str, ...]:
+        return AXES[self.sweep].algos
+
+    def identity(self, world: GridNavConfig) -> dict:
+        """What the results depend on (not the x values or the seed count, which a resumed sweep may extend)."""
+        return {"sweep": self.sweep, "world": world.to_dict(), "test_maps": self.test_maps, "quick": self.quick,
+                "episodes": self.episodes, "num_demos": self.num_demos, "ril": self.ril.to_dict()}
+
+    def config_hash(self, world: GridNavConfig) -> str:
+        return _hash(self.identity(world))
+
+    def describe(self, world: GridNavConfig) -> dict:
+        """The sweeps table's record: identity plus axis, method, x values and seeds."""
+        return {**self.identity(world), "axis": AXES[self.sweep].label, "method": method(self),
+                "xs": list(self.xs), "seeds": self.seeds, "algos": list(self.algos)}
+
+
+def _hash(document: dict) -> str:
+    return hashlib.sha256(json.dumps(document, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def method(config: SweepConfig) -> str:
+    """How this sweep's cells are trained, in a sentence or three for the report."""
+    ril = config.ril
+    ril_text = (f"RIL at x starts from that cell's RL and IL, fine-tunes RL for {ril.fine_tune_episodes} episodes "
+                f"on validation maps (kept if it helps), runs {ril.dagger_rounds} DAgger round(s) of "
+                f"{ril.dagger_maps} maps and fits its gate on {ril.gate.train_maps} maps (kept only if it wins on "
+                f"{ril.gate.selection_maps} other maps).")
+    curve = ("one DQN run per seed to the largest x, its network copied at each x on the way (a learning curve, "
+             "bit-identical to training from scratch with budget x: no schedule depends on the total budget).")
+    if config.sweep == "episodes":
+        return (f"RL: {curve} IL: behaviour cloning on the first x expert demonstrations, a run per x (every "
+                f"algorithm gets x episodes of experience). {ril_text}")
+    if config.sweep == "iterations":
+        return (f"RL: x gradient updates with no episode limit; {curve} RIL's IL part: behaviour cloning on "
+                f"{config.num_demos} demonstrations, shared by every x. {ril_text}")
+    return (f"IL: behaviour cloning on the first x demonstrations of one collection per seed, a run per x. RIL's "
+            f"RL part: one DQN run of {config.episodes} episodes per seed, shared by every x. {ril_text}")
+
+
+def missing_cells(config: SweepConfig, done: set[tuple[str, int, int]]) -> list[tuple[int, tuple[tuple[str, int], ...]]]:
+    """Per seed, the (algo, x) cells not in `done`: the tasks still to run."""
+    tasks = []
+    for seed in range(config.seeds):
+        cells = tuple((algo, x) for x in config.xs for algo in config.algos if (algo, x, seed) not in done)
+        if cells:
+            tasks.append((seed, cells))
+    return tasks
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+@dataclass
+class _Cells:
+    """One task's work: builds the RL and IL parts lazily (once each) and turns policies into rows."""
+
+    world: GridNavConfig
+    config: SweepConfig
+    seed: int
+    maps: Any
+    config_hash: str
+    rows: list[dict] = field(default_factory=list)
+    gates: list[GateWeight] = field(default_factory=list)
+    _cache: dict = field(default_factory=dict)
+
+    def once(self, key: Any, make: Callable[[], Any]) -> Any:
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    def record(self, algo: str, x: int, policy: Any, started: str, seconds: float, details: dict) -> None:
+        from rilnav import __version__
+        from rilnav.evaluate import evaluate
+
+        clock = time.perf_counter()
+        metrics = evaluate(policy, self.world, self.maps).to_dict()
+        self.rows.append({"sweep": self.config.sweep, "algo": algo, "x": x, "seed": self.seed, **metrics,
+                          "config_hash": self.config_hash, "version": __version__,
+                          "duration_seconds": seconds + time.perf_counter() - clock, "started_at": started,
+                          "finished_at": _now(), "details": details})
+
+
+def run_cells(world: GridNavConfig, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
+              ) -> tuple[list[dict], list[GateWeight]]:
+    """Train and evaluate one seed's cells of a sweep (runs in a worker); returns rows and gate weights."""
+    import torch
+
+    from rilnav.seeds import test_seeds
+
+    torch.set_num_threads(1)
+    work = _Cells(world, config, seed, test_seeds(config.test_maps), config.config_hash(world))
+    for x in sorted({x for _, x in cells}):
+        wanted = {algo for algo, at in cells if at == x}
+        for algo in ("rl", "il", "ril"):
+            if algo in wanted:
+                started, clock = _now(), time.perf_counter()
+                policy, seconds, details = _part(work, algo, x)
+                work.record(algo, x, policy, started, seconds if seconds is not None else
+                            time.perf_counter() - clock, details)
+                if algo == "ril":
+                    work.gates += _crowding(work, x, policy)
+    return work.rows, work.gates
+
+
+def _crowding(work: _Cells, x: int, policy: Any) -> list[GateWeight]:
+    """RIL's gate weight by crowding on (up to 200 of) the test maps."""
+    from rilnav.experiments.crowding import weight_by_crowding
+
+    return [GateWeight(work.config.sweep, x, work.seed, near, steps, weight)
+            for near, steps, weight in weight_by_crowding(policy, work.world, work.maps[:200])]
+
+
+def _part(work: _Cells, algo: str, x: int) -> tuple[Any, float | None, dict]:
+    """(policy, seconds of its own training or None to time the call, details) of one cell."""
+    if algo == "rl":
+        policy, seconds, log = _rl_at(work, x)
+        return policy, seconds, {"episodes": log.episodes, "updates": log.updates, "transitions": log.transitions}
+    if algo == "il":
+        return _il_at(work, x), None, {"demonstrations": _demos_at(work, x).n_episodes}
+    return _ril_at(work, x)
+
+
+def _demos_at(work: _Cells, x: int):
+    """The demonstrations of a cell: a prefix of one collection per seed."""
+    from rilnav.expert.collect import collect_demonstrations
+
+    config = work.config
+    total = max(config.xs) if config.sweep in ("episodes", "demos") else config.num_demos
+    demos = work.once("demos", lambda: collect_demonstrations(work.world, total, seed=work.seed))
+    count = x if config.sweep in ("episodes", "demos") else config.num_demos
+    return demos if count == demos.n_episodes else demos.select_episodes(range(count))
+
+
+def _il_at(work: _Cells, x: int):
+    from rilnav.agents.api import train
+
+    key = ("il", x if work.config.sweep in ("episodes", "demos") else None)
+    return work.once(key, lambda: train("il", work.world, demos=_demos_at(work, x), seed=work.seed,
+                                        algo_config=work.config.ril.bc))
+
+
+def _rl_at(work: _Cells, x: int):
+    """(policy, training seconds up to x, log at x): a learning-curve snapshot, or the shared RL of the demos
+    sweep."""
+    from rilnav.agents.api import dqn_metrics
+    from rilnav.agents.networks import QNetwork
+    from rilnav.agents.policies import DQNPolicy
+    from rilnav.agents.rl import Snapshots, train_dqn
+
+    config = work.config
+    if config.sweep == "demos":
+        budget, axis, at = {"episodes": config.episodes, "iterations": None}, "episodes", (config.episodes,)
+    elif config.sweep == "episodes":
+        budget, axis, at = {"episodes": max(config.xs), "iterations": None}, "episodes", config.xs
+    else:
+        budget, axis, at = {"episodes": None, "iterations": max(config.xs)}, "updates", config.xs
+    dqn = replace(config.ril.dqn, **budget)
+
+    def curve() -> Snapshots:
+        snapshots = Snapshots(axis, tuple(at))
+        train_dqn(work.world, dqn, seed=work.seed, snapshots=snapshots)
+        return snapshots
+
+    snapshots = work.once("rl_curve", curve)
+    state, log = snapshots.taken[x if config.sweep != "demos" else config.episodes]
+    network = QNetwork(work.world)
+    network.load_state_dict(state)
+    policy = DQNPolicy(network, work.world, dqn.to_dict(), work.seed, dqn_metrics(log))
+    return policy, log.seconds, log
+
+
+def _ril_at(work: _Cells, x: int) -> tuple[Any, float, dict]:
+    import torch
+
+    from rilnav.agents.api import train_ril_policy
+
+    rl, _, _ = _rl_at(work, x)
+    il = _il_at(work, x)
+    clock = time.perf_counter()
+    ril = train_ril_policy(work.world, work.config.ril, _demos_at(work, x), work.seed, torch.device("cpu"),
+                           rl=rl, il=il)
+    details = {"gate_kept": ril.metrics["gate_training"]["kept"] == "fitted",
+               "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
+               "dagger_transitions": ril.metrics["dagger_transitions"],
+               "validation": ril.metrics["validation_after"]}
+    return ril, time.perf_counter() - clock, details
+
+
+@dataclass(frozen=True)
+class SweepProgress:
+    """Reported once before any task and after each finished task."""
+
+    sweep: str | None
+    """The sweep of the task just finished (None before the first)."""
+    seed: int | None
+    cells_done: int
+    cells_total: int
+    seconds: float
+
+
+def record_references(store: ResultsStore, world: GridNavConfig, test_maps: int, seeds: int) -> int:
+    """The expert (once) and the random policy (per seed) on the test maps, if not stored yet."""
+    from rilnav import __version__
+    from rilnav.evaluate import evaluate
+    from rilnav.expert.planner import ExpertPolicy
+    from rilnav.policy import RandomPolicy
+    from rilnav.seeds import test_seeds
+
+    identity = {"world": world.to_dict(), "test_maps": test_maps}
+    config_hash = _hash(identity)
+    store.register_sweep(REFERENCE, {**identity, "method": "the expert planner once; a uniform random policy "
+                                     "per seed"}, config_hash, _now())
+    done = store.done(REFERENCE)
+    wanted = [("expert", 0)] * (("expert", 0, 0) not in done)
+    wanted += [("random", seed) for seed in range(seeds) if ("random", 0, seed) not in done]
+    rows = []
+    for algo, seed in wanted:
+        started, clock = _now(), time.perf_counter()
+        policy = ExpertPolicy(world) if algo == "expert" else RandomPolicy(seed)
+        metrics = evaluate(policy, world, test_seeds(test_maps)).to_dict()
+        rows.append({"sweep": REFERENCE, "algo": algo, "x": 0, "seed": seed, **metrics, "config_hash": config_hash,
+                     "version": __version__, "duration_seconds": time.perf_counter() - clock,
+                     "started_at": started, "finished_at": _now(), "details": {}})
+    return store.add(rows)
+
+
+def run_sweeps(world: GridNavConfig, configs: Sequence[SweepConfig], db: str | Path, backend: str = "process",
+               workers: int = 0, address: str | None = None,
+               progress: Callable[[SweepProgress], None] | None = None) -> int:
+    """Run the cells of every sweep in `configs` not yet in the database `db`, all in one pool (so no core idles
+    between sweeps); returns the number of rows written."""
+    from rilnav.experiments.backends import check_backend, run_tasks
+
+    check_backend(backend, address)
+    if len({config.test_maps for config in configs}) > 1:
+        raise ValueError("sweeps written to one database must share their test maps (--test-maps)")
+    start = time.perf_counter()
+    store = ResultsStore(db)
+    for config in configs:
+        store.register_sweep(config.sweep, config.describe(world), config.config_hash(world), _now())
+    written = record_references(store, world, configs[0].test_maps, max(config.seeds for config in configs))
+    tasks, total = [], 0
+    for config in configs:
+        total += len(config.xs) * len(config.algos) * config.seeds
+        tasks += [(world, config, seed, cells) for seed, cells in missing_cells(config, store.done(config.sweep))]
+    tasks.sort(key=lambda task: task[2])  # seed by seed: every sweep's first seed is done early
+    done = total - sum(len(task[3]) for task in tasks)
+    if progress is not None:
+        progress(SweepProgress(None, None, done, total, time.perf_counter() - start))
+    for sweep, seed, rows, gates in run_tasks(_task, tasks, backend, workers, address):
+        store.add(rows, gates)
+        written += len(rows)
+        done += len(rows)
+        if progress is not None:
+            progress(SweepProgress(sweep, seed, done, total, time.perf_counter() - start))
+    return written
+
+
+def run_sweep(world: GridNavConfig, config: SweepConfig, db: str | Path, backend: str = "process",
+              workers: int = 0, address: str | None = None,
+              progress: Callable[[SweepProgress], None] | None = None) -> int:
+    """Run the cells of one sweep not yet in the database `db`; returns the number of rows written."""
+    return run_sweeps(world, [config], db, backend, workers, address, progress)
+
+
+def _task(world: GridNavConfig, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
+          ) -> tuple[str, int, list[dict], list[GateWeight]]:
+    rows, gates = run_cells(world, config, seed, cells)
+    return config.sweep, seed, rows, gates
