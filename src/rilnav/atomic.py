@@ -21,6 +21,12 @@ def check_writable(path: str | Path) -> Path:
         raise ValueError(f"cannot write {path}: it is a folder")
     if not os.access(path.parent, os.W_OK):
         raise ValueError(f"cannot write {path}: folder {path.parent} is not writable")
+    try:  # os.access says yes to root everywhere: a real probe also catches /proc, read-only mounts, quotas
+        handle, probe = tempfile.mkstemp(prefix=".rilnav-probe-", dir=path.parent)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as error:
+        raise ValueError(f"cannot write {path}: folder {path.parent} is not writable ({error.strerror})") from None
     return path
 
 
@@ -34,7 +40,10 @@ def _default_mode() -> int:
 def atomic_write(path: str | Path) -> Iterator[BinaryIO]:
     """Yield a binary file; on success it replaces `path` (with the usual permissions), on error it is removed."""
     path = Path(path)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as error:
+        raise OSError(error.errno, f"cannot write {path}: {error.strerror or error}") from None
     try:
         with os.fdopen(handle, "wb") as file:
             yield file
@@ -42,6 +51,9 @@ def atomic_write(path: str | Path) -> Iterator[BinaryIO]:
             os.fsync(file.fileno())
         os.chmod(temporary, _default_mode())
         os.replace(temporary, path)
+    except OSError as error:  # e.g. a full disk: the old file stays, the temporary goes
+        Path(temporary).unlink(missing_ok=True)
+        raise OSError(error.errno, f"cannot write {path}: {error.strerror or error}") from None
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise

@@ -11,7 +11,7 @@ from rilnav.agents.il import BCConfig, accuracy, train_bc
 from rilnav.agents.policies import ALGOS, BCPolicy, DQNPolicy, RILPolicy, TablePolicy
 from rilnav.agents.qtable import QTableConfig, train_qtable
 from rilnav.agents.ril import RILConfig, train_ril
-from rilnav.agents.rl import DQNConfig, TrainingLog, train_dqn
+from rilnav.agents.rl import DQNConfig, DQNRun, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
 
@@ -33,25 +33,31 @@ def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iter
           demos: Demonstrations | None = None, num_demos: int = DEFAULT_NUM_DEMOS, seed: int = 0,
           device: str = "cpu", algo_config: DQNConfig | BCConfig | RILConfig | QTableConfig | None = None,
           callback: Callable[[TrainingLog], bool | None] | None = None,
+          on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
           ) -> DQNPolicy | BCPolicy | RILPolicy | TablePolicy:
     """Train `algo` ("rl", "il", "ril" or "qtable") in world `config`; returns a policy with `act`, `save`, `load`.
 
     rl: budgets `episodes` and/or `iterations` (gradient updates). il: `demos`, or `num_demos` expert episodes
     collected on training maps of dataset `seed`; `iterations` caps the gradient updates. ril: both (its RL
     part takes `episodes`/`iterations`, its IL part the demonstrations). qtable: `episodes`.
+    rl only: `on_step(run)` sees the run's state after every collected batch (`training_checkpoint.Checkpointer`
+    writes checkpoints from it), and `run` resumes a run restored by `training_checkpoint.load_checkpoint`.
     """
     if algo not in ALGOS:
         raise ValueError(f"algo={algo!r} is unknown: allowed {', '.join(ALGOS)}")
     torch_device = resolve_device(device)
+    if algo != "rl" and (on_step is not None or run is not None):
+        raise ValueError("checkpointing and resuming (on_step, run) apply to rl only")
     if algo == "rl":
-        dqn = _with_budget(algo_config if isinstance(algo_config, DQNConfig) else DQNConfig(), episodes, iterations)
-        network, log = train_dqn(config, dqn, seed=seed, device=torch_device, callback=callback)
+        dqn = with_budget(algo_config if isinstance(algo_config, DQNConfig) else DQNConfig(), episodes, iterations)
+        network, log = train_dqn(config, dqn, seed=seed, device=torch_device, callback=callback, run=run,
+                                 on_step=on_step)
         return DQNPolicy(network, config, dqn.to_dict(), seed, dqn_metrics(log), device=torch_device)
     if algo in ("il", "ril"):
         demos = _demonstrations(config, demos, num_demos, seed)
     if algo == "ril":
         ril = algo_config if isinstance(algo_config, RILConfig) else RILConfig()
-        ril = replace(ril, dqn=_with_budget(ril.dqn, episodes, iterations))
+        ril = replace(ril, dqn=with_budget(ril.dqn, episodes, iterations))
         return train_ril_policy(config, ril, demos, seed, torch_device, callback=callback)
     if algo == "il":
         bc = algo_config if isinstance(algo_config, BCConfig) else BCConfig()
@@ -69,7 +75,8 @@ def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iter
     return TablePolicy(table, config, table_config.to_dict(), seed, {"episodes": table_config.episodes})
 
 
-def _with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) -> DQNConfig:
+def with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) -> DQNConfig:
+    """`dqn` with these budgets (both None: `dqn` as it is)."""
     if episodes is None and iterations is None:
         return dqn
     return DQNConfig(**{**dqn.to_dict(), "episodes": episodes, "iterations": iterations})

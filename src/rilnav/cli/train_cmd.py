@@ -17,7 +17,7 @@ METRIC_KEYS = ("success_rate", "collision_rate", "average_reward", "time_to_goal
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser("train", help="train RL (DQN), IL (behaviour cloning), RIL or tabular Q-learning")
     train.add_argument("algo", choices=("rl", "il", "ril", "qtable"))
-    train.add_argument("--out", required=True, metavar="RUN_DIR", help="run directory to write")
+    train.add_argument("--out", metavar="RUN_DIR", help="run directory to write (required unless --resume)")
     add_world_options(train)
     train.add_argument("--episodes", type=int, help="training episodes (rl, ril, qtable)")
     train.add_argument("--iterations", type=int, help="gradient updates (rl, il; ril: its RL part)")
@@ -31,6 +31,13 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"))
     train.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard scalars here (needs tensorboard)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--checkpoint-every", type=int, metavar="N",
+                       help="rl: write RUN_DIR/checkpoint.safetensors every N training episodes (Ctrl-C always "
+                            "writes one)")
+    train.add_argument("--no-checkpoint-replay", action="store_true",
+                       help="rl: leave the replay buffer out of checkpoints (smaller; a resumed run then differs)")
+    train.add_argument("--resume", metavar="RUN_DIR",
+                       help="rl: continue the run in RUN_DIR from its checkpoint (world, budgets, seed from it)")
     train.set_defaults(run=run_train)
 
     evaluate = subparsers.add_parser("eval", help="evaluate a run directory on the fixed test maps")
@@ -55,6 +62,19 @@ def _check_counts(args: argparse.Namespace) -> None:
         raise ValueError("--variant applies to ril only")
     if args.algo == "il" and args.episodes is not None:
         raise ValueError("--episodes does not apply to il (use --num-demos or --iterations)")
+    if args.checkpoint_every is not None and args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every {args.checkpoint_every} must be >= 1")
+    if args.algo != "rl" and (args.resume or args.checkpoint_every is not None or args.no_checkpoint_replay):
+        raise ValueError("--checkpoint-every, --no-checkpoint-replay and --resume apply to rl only")
+    if args.resume is None and args.out is None:
+        raise ValueError("give --out RUN_DIR (or --resume RUN_DIR)")
+    if args.resume is not None:
+        if args.out is not None and Path(args.out) != Path(args.resume):
+            raise ValueError("--resume writes into its own RUN_DIR: drop --out")
+        given = [f"--{name.replace('_', '-')}" for name in ("config", "layout", "episodes", "iterations", "tensorboard")
+                 if getattr(args, name) is not None] + ["--seed"] * (args.seed != 0)
+        if given:
+            raise ValueError(f"--resume takes the world, budgets and seed from the checkpoint: drop {', '.join(given)}")
 
 
 def _tensorboard(directory: str | None):
@@ -69,11 +89,12 @@ def _tensorboard(directory: str | None):
 
 def run_train(args: argparse.Namespace) -> int:
     _check_counts(args)
+    if args.algo == "rl":
+        return _run_rl(args)
     world = load_world(args)
     out = Path(args.out)
     check_writable(out / "config.json" if out.is_dir() else out)
     import torch
-    from tqdm import tqdm
 
     from rilnav.agents.api import DEFAULT_NUM_DEMOS, resolve_device, train
     from rilnav.demos import load as load_demos
@@ -89,26 +110,96 @@ def run_train(args: argparse.Namespace) -> int:
         from rilnav.agents.ril import RILConfig
 
         algo_config = RILConfig(variant=args.variant)
-    learns_online = args.algo in ("rl", "ril")
-    total = args.episodes or (1000 if learns_online and args.iterations is None else None)
-    with tqdm(total=total, unit="episode", disable=args.no_progress or not learns_online, file=sys.stderr) as bar:
-        def progress(log) -> None:
-            bar.set_postfix(success=f"{log.successes / max(log.episodes, 1):.2f}", loss=f"{log.last_loss:.4f}",
-                            updates=log.updates, refresh=False)
-            bar.update(min(log.episodes, bar.total or log.episodes) - bar.n)
-            if writer is not None:
-                writer.add_scalar("charts/success_rate", log.successes / max(log.episodes, 1), log.transitions)
-                writer.add_scalar("losses/td_loss", log.last_loss, log.transitions)
-
+    total = args.episodes or (1000 if args.algo == "ril" and args.iterations is None else None)
+    with _progress_bar(args, total, args.algo == "ril") as bar:
         policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
                        num_demos=args.num_demos or DEFAULT_NUM_DEMOS, seed=args.seed, device=args.device,
-                       algo_config=algo_config, callback=progress)
+                       algo_config=algo_config, callback=_progress(bar, writer))
     if writer is not None:
         writer.close()
     policy.save(out)
+    _print_trained(args.algo, policy, out)
+    return 0
+
+
+def _progress_bar(args: argparse.Namespace, total: int | None, shown: bool, initial: int = 0):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="episode", disable=args.no_progress or not shown, file=sys.stderr)
+
+
+def _progress(bar, writer, stop=None):
+    """The training callback: progress bar, TensorBoard scalars, and False (stop) once `stop()` says so."""
+    def progress(log) -> bool:
+        bar.set_postfix(success=f"{log.successes / max(log.episodes, 1):.2f}", loss=f"{log.last_loss:.4f}",
+                        updates=log.updates, refresh=False)
+        bar.update(min(log.episodes, bar.total or log.episodes) - bar.n)
+        if writer is not None:
+            writer.add_scalar("charts/success_rate", log.successes / max(log.episodes, 1), log.transitions)
+            writer.add_scalar("losses/td_loss", log.last_loss, log.transitions)
+        return not (stop is not None and stop())
+
+    return progress
+
+
+def _print_trained(algo: str, policy, out: Path) -> None:
     summary = ", ".join(f"{key} {value:.4g}" if isinstance(value, float) else f"{key} {value}"
                         for key, value in policy.metrics.items() if not isinstance(value, (dict, list)))
-    print(f"trained {args.algo} ({summary}); saved to {out}")
+    print(f"trained {algo} ({summary}); saved to {out}")
+
+
+def _run_rl(args: argparse.Namespace) -> int:
+    """DQN with checkpoints: every --checkpoint-every episodes, and on Ctrl-C (then exit 130); --resume goes on."""
+    import signal
+
+    import torch
+
+    from rilnav.agents.api import resolve_device, train, with_budget
+    from rilnav.agents.rl import DQNConfig
+    from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, load_checkpoint
+
+    torch.set_num_threads(1)
+    device = resolve_device(args.device)
+    out = Path(args.resume or args.out)
+    if args.resume is not None:
+        if not (out / CHECKPOINT_FILE).is_file() and (out / "model.safetensors").is_file():
+            raise ValueError(f"{out} is a finished run: it has no checkpoint left to resume from")
+        world, dqn, seed, run = load_checkpoint(out / CHECKPOINT_FILE, device)
+        print(f"resuming {out} at episode {run.log.episodes} ({run.log.updates} updates)", file=sys.stderr)
+    else:
+        world, seed, run = load_world(args), args.seed, None
+        dqn = with_budget(DQNConfig(), args.episodes, args.iterations)
+        check_writable(out / "config.json" if out.is_dir() else out)
+        out.mkdir(exist_ok=True)
+    checkpointer = Checkpointer(out / CHECKPOINT_FILE, world, dqn, seed, args.checkpoint_every,
+                                replay=not args.no_checkpoint_replay, start_episodes=run.log.episodes if run else 0)
+    writer = _tensorboard(args.tensorboard)
+    interrupted = []
+
+    def on_interrupt(signum, frame) -> None:
+        if interrupted:  # a second Ctrl-C: stop now, without a checkpoint
+            raise KeyboardInterrupt
+        interrupted.append(signum)
+
+    previous = signal.signal(signal.SIGINT, on_interrupt)
+    try:
+        total = dqn.episodes if dqn.episodes is not None else None
+        with _progress_bar(args, total, True, run.log.episodes if run else 0) as bar:
+            policy = train("rl", world, seed=seed, device=str(device), algo_config=dqn, run=run,
+                           on_step=checkpointer, callback=_progress(bar, writer, stop=lambda: bool(interrupted)))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if writer is not None:
+            writer.close()
+    if interrupted:
+        path = checkpointer.save()
+        log = checkpointer.run.log if checkpointer.run is not None else None
+        where = f"at episode {log.episodes}; checkpoint saved to {path}" if path else "before the first step"
+        sys.stderr.write(f"rilnav: interrupted {where}; resume with: rilnav train rl --resume {out}\n")
+        return 130
+    policy.save(out)
+    (out / CHECKPOINT_FILE).unlink(missing_ok=True)  # the run is complete: its run directory replaces it
+    _print_trained("rl", policy, out)
     return 0
 
 

@@ -12,6 +12,9 @@ from rilnav.env import core, render, spaces
 from rilnav.env.config import GridNavConfig, config_from_kwargs
 from rilnav.env.gym_env import _seed_from, check_render_mode
 
+STATE_ARRAYS = ("seed", "episode", "steps", "agent", "goal", "others", "obstacles", "autoreset")
+"""The arrays of `GridNavVectorEnv.snapshot`: the core state's, then the pending-autoreset flags."""
+
 VECTOR_RENDER_MODES = ("rgb_array", "ansi")
 
 
@@ -66,6 +69,33 @@ class GridNavVectorEnv(VectorEnv):
         if self._state is None:
             raise RuntimeError("call reset() before using the environment")
         return self._state
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Copies of every array of the envs' state (for training checkpoints); `restore` puts them back."""
+        return {**{name: array.copy() for name, array in zip(STATE_ARRAYS, self.state.arrays(), strict=False)},
+                "autoreset": self._autoreset.copy()}
+
+    def restore(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+        """Set the envs' state from a `snapshot` (checked against this env's shapes); returns the observations."""
+        state = self.state
+        current = self.snapshot()
+        for name in STATE_ARRAYS:
+            given = np.asarray(arrays.get(name))
+            if given.shape != current[name].shape or given.dtype != current[name].dtype:
+                raise ValueError(f"env state array {name!r} has shape {given.shape} {given.dtype}, these envs need "
+                                 f"{current[name].shape} {current[name].dtype}")
+        height, width = self.config.height, self.config.width
+        for name in ("agent", "goal", "others"):
+            cells = np.asarray(arrays[name]).reshape(-1, 2)
+            if cells.size and (cells.min() < 0 or cells[:, 0].max() >= height or cells[:, 1].max() >= width):
+                raise ValueError(f"env state array {name!r} holds a cell outside the {height}x{width} grid")
+        if np.asarray(arrays["steps"]).min(initial=0) < 0 or np.asarray(arrays["episode"]).min(initial=0) < 0:
+            raise ValueError("env state arrays 'steps' and 'episode' must not be negative")
+        for target, name in zip(state.arrays(), STATE_ARRAYS, strict=False):
+            target[...] = arrays[name]
+        self._autoreset[...] = arrays["autoreset"]
+        core.observe_into(state, self._obs)
+        return self._observations()
 
     def _observations(self) -> np.ndarray:
         return self._obs.copy() if self.copy else self._obs

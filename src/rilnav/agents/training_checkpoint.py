@@ -1,0 +1,232 @@
+"""Training checkpoints of a DQN run: one safetensors file (never pickle) holding the networks, the optimiser,
+the replay buffer (optional), the envs' state and the pending n-step transitions, with the counters, the random
+generator's state and the configuration as JSON in its header, and a SHA-256 of the arrays so a corrupt file
+is refused. Written atomically: a reader sees the previous checkpoint or the new one, never half of one.
+With the replay buffer saved, a resumed run is bit-identical to the uninterrupted one."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.numpy import load as load_arrays
+from safetensors.numpy import save as save_arrays
+
+from rilnav.agents.checkpoint import CheckpointError, versions
+from rilnav.agents.networks import QNetwork
+from rilnav.agents.replay import NStepReturns, ReplayBuffer
+from rilnav.agents.rl import DQNConfig, DQNRun, TrainingLog
+from rilnav.atomic import atomic_write
+from rilnav.env import core
+from rilnav.env.config import GridNavConfig
+from rilnav.env.vector import GridNavVectorEnv
+
+FORMAT_NAME = "rilnav-dqn-checkpoint"
+FORMAT_VERSION = 1
+CHECKPOINT_FILE = "checkpoint.safetensors"
+
+
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    digest = hashlib.sha256()
+    for name in sorted(arrays):
+        digest.update(name.encode())
+        digest.update(str(arrays[name].dtype).encode() + str(arrays[name].shape).encode())
+        digest.update(np.ascontiguousarray(arrays[name]).tobytes())
+    return digest.hexdigest()
+
+
+def save_checkpoint(path: str | Path, run: DQNRun, world: GridNavConfig, config: DQNConfig, seed: int,
+                    replay: bool = True) -> Path:
+    """Write `run`'s state to `path` atomically; `replay=False` leaves the replay buffer out (smaller; the
+    resumed run then refills it before learning again, so it no longer equals the uninterrupted one)."""
+    path = Path(path)
+    arrays: dict[str, np.ndarray] = {}
+    for prefix, module in (("q_net", run.q_net), ("target_net", run.target_net)):
+        arrays.update({f"{prefix}.{k}": v.detach().cpu().numpy() for k, v in module.state_dict().items()})
+    optimizer = run.optimizer.state_dict()
+    for index, state in optimizer["state"].items():
+        arrays.update({f"optimizer.{index}.{k}": v.detach().cpu().numpy().reshape(-1) for k, v in state.items()})
+    arrays.update({f"env.{k}": v for k, v in run.envs.snapshot().items()})
+    arrays["obs"], arrays["resetting"] = np.asarray(run.obs), run.resetting.copy()
+    buffer = run.buffer
+    if replay:
+        for name in ("obs", "next_obs", "actions", "rewards", "discounts"):
+            arrays[f"replay.{name}"] = getattr(buffer, name)[:buffer.size].copy()
+    pending = _pending(run.n_step)
+    arrays.update(pending)
+    header = {
+        "format": FORMAT_NAME, "version": FORMAT_VERSION, "world": world.to_dict(), "dqn": config.to_dict(),
+        "seed": seed, "log": asdict(run.log), "update_credit": run.update_credit,
+        "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state().numpy().tolist(),
+        "optimizer_groups": optimizer["param_groups"], "optimizer_state_keys": sorted(optimizer["state"]),
+        "replay": {"saved": replay, "size": buffer.size, "next": buffer._next},
+        "versions": versions(), "sha256": _digest(arrays),
+    }
+    arrays = {name: np.ascontiguousarray(value) for name, value in arrays.items()}
+    data = save_arrays(arrays, metadata={"rilnav": json.dumps(header, allow_nan=True)})
+    with atomic_write(path) as file:
+        file.write(data)
+    return path
+
+
+def _pending(n_step: NStepReturns) -> dict[str, np.ndarray]:
+    """The n-step accumulator's queued (obs, action, reward) triples per env, as flat arrays."""
+    queues = n_step._queues
+    lengths = np.array([len(q) for q in queues], dtype=np.int64)
+    items = [item for q in queues for item in q]
+    if not items:
+        return {"pending.lengths": lengths}
+    return {"pending.lengths": lengths, "pending.obs": np.stack([i[0] for i in items]),
+            "pending.actions": np.array([i[1] for i in items], dtype=np.int64),
+            "pending.rewards": np.array([i[2] for i in items], dtype=np.float64)}
+
+
+def read_checkpoint(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """(header, arrays) of a checkpoint file, checked; raises `CheckpointError` naming the file and problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path} does not exist: no training checkpoint to resume from")
+    try:
+        raw = path.read_bytes()
+        arrays = load_arrays(raw)
+        header_length = int.from_bytes(raw[:8], "little")
+        metadata = json.loads(raw[8:8 + header_length]).get("__metadata__") or {}
+        header = json.loads(metadata["rilnav"])
+    except (SafetensorError, OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as error:
+        raise CheckpointError(f"{path} is not a readable training checkpoint (truncated or corrupt?): "
+                              f"{error}") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+        raise CheckpointError(f"{path} is not a rilnav training checkpoint")
+    if header.get("version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path} has checkpoint format version {header.get('version')!r}; this rilnav reads "
+                              f"version {FORMAT_VERSION}")
+    if header.get("sha256") != _digest(arrays):
+        raise CheckpointError(f"{path} is corrupt: its arrays do not match their stored checksum")
+    return header, arrays
+
+
+def load_checkpoint(path: str | Path, device: str | torch.device = "cpu"
+                    ) -> tuple[GridNavConfig, DQNConfig, int, DQNRun]:
+    """(world, DQN config, seed, run) restored from a checkpoint; raises `CheckpointError` when it is unusable."""
+    header, arrays = read_checkpoint(path)
+    try:
+        return _restore(header, arrays, torch.device(device))
+    except (KeyError, ValueError, TypeError, RuntimeError, IndexError) as error:
+        raise CheckpointError(f"{path} does not hold a consistent DQN run: {error}") from None
+
+
+def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
+             ) -> tuple[GridNavConfig, DQNConfig, int, DQNRun]:
+    world = GridNavConfig.from_dict(header["world"])
+    config = DQNConfig(**header["dqn"])
+    seed = header["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed {seed!r} is not a non-negative integer")
+    networks = []
+    for prefix in ("q_net", "target_net"):
+        network = QNetwork(world).to(device)
+        wanted = network.state_dict()
+        given = {k: torch.from_numpy(arrays[f"{prefix}.{k}"].copy()) for k in wanted}
+        for name, tensor in given.items():
+            if tensor.shape != wanted[name].shape or tensor.dtype != wanted[name].dtype:
+                raise ValueError(f"{prefix}.{name} has shape {tuple(tensor.shape)}, the network needs "
+                                 f"{tuple(wanted[name].shape)}")
+        network.load_state_dict(given)
+        networks.append(network)
+    q_net, target_net = networks
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
+    template = {index: torch.zeros_like(param) for index, param in enumerate(q_net.parameters())}
+    state = {}
+    for index in header["optimizer_state_keys"]:
+        entry = {}
+        for key in ("exp_avg", "exp_avg_sq"):
+            entry[key] = torch.from_numpy(arrays[f"optimizer.{index}.{key}"].copy()).reshape(template[index].shape)
+        entry["step"] = torch.from_numpy(arrays[f"optimizer.{index}.step"].copy()).reshape(())
+        state[index] = entry
+    optimizer.load_state_dict({"state": state, "param_groups": header["optimizer_groups"]})
+
+    buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
+    replay = header["replay"]
+    if replay["saved"]:
+        size = int(replay["size"])
+        if not 0 <= size <= config.buffer_size or not 0 <= int(replay["next"]) < max(config.buffer_size, 1):
+            raise ValueError(f"replay size {size} / position {replay['next']} do not fit buffer_size "
+                             f"{config.buffer_size}")
+        for name in ("obs", "next_obs", "actions", "rewards", "discounts"):
+            stored = arrays[f"replay.{name}"]
+            target = getattr(buffer, name)
+            if stored.shape != (size, *target.shape[1:]) or stored.dtype != target.dtype:
+                raise ValueError(f"replay.{name} has shape {stored.shape} {stored.dtype}, expected "
+                                 f"{(size, *target.shape[1:])} {target.dtype}")
+            target[:size] = stored
+        if ((buffer.actions[:size] < 0) | (buffer.actions[:size] > 3)).any():
+            raise ValueError("replay actions must lie in 0..3")
+        buffer.size, buffer._next = size, int(replay["next"])
+
+    n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
+    lengths = arrays["pending.lengths"]
+    if lengths.shape != (config.num_envs,) or lengths.min(initial=0) < 0 or lengths.max(initial=0) >= config.n_step:
+        raise ValueError("pending n-step lengths do not fit num_envs and n_step")
+    offset = 0
+    for env, length in enumerate(lengths):
+        for row in range(offset, offset + int(length)):
+            n_step._queues[env].append((arrays["pending.obs"][row], arrays["pending.actions"][row],
+                                        arrays["pending.rewards"][row]))
+        offset += int(length)
+
+    envs = GridNavVectorEnv(num_envs=config.num_envs, config=world)
+    env_arrays = {k[len("env."):]: v for k, v in arrays.items() if k.startswith("env.")}
+    envs.reset(seed=[int(s) for s in env_arrays["seed"]])
+    envs.restore(env_arrays)
+    obs, resetting = arrays["obs"], arrays["resetting"]
+    if obs.shape != envs.observation_space.shape or obs.dtype != core.observation_dtype(world) \
+            or resetting.shape != (config.num_envs,):
+        raise ValueError("the saved observations do not fit the envs")
+
+    rng = np.random.default_rng()
+    rng.bit_generator.state = header["rng"]
+    torch.set_rng_state(torch.tensor(header["torch_rng"], dtype=torch.uint8))
+    log = TrainingLog(**header["log"])
+    run = DQNRun(q_net, target_net, optimizer, buffer, n_step, rng, envs, obs.copy(), resetting.astype(np.bool_),
+                 log, float(header["update_credit"]))
+    return world, config, seed, run
+
+
+def checkpoint_summary(header: dict[str, Any]) -> str:
+    """One line: where a checkpoint's run stands."""
+    log = header.get("log", {})
+    return f"episode {log.get('episodes')}, {log.get('updates')} updates, {log.get('transitions')} transitions"
+
+
+class Checkpointer:
+    """`on_step` hook of `train_dqn`: keeps the latest run state and writes a checkpoint every `every` finished
+    episodes (None: only when `save` is called, e.g. on Ctrl-C)."""
+
+    def __init__(self, path: str | Path, world: GridNavConfig, config: DQNConfig, seed: int,
+                 every: int | None = None, replay: bool = True, start_episodes: int = 0) -> None:
+        if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
+            raise ValueError(f"checkpoint every {every!r} episodes: must be an integer >= 1")
+        self.path, self.world, self.config, self.seed = Path(path), world, config, seed
+        self.every, self.replay = every, replay
+        self.run: DQNRun | None = None
+        self.saved = 0
+        self._next_at = None if every is None else (start_episodes // every + 1) * every
+
+    def __call__(self, run: DQNRun) -> None:
+        self.run = run
+        if self._next_at is not None and run.log.episodes >= self._next_at:
+            self.save()
+            self._next_at = (run.log.episodes // self.every + 1) * self.every
+
+    def save(self) -> Path | None:
+        """Write the latest state (None when no step has run yet)."""
+        if self.run is None:
+            return None
+        self.saved += 1
+        return save_checkpoint(self.path, self.run, self.world, self.config, self.seed, self.replay)
