@@ -69,6 +69,41 @@ def test_any_toml_config_is_a_valid_world_or_a_value_error_naming_the_file(tmp_p
     assert path.read_bytes() == data
 
 
+REAL_TOML = (b'# a world\n[world]\nheight = 8\nwidth = 9\nn_obstacles = 6\nn_agents = 2\nobs_mode = "egocentric"\n'
+             b'view_size = 5\nmax_steps = 60\nreward_step = -0.02\ncollision_ends_episode = false\n')
+REAL_MAP = b"A...X\n.o..X\n..X..\no...G\n"
+
+
+def _damaged_copies(data: bytes, seed: int):
+    """Every truncation of `data`, and 200 copies with one bit flipped."""
+    rng = np.random.default_rng(seed)
+    yield from (data[:cut] for cut in range(len(data)))
+    for position in rng.integers(0, len(data), size=200):
+        flipped = bytearray(data)
+        flipped[position] ^= 1 << int(rng.integers(0, 8))
+        yield bytes(flipped)
+
+
+def test_truncated_and_bit_flipped_configs_and_maps_are_valid_or_one_line_errors(tmp_path):
+    path = tmp_path / "world.toml"
+    for data in _damaged_copies(REAL_TOML, 1):
+        path.write_bytes(data)
+        try:
+            GridNavConfig.from_toml(path)
+        except ValueError as error:
+            assert str(path) in str(error) and "\n" not in str(error).strip()
+        assert path.read_bytes() == data
+    for data in _damaged_copies(REAL_MAP, 2):
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            continue  # the CLI refuses undecodable map files before parsing (test_cli)
+        try:
+            GridNavConfig(layout=text)
+        except ValueError as error:
+            assert str(error) and "\n" not in str(error).strip()
+
+
 class _Marker:
     """Unpickling this would create a file: proof that a loader ran code from a file."""
 

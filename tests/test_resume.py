@@ -49,6 +49,14 @@ def test_a_resumed_run_equals_the_uninterrupted_one(tmp_path, n_step):
         (whole_log.episodes, whole_log.updates, whole_log.transitions, whole_log.successes)
 
 
+def test_resuming_a_run_stopped_at_its_budget_takes_no_extra_step(tmp_path):
+    whole, whole_log = train_dqn(SMALL, CONFIG, seed=2)
+    path = _interrupted_at(tmp_path / CHECKPOINT_FILE, CONFIG, 10**6)  # the last step, as a late Ctrl-C
+    world, config, seed, run = load_checkpoint(path)
+    resumed, log = train_dqn(world, config, seed=seed, run=run)
+    assert same_weights(whole, resumed) and (log.episodes, log.updates) == (whole_log.episodes, whole_log.updates)
+
+
 def test_without_the_replay_buffer_a_resumed_run_still_finishes(tmp_path):
     path = _interrupted_at(tmp_path / CHECKPOINT_FILE, CONFIG, 40, replay=False)
     full = _interrupted_at(tmp_path / "full.safetensors", CONFIG, 40)

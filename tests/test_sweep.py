@@ -261,3 +261,23 @@ def test_the_ray_backend_gives_the_process_backends_rows(tmp_path):
     by_ray = ResultsStore(tmp_path / "ray.db").rows()
     assert len(by_ray) == 2 * 2 * 2 + 3 and comparable(by_ray) == comparable(by_process)
     assert ResultsStore(tmp_path / "ray.db").gate_weights() == ResultsStore(tmp_path / "process.db").gate_weights()
+
+
+@pytest.mark.slow
+def test_an_error_in_the_consumer_stops_every_running_task_at_once():
+    """A Ctrl-C or failure while a result is being stored must not wait for the other tasks to finish."""
+    from rilnav.experiments.backends import run_tasks
+
+    def fail(_result):
+        raise RuntimeError("consumer failed")
+
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match="consumer failed"):
+        run_tasks(time.sleep, [(0.1,), (120,), (120,)], fail, "process", workers=2)
+    assert time.monotonic() - start < 30
+    import multiprocessing
+
+    deadline = time.monotonic() + 20
+    while multiprocessing.active_children() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not multiprocessing.active_children()  # the sleeping workers were terminated, not left to finish

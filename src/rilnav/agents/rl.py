@@ -230,7 +230,7 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
     symmetries = mirror_symmetries(world) if config.augment else None
     log = run.log
     start = time.perf_counter() - log.seconds
-    while True:
+    while not finished_budget(config, log):  # (a resumed run may have stopped right at its budget)
         epsilon = epsilon_at(config, log.transitions)
         actions = greedy_actions(run.q_net, run.obs, device)
         explore = run.rng.random(config.num_envs) < epsilon
@@ -276,8 +276,6 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
         if on_step is not None:
             on_step(run)
         if callback is not None and callback(log) is False:
-            break
-        if finished_budget(config, log):
             break
     return run.q_net, log
 

@@ -87,15 +87,23 @@ def _run(args: argparse.Namespace, configs: list, db: Path) -> int:
     names = ", ".join(config.sweep for config in configs)
     print(f"rilnav: sweep(s) {names}, {configs[0].seeds} seed(s), {configs[0].test_maps} test maps, "
           f"backend {args.backend}, results in {db}", file=sys.stderr)
-    with tqdm(unit="cell", disable=args.no_progress, file=sys.stderr) as bar:
-        def progress(update) -> None:
-            bar.total = update.cells_total
-            bar.n = update.cells_done
-            if update.sweep is not None:
-                bar.set_postfix_str(f"{update.sweep} seed {update.seed} done")
-            bar.refresh()
+    bars = []
 
+    def progress(update) -> None:
+        if not bars:  # made on the first report, when the number of cells is known
+            bars.append(tqdm(total=update.cells_total, initial=update.cells_done, unit="cell",
+                             disable=args.no_progress, file=sys.stderr))
+        bar = bars[0]
+        bar.n = update.cells_done
+        if update.sweep is not None:
+            bar.set_postfix_str(f"{update.sweep} seed {update.seed} done", refresh=False)
+        bar.refresh()
+
+    try:
         written = run_sweeps(world, configs, db, args.backend, args.workers, args.address, progress)
+    finally:
+        for bar in bars:
+            bar.close()
     print(f"wrote {written} row(s) to {db}", file=sys.stderr)
     return 0
 

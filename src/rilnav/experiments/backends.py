@@ -9,7 +9,7 @@ import multiprocessing
 import os
 import signal
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
@@ -34,22 +34,23 @@ def check_backend(backend: str, address: str | None = None) -> None:
             raise ValueError("--backend ray needs Ray: pip install 'rilnav[ray]'") from None
 
 
-def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], backend: str = "process", workers: int = 0,
-              address: str | None = None) -> Iterator[Any]:
-    """Yield `function(*task)` for every task, in the order they finish.
+def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Callable[[Any], None],
+              backend: str = "process", workers: int = 0, address: str | None = None) -> None:
+    """Call `on_result(function(*task))` for every task, in the order they finish, in this process.
 
     process: `workers` processes (0: one per core; 1: in this process). ray: a local Ray with `workers` CPUs
-    (0: every core) when `address` is None, else the cluster at `address` ("auto", "ray://host:port")."""
+    (0: every core) when `address` is None, else the cluster at `address` ("auto", "ray://host:port").
+    Ctrl-C, a failed task or an error in `on_result` stops every other task at once (not when they finish)."""
     check_backend(backend, address)
     if backend == "ray":
-        yield from _run_ray(function, tasks, workers, address)
+        _run_ray(function, tasks, on_result, workers, address)
         return
     workers = min(len(tasks), workers or cores())
     if workers <= 1:
         for task in tasks:
-            yield function(*task)
+            on_result(function(*task))
         return
-    yield from _run_pool(function, tasks, workers)
+    _run_pool(function, tasks, on_result, workers)
 
 
 def init_worker(coordinator: int) -> None:
@@ -66,15 +67,16 @@ def init_worker(coordinator: int) -> None:
             os._exit(1)
 
 
-def _run_pool(function: Callable[..., Any], tasks: Sequence[tuple], workers: int) -> Iterator[Any]:
+def _run_pool(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Callable[[Any], None],
+              workers: int) -> None:
     context = multiprocessing.get_context("spawn")  # torch and numba are not fork-safe
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=init_worker,
                                initargs=(os.getpid(),))
     try:
         futures = [pool.submit(function, *task) for task in tasks]
         for future in as_completed(futures):
-            yield future.result()
-    except BaseException:  # Ctrl-C, a failed task or a consumer that stopped: stop the other tasks now
+            on_result(future.result())
+    except BaseException:  # Ctrl-C, a failed task or a failed consumer: stop the other tasks now
         for process in list(getattr(pool, "_processes", {}).values()):
             process.terminate()
         pool.shutdown(wait=False, cancel_futures=True)
@@ -82,8 +84,8 @@ def _run_pool(function: Callable[..., Any], tasks: Sequence[tuple], workers: int
     pool.shutdown()
 
 
-def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], workers: int, address: str | None
-             ) -> Iterator[Any]:
+def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Callable[[Any], None], workers: int,
+             address: str | None) -> None:
     import ray
 
     started_here = not ray.is_initialized()
@@ -103,7 +105,7 @@ def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], workers: int,
     try:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
+            on_result(ray.get(done[0]))
     except BaseException:
         for ref in pending:
             ray.cancel(ref, force=True)

@@ -138,10 +138,13 @@ def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path
     workers = min(config.seeds, config.workers or cores())
     per_seed: list[dict] = []
     tasks = [(world, config, seed, str(runs_dir)) for seed in range(config.seeds)]
-    for row in run_tasks(run_seed, tasks, "process", workers):
+
+    def collect(row: dict) -> None:
         per_seed.append(row)
         if progress is not None:
             progress(row)
+
+    run_tasks(run_seed, tasks, collect, "process", workers)
     per_seed.sort(key=lambda row: row["seed"])
 
     maps = test_seeds(config.test_maps)

@@ -376,13 +376,18 @@ def run_sweeps(world: GridNavConfig, configs: Sequence[SweepConfig], db: str | P
     done = total - sum(len(task[3]) for task in tasks)
     if progress is not None:
         progress(SweepProgress(None, None, done, total, time.perf_counter() - start))
-    for sweep, seed, rows, gates in run_tasks(_task, tasks, backend, workers, address):
+    counts = {"written": written, "done": done}
+
+    def store_rows(result: tuple[str, int, list[dict], list[GateWeight]]) -> None:
+        sweep, seed, rows, gates = result
         store.add(rows, gates)
-        written += len(rows)
-        done += len(rows)
+        counts["written"] += len(rows)
+        counts["done"] += len(rows)
         if progress is not None:
-            progress(SweepProgress(sweep, seed, done, total, time.perf_counter() - start))
-    return written
+            progress(SweepProgress(sweep, seed, counts["done"], total, time.perf_counter() - start))
+
+    run_tasks(_task, tasks, store_rows, backend, workers, address)
+    return counts["written"]
 
 
 def run_sweep(world: GridNavConfig, config: SweepConfig, db: str | Path, backend: str = "process",
