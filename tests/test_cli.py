@@ -274,7 +274,9 @@ def _running(pid):
 def test_stopping_compare_stops_its_seed_workers(tmp_path, stop):
     command = [sys.executable, "-m", "rilnav", "compare", "--seeds", "2", "--workers", "2", "--episodes", "400",
                "--num-demos", "50", "--test-maps", "20", "--out", str(tmp_path / "out")]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell's background job inherits SIGINT ignored, and Python then keeps ignoring it: start from the default.
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while len(_children(process.pid)) < 3 and time.monotonic() < deadline:  # 2 workers + the resource tracker
         time.sleep(0.5)

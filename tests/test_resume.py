@@ -179,7 +179,8 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_130(tmp_path):
     (tmp_path / "small.toml").write_text(SMALL_TOML)
     process = subprocess.Popen(_train_command("--config", "small.toml", "--episodes", "5000", "--out", "run",
                                               "--no-progress"), cwd=tmp_path, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+                               stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(6)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
@@ -192,7 +193,10 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_130(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["il", "--out", "r", "--checkpoint-every", "5"], "apply to rl only"),
+    (["il", "--out", "r", "--checkpoint-every", "5"], "apply to rl and ril only"),
+    (["qtable", "--out", "r", "--resume", "r"], "apply to rl and ril only"),
+    (["il", "--out", "r", "--tensorboard", "tb"], "--tensorboard applies to rl and ril"),
+    (["ril", "--resume", "nowhere", "--num-demos", "5"], "drop --num-demos"),
     (["rl", "--out", "r", "--checkpoint-every", "0"], "--checkpoint-every 0 must be >= 1"),
     (["rl", "--resume", "nowhere"], "nowhere/checkpoint.safetensors does not exist"),
     (["rl", "--resume", "nowhere", "--episodes", "5"], "drop --episodes"),
@@ -203,3 +207,61 @@ def test_bad_resume_arguments_give_one_line_and_exit_2(tmp_path, args, message):
                             text=True, timeout=60)
     assert result.returncode == 2 and message in result.stderr, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and not list(tmp_path.iterdir())
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_a_resumed_ril_equals_the_uninterrupted_one(tmp_path):
+    """RIL's RL part resumes from its checkpoint; IL and the later phases are redone identically."""
+    from rilnav.agents.api import train_ril_policy
+    from rilnav.agents.gate_training import GateConfig
+    from rilnav.agents.ril import RILConfig
+    from rilnav.expert.collect import collect_demonstrations
+
+    ril = RILConfig(variant="guided", dqn=DQNConfig(episodes=70, learning_starts=100, batch_size=32),
+                    fine_tune_episodes=10, dagger_rounds=1, dagger_maps=30,
+                    gate=GateConfig(generations=2, population=4, elites=2, train_maps=30, selection_maps=30))
+    demos = collect_demonstrations(SMALL, 60, seed=3)
+    whole = train_ril_policy(SMALL, ril, demos, 3, torch.device("cpu"))
+    saver = Checkpointer(tmp_path / CHECKPOINT_FILE, SMALL, ril.dqn, 3, job={"algo": "ril"})
+
+    def stop_at_30(log):
+        if log.episodes >= 30:
+            raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        train_ril_policy(SMALL, ril, demos, 3, torch.device("cpu"), callback=stop_at_30, on_step=saver)
+    saver.save()
+    _, _, _, run = load_checkpoint(tmp_path / CHECKPOINT_FILE)
+    assert 30 <= run.log.episodes < 70
+    resumed = train_ril_policy(SMALL, ril, demos, 3, torch.device("cpu"), run=run)
+    for a, b in ((whole.rl.network, resumed.rl.network), (whole.il.network, resumed.il.network),
+                 (whole.gate, resumed.gate)):
+        assert same_weights(a, b)
+
+
+@pytest.mark.slow
+def test_a_sigkilled_ril_training_resumes_to_the_uninterrupted_result(tmp_path):
+    (tmp_path / "small.toml").write_text(SMALL_TOML)
+    common = ["--config", "small.toml", "--episodes", "150", "--num-demos", "80", "--no-progress"]
+    whole = subprocess.run([sys.executable, "-m", "rilnav", "train", "ril", *common, "--out", "whole"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert whole.returncode == 0, whole.stderr
+    killed = subprocess.Popen([sys.executable, "-m", "rilnav", "train", "ril", *common, "--out", "killed",
+                               "--checkpoint-every", "40"], cwd=tmp_path, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    checkpoint = tmp_path / "killed" / CHECKPOINT_FILE
+    deadline = time.monotonic() + 120
+    while not checkpoint.exists() and time.monotonic() < deadline and killed.poll() is None:
+        time.sleep(0.1)
+    killed.send_signal(signal.SIGKILL)
+    killed.wait(timeout=30)
+    assert checkpoint.exists()
+    resumed = subprocess.run([sys.executable, "-m", "rilnav", "train", "ril", "--resume", "killed", "--no-progress"],
+                             cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert (tmp_path / "killed" / "model.safetensors").read_bytes() == \
+        (tmp_path / "whole" / "model.safetensors").read_bytes()
+    assert not checkpoint.exists()

@@ -34,20 +34,22 @@ def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iter
           device: str = "cpu", algo_config: DQNConfig | BCConfig | RILConfig | QTableConfig | None = None,
           callback: Callable[[TrainingLog], bool | None] | None = None,
           on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
+          on_phase: Callable[[str], None] | None = None,
           ) -> DQNPolicy | BCPolicy | RILPolicy | TablePolicy:
     """Train `algo` ("rl", "il", "ril" or "qtable") in world `config`; returns a policy with `act`, `save`, `load`.
 
     rl: budgets `episodes` and/or `iterations` (gradient updates). il: `demos`, or `num_demos` expert episodes
     collected on training maps of dataset `seed`; `iterations` caps the gradient updates. ril: both (its RL
     part takes `episodes`/`iterations`, its IL part the demonstrations). qtable: `episodes`.
-    rl only: `on_step(run)` sees the run's state after every collected batch (`training_checkpoint.Checkpointer`
-    writes checkpoints from it), and `run` resumes a run restored by `training_checkpoint.load_checkpoint`.
+    rl and ril (its RL part): `on_step(run)` sees the DQN run's state after every collected batch
+    (`training_checkpoint.Checkpointer` writes checkpoints from it), and `run` resumes a run restored by
+    `training_checkpoint.load_checkpoint`; ril: `on_phase(name)` as each of its phases starts.
     """
     if algo not in ALGOS:
         raise ValueError(f"algo={algo!r} is unknown: allowed {', '.join(ALGOS)}")
     torch_device = resolve_device(device)
-    if algo != "rl" and (on_step is not None or run is not None):
-        raise ValueError("checkpointing and resuming (on_step, run) apply to rl only")
+    if algo not in ("rl", "ril") and (on_step is not None or run is not None):
+        raise ValueError("checkpointing and resuming (on_step, run) apply to rl and ril only")
     if algo == "rl":
         dqn = with_budget(algo_config if isinstance(algo_config, DQNConfig) else DQNConfig(), episodes, iterations)
         network, log = train_dqn(config, dqn, seed=seed, device=torch_device, callback=callback, run=run,
@@ -58,7 +60,8 @@ def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iter
     if algo == "ril":
         ril = algo_config if isinstance(algo_config, RILConfig) else RILConfig()
         ril = replace(ril, dqn=with_budget(ril.dqn, episodes, iterations))
-        return train_ril_policy(config, ril, demos, seed, torch_device, callback=callback)
+        return train_ril_policy(config, ril, demos, seed, torch_device, callback=callback, on_step=on_step, run=run,
+                                on_phase=on_phase)
     if algo == "il":
         bc = algo_config if isinstance(algo_config, BCConfig) else BCConfig()
         network, log = train_bc(demos, bc, seed=seed, device=torch_device, max_updates=iterations)
@@ -101,8 +104,11 @@ def dqn_metrics(log: TrainingLog) -> dict:
 
 def train_ril_policy(config: GridNavConfig, ril: RILConfig, demos: Demonstrations, seed: int,
                      device: torch.device, callback: Callable[[TrainingLog], bool | None] | None = None,
-                     rl: DQNPolicy | None = None, il: BCPolicy | None = None) -> RILPolicy:
-    """RIL (Alg. 4) as a saveable policy; `rl`/`il` reuse already trained baselines as its starting parts."""
+                     rl: DQNPolicy | None = None, il: BCPolicy | None = None, *,
+                     on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
+                     on_phase: Callable[[str], None] | None = None) -> RILPolicy:
+    """RIL (Alg. 4) as a saveable policy; `rl`/`il` reuse already trained baselines as its starting parts.
+    `on_step`, `run`, `on_phase`: checkpoint hooks (see `train_ril`)."""
     def make_rl(network: torch.nn.Module) -> DQNPolicy:
         return DQNPolicy(network, config, ril.dqn.to_dict(), seed, device=device)
 
@@ -110,7 +116,7 @@ def train_ril_policy(config: GridNavConfig, ril: RILConfig, demos: Demonstration
         return BCPolicy(network, config, ril.bc.to_dict(), seed, device=device)
 
     parts, log = train_ril(config, ril, demos, seed, make_rl, make_il, device=device, rl=rl, il=il,
-                           callback=callback)
+                           callback=callback, on_step=on_step, run=run, on_phase=on_phase)
     metrics = {"variant": ril.variant, "demonstrations": demos.n_episodes, "seconds": log.seconds,
                "rl": log.rl,
                "fine_tune": log.fine_tune, "dagger_transitions": log.dagger_transitions,

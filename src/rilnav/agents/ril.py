@@ -25,7 +25,7 @@ from rilnav.agents.gate import Gate, IntegratedPolicy
 from rilnav.agents.gate_training import GateConfig, train_gate
 from rilnav.agents.il import BCConfig, fit_bc, train_bc
 from rilnav.agents.networks import HIDDEN
-from rilnav.agents.rl import DQNConfig, Guidance, TrainingLog, train_dqn
+from rilnav.agents.rl import DQNConfig, DQNRun, Guidance, TrainingLog, train_dqn
 from rilnav.checks import require_ints, require_numbers
 from rilnav.demos import Demonstrations
 from rilnav.env import core
@@ -112,17 +112,23 @@ def _seeds(seed: int, purpose: int, n: int) -> np.ndarray:
 def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, seed: int,
               make_rl: Callable[[torch.nn.Module], object], make_il: Callable[[torch.nn.Module], object],
               device: str | torch.device = "cpu", rl: object | None = None, il: object | None = None,
-              callback: Callable[[TrainingLog], bool | None] | None = None) -> tuple[RILParts, RILLog]:
+              callback: Callable[[TrainingLog], bool | None] | None = None, *,
+              on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
+              on_phase: Callable[[str], None] | None = None) -> tuple[RILParts, RILLog]:
     """Algorithm 4 up to the test evaluation; returns the fine-tuned RL and IL policies, the gate and a log.
 
     `make_rl(q_network)` / `make_il(policy_network)` wrap networks as policies with `scores`, `features` and
     `act`. `rl` / `il`: already trained parts to start from (e.g. the baselines trained with the same budgets;
     "paper" variant only for `rl`, since the guided variant trains RL differently). They are not modified.
+    `on_step` / `run`: checkpoint hooks of the RL part's training (see `train_dqn`). `on_phase(name)` is called
+    as each phase starts: "il", "rl", "validation", "rl_fine_tune", "il_dagger", "gate".
     """
+    phase = on_phase or (lambda name: None)
     if config.variant == "guided" and rl is not None:
         raise ValueError("the guided variant trains its own RL part; do not pass a trained one")
     device = torch.device(device)
     log, clock = RILLog(), time.perf_counter()
+    phase("il")
     if il is None:
         il_network, bc_log = train_bc(demos, config.bc, seed=seed, device=device)
         il = make_il(il_network)
@@ -131,21 +137,24 @@ def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, se
     log.seconds["il"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
+    phase("rl")
     if rl is None:
         guidance = None
         if config.variant == "guided":
             guidance = Guidance(il, config.guide_start, config.guide_decay_steps, prefill=demos.transitions())
         q_network, dqn_log = train_dqn(world, config.dqn, seed=seed, device=device, callback=callback,
-                                       guidance=guidance)
+                                       guidance=guidance, on_step=on_step, run=run)
         rl = make_rl(q_network)
         log.rl = asdict(dqn_log)
     log.seconds["rl"] = time.perf_counter() - clock
 
+    phase("validation")
     selection = _seeds(seed, _SELECTION, config.gate.selection_maps)
     log.validation_before = {name: run_episodes(part, world, selection).summary().to_dict()
                              for name, part in (("rl", rl), ("il", il))}
 
     clock = time.perf_counter()
+    phase("rl_fine_tune")
     if config.fine_tune_episodes:
         fine = replace(config.dqn, episodes=config.fine_tune_episodes, iterations=None,
                        epsilon_start=config.fine_tune_epsilon, epsilon_end=config.fine_tune_epsilon,
@@ -162,11 +171,13 @@ def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, se
     log.seconds["rl_fine_tune"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
+    phase("il_dagger")
     gate = Gate(2 * HIDDEN).to(device)
     il = _dagger(world, config, demos, seed, rl, il, gate, make_il, device, log)
     log.seconds["il_dagger"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
+    phase("gate")
     integrated = IntegratedPolicy(rl, il, gate, config.gate.temperature)
     gate_log = train_gate(integrated, world, _seeds(seed, _GATE_TRAIN, config.gate.train_maps), selection,
                           config.gate, seed=seed)

@@ -42,9 +42,10 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
 
 
 def save_checkpoint(path: str | Path, run: DQNRun, world: GridNavConfig, config: DQNConfig, seed: int,
-                    replay: bool = True) -> Path:
+                    replay: bool = True, job: dict | None = None) -> Path:
     """Write `run`'s state to `path` atomically; `replay=False` leaves the replay buffer out (smaller; the
-    resumed run then refills it before learning again, so it no longer equals the uninterrupted one)."""
+    resumed run then refills it before learning again, so it no longer equals the uninterrupted one). `job`:
+    what else resuming needs (JSON), e.g. that the DQN is RIL's RL part and where its demonstrations are."""
     path = Path(path)
     arrays: dict[str, np.ndarray] = {}
     for prefix, module in (("q_net", run.q_net), ("target_net", run.target_net)):
@@ -66,7 +67,7 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: GridNavConfig, config:
         "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state().numpy().tolist(),
         "optimizer_groups": optimizer["param_groups"], "optimizer_state_keys": sorted(optimizer["state"]),
         "replay": {"saved": replay, "size": buffer.size, "next": buffer._next},
-        "versions": versions(), "sha256": _digest(arrays),
+        "versions": versions(), "sha256": _digest(arrays), "job": job or {"algo": "rl"},
     }
     arrays = {name: np.ascontiguousarray(value) for name, value in arrays.items()}
     data = save_arrays(arrays, metadata={"rilnav": json.dumps(header, allow_nan=True)})
@@ -198,10 +199,12 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
     return world, config, seed, run
 
 
-def checkpoint_summary(header: dict[str, Any]) -> str:
-    """One line: where a checkpoint's run stands."""
-    log = header.get("log", {})
-    return f"episode {log.get('episodes')}, {log.get('updates')} updates, {log.get('transitions')} transitions"
+def checkpoint_job(path: str | Path) -> dict[str, Any]:
+    """The `job` a checkpoint was saved with (`{"algo": "rl"}` for a plain DQN run); checked like a load."""
+    job = read_checkpoint(path)[0].get("job")
+    if not isinstance(job, dict) or job.get("algo") not in ("rl", "ril"):
+        raise CheckpointError(f"{path} does not say which training it belongs to (job {job!r})")
+    return job
 
 
 class Checkpointer:
@@ -209,11 +212,12 @@ class Checkpointer:
     episodes (None: only when `save` is called, e.g. on Ctrl-C)."""
 
     def __init__(self, path: str | Path, world: GridNavConfig, config: DQNConfig, seed: int,
-                 every: int | None = None, replay: bool = True, start_episodes: int = 0) -> None:
+                 every: int | None = None, replay: bool = True, start_episodes: int = 0,
+                 job: dict | None = None) -> None:
         if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
             raise ValueError(f"checkpoint every {every!r} episodes: must be an integer >= 1")
         self.path, self.world, self.config, self.seed = Path(path), world, config, seed
-        self.every, self.replay = every, replay
+        self.every, self.replay, self.job = every, replay, job
         self.run: DQNRun | None = None
         self.saved = 0
         self._next_at = None if every is None else (start_episodes // every + 1) * every
@@ -229,4 +233,4 @@ class Checkpointer:
         if self.run is None:
             return None
         self.saved += 1
-        return save_checkpoint(self.path, self.run, self.world, self.config, self.seed, self.replay)
+        return save_checkpoint(self.path, self.run, self.world, self.config, self.seed, self.replay, self.job)

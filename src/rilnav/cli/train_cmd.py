@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -62,16 +63,20 @@ def _check_counts(args: argparse.Namespace) -> None:
         raise ValueError("--variant applies to ril only")
     if args.algo == "il" and args.episodes is not None:
         raise ValueError("--episodes does not apply to il (use --num-demos or --iterations)")
+    if args.algo not in ("rl", "ril") and args.tensorboard is not None:
+        raise ValueError("--tensorboard applies to rl and ril (their DQN training) only")
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every} must be >= 1")
-    if args.algo != "rl" and (args.resume or args.checkpoint_every is not None or args.no_checkpoint_replay):
-        raise ValueError("--checkpoint-every, --no-checkpoint-replay and --resume apply to rl only")
+    if args.algo not in ("rl", "ril") and (args.resume or args.checkpoint_every is not None
+                                           or args.no_checkpoint_replay):
+        raise ValueError("--checkpoint-every, --no-checkpoint-replay and --resume apply to rl and ril only")
     if args.resume is None and args.out is None:
         raise ValueError("give --out RUN_DIR (or --resume RUN_DIR)")
     if args.resume is not None:
         if args.out is not None and Path(args.out) != Path(args.resume):
             raise ValueError("--resume writes into its own RUN_DIR: drop --out")
-        given = [f"--{name.replace('_', '-')}" for name in ("config", "layout", "episodes", "iterations", "tensorboard")
+        given = [f"--{name.replace('_', '-')}" for name in ("config", "layout", "episodes", "iterations", "tensorboard",
+                                                            "demos", "num_demos", "variant")
                  if getattr(args, name) is not None] + ["--seed"] * (args.seed != 0)
         if given:
             raise ValueError(f"--resume takes the world, budgets and seed from the checkpoint: drop {', '.join(given)}")
@@ -89,9 +94,9 @@ def _tensorboard(directory: str | None):
 
 def run_train(args: argparse.Namespace) -> int:
     _check_counts(args)
-    if args.algo == "rl":
-        return _run_rl(args)
-    world = load_world(args)
+    if args.algo in ("rl", "ril"):
+        return _run_checkpointed(args)
+    world = load_world(args)  # il and qtable: seconds, no progress bar, no checkpoints
     out = Path(args.out)
     check_writable(out / "config.json" if out.is_dir() else out)
     import torch
@@ -104,19 +109,8 @@ def run_train(args: argparse.Namespace) -> int:
     demos = load_demos(args.demos) if args.demos else None
     if demos is not None and demos.config != world:
         raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
-    writer = _tensorboard(args.tensorboard)
-    algo_config = None
-    if args.algo == "ril" and args.variant is not None:
-        from rilnav.agents.ril import RILConfig
-
-        algo_config = RILConfig(variant=args.variant)
-    total = args.episodes or (1000 if args.algo == "ril" and args.iterations is None else None)
-    with _progress_bar(args, total, args.algo == "ril") as bar:
-        policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
-                       num_demos=args.num_demos or DEFAULT_NUM_DEMOS, seed=args.seed, device=args.device,
-                       algo_config=algo_config, callback=_progress(bar, writer))
-    if writer is not None:
-        writer.close()
+    policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
+                   num_demos=args.num_demos or DEFAULT_NUM_DEMOS, seed=args.seed, device=args.device)
     policy.save(out)
     _print_trained(args.algo, policy, out)
     return 0
@@ -148,58 +142,133 @@ def _print_trained(algo: str, policy, out: Path) -> None:
     print(f"trained {algo} ({summary}); saved to {out}")
 
 
-def _run_rl(args: argparse.Namespace) -> int:
-    """DQN with checkpoints: every --checkpoint-every episodes, and on Ctrl-C (then exit 130); --resume goes on."""
+class _Stop(Exception):
+    """Raised by the training callback at the end of a step after Ctrl-C: the run's state is consistent there."""
+
+
+def _interrupted(algo: str, out: Path, checkpointer, whole: bool) -> int:
+    """After Ctrl-C: save the DQN state if it is whole, say where things stand, exit status 130."""
+    from rilnav.agents.training_checkpoint import CHECKPOINT_FILE
+
+    path = checkpointer.save() if whole else None
+    resume = f"resume with: rilnav train {algo} --resume {out}"
+    if path is not None:
+        message = f"interrupted at episode {checkpointer.run.log.episodes}; checkpoint saved to {path}; {resume}"
+    elif (out / CHECKPOINT_FILE).is_file():
+        message = f"interrupted; the last checkpoint stays in {out / CHECKPOINT_FILE}; {resume}"
+    else:
+        message = "interrupted before the first checkpoint"
+    sys.stderr.write(f"rilnav: {message}\n")
+    return 130
+
+
+def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict]:
+    """RIL's demonstrations and how to get them again on resume (the file and its SHA-256, or a collection)."""
+    from rilnav.agents.api import DEFAULT_NUM_DEMOS, _demonstrations
+    from rilnav.demos import load as load_demos
+
+    if args.demos:
+        path = Path(args.demos).resolve()
+        demos = load_demos(path)
+        if demos.config != world:
+            raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
+        return demos, {"demos_file": str(path), "demos_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    num_demos = args.num_demos or DEFAULT_NUM_DEMOS
+    return _demonstrations(world, None, num_demos, seed), {"num_demos": num_demos}
+
+
+def _demos_again(job: dict, world, seed: int):
+    from rilnav.agents.api import _demonstrations
+    from rilnav.demos import load as load_demos
+
+    if "demos_file" not in job:
+        return _demonstrations(world, None, int(job["num_demos"]), seed)
+    path = Path(job["demos_file"])
+    if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != job.get("demos_sha256"):
+        raise ValueError(f"the run's demonstrations {path} are missing or changed since the checkpoint")
+    return load_demos(path)
+
+
+def _run_checkpointed(args: argparse.Namespace) -> int:
+    """rl and ril with checkpoints of the DQN training: every --checkpoint-every episodes, and on Ctrl-C (then
+    exit 130); --resume goes on. RIL's later phases (seconds to a minute) are redone on resume."""
     import signal
 
     import torch
 
     from rilnav.agents.api import resolve_device, train, with_budget
+    from rilnav.agents.ril import RILConfig
     from rilnav.agents.rl import DQNConfig
-    from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, load_checkpoint
+    from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, checkpoint_job, load_checkpoint
 
     torch.set_num_threads(1)
     device = resolve_device(args.device)
     out = Path(args.resume or args.out)
+    ril, demos = None, None
     if args.resume is not None:
         if not (out / CHECKPOINT_FILE).is_file() and (out / "model.safetensors").is_file():
             raise ValueError(f"{out} is a finished run: it has no checkpoint left to resume from")
         world, dqn, seed, run = load_checkpoint(out / CHECKPOINT_FILE, device)
+        job = checkpoint_job(out / CHECKPOINT_FILE)
+        if job["algo"] != args.algo:
+            raise ValueError(f"{out} holds a {job['algo']} training: resume it with rilnav train {job['algo']}")
+        if args.algo == "ril":
+            ril = RILConfig.from_dict(job["ril"])
+            demos = _demos_again(job, world, seed)
         print(f"resuming {out} at episode {run.log.episodes} ({run.log.updates} updates)", file=sys.stderr)
     else:
         world, seed, run = load_world(args), args.seed, None
-        dqn = with_budget(DQNConfig(), args.episodes, args.iterations)
         check_writable(out / "config.json" if out.is_dir() else out)
+        job = {"algo": args.algo}
+        if args.algo == "ril":
+            ril = RILConfig(**({"variant": args.variant} if args.variant else {}))
+            ril = RILConfig.from_dict({**ril.to_dict(), "dqn": with_budget(ril.dqn, args.episodes,
+                                                                             args.iterations).to_dict()})
+            demos, source = _demos_job(args, world, seed)
+            job.update(ril=ril.to_dict(), **source)
+            dqn = ril.dqn
+        else:
+            dqn = with_budget(DQNConfig(), args.episodes, args.iterations)
         out.mkdir(exist_ok=True)
     checkpointer = Checkpointer(out / CHECKPOINT_FILE, world, dqn, seed, args.checkpoint_every,
-                                replay=not args.no_checkpoint_replay, start_episodes=run.log.episodes if run else 0)
+                                replay=not args.no_checkpoint_replay, start_episodes=run.log.episodes if run else 0,
+                                job=job)
     writer = _tensorboard(args.tensorboard)
-    interrupted = []
+    state = {"phase": "rl" if args.algo == "rl" else None, "stop": False}
 
     def on_interrupt(signum, frame) -> None:
-        if interrupted:  # a second Ctrl-C: stop now, without a checkpoint
-            raise KeyboardInterrupt
-        interrupted.append(signum)
+        if state["phase"] == "rl" and not state["stop"]:
+            state["stop"] = True  # DQN: stop at the end of this step, where the state is whole
+        else:
+            raise KeyboardInterrupt  # any other phase, or a second Ctrl-C: now
+
+    def stop_requested() -> bool:
+        if state["stop"]:
+            raise _Stop
+        return False
+
+    def on_phase(name: str) -> None:
+        state["phase"] = name
 
     previous = signal.signal(signal.SIGINT, on_interrupt)
     try:
         total = dqn.episodes if dqn.episodes is not None else None
         with _progress_bar(args, total, True, run.log.episodes if run else 0) as bar:
-            policy = train("rl", world, seed=seed, device=str(device), algo_config=dqn, run=run,
-                           on_step=checkpointer, callback=_progress(bar, writer, stop=lambda: bool(interrupted)))
+            extra = {"algo_config": ril, "demos": demos, "on_phase": on_phase} if ril is not None else \
+                {"algo_config": dqn}
+            policy = train(args.algo, world, seed=seed, device=str(device), run=run, on_step=checkpointer,
+                           callback=_progress(bar, writer, stop=stop_requested), **extra)
+    except _Stop:  # raised at the end of a DQN step: the state is whole
+        return _interrupted(args.algo, out, checkpointer, whole=True)
+    except KeyboardInterrupt:  # whole unless it came in the middle of a DQN step (a second Ctrl-C)
+        return _interrupted(args.algo, out, checkpointer, whole=state["phase"] != "rl")
     finally:
         signal.signal(signal.SIGINT, previous)
         if writer is not None:
             writer.close()
-    if interrupted:
-        path = checkpointer.save()
-        log = checkpointer.run.log if checkpointer.run is not None else None
-        where = f"at episode {log.episodes}; checkpoint saved to {path}" if path else "before the first step"
-        sys.stderr.write(f"rilnav: interrupted {where}; resume with: rilnav train rl --resume {out}\n")
-        return 130
     policy.save(out)
     (out / CHECKPOINT_FILE).unlink(missing_ok=True)  # the run is complete: its run directory replaces it
-    _print_trained("rl", policy, out)
+    _print_trained(args.algo, policy, out)
     return 0
 
 
