@@ -191,8 +191,8 @@ def test_near_agents_counts_moving_agents_within_manhattan_distance_two():
     assert near_agents(state).tolist() == [2, 0]
 
 
-def _cli(*args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "rilnav", *args], capture_output=True, text=True, timeout=120,
+def _cli(*args, timeout=120, **kwargs):
+    return subprocess.run([sys.executable, "-m", "rilnav", *args], capture_output=True, text=True, timeout=timeout,
                           **kwargs)
 
 
@@ -281,3 +281,20 @@ def test_an_error_in_the_consumer_stops_every_running_task_at_once():
     while multiprocessing.active_children() and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not multiprocessing.active_children()  # the sleeping workers were terminated, not left to finish
+
+
+@pytest.mark.slow
+def test_reproduce_quick_runs_the_three_sweeps_and_writes_the_report(tmp_path):
+    (tmp_path / "small.toml").write_text(SMALL_TOML)
+    result = _cli("reproduce", "--quick", "--config", "small.toml", "--seeds", "1", "--test-maps", "30", "--out",
+                  "rep", "--no-progress", cwd=tmp_path, timeout=600)
+    assert result.returncode == 0, result.stderr
+    rows = ResultsStore(tmp_path / "rep" / "results.db", create=False).rows()
+    cells = {(r["sweep"], r["algo"], r["x"]) for r in rows if r["sweep"] != REFERENCE}
+    assert cells == {("episodes", a, x) for a in ("rl", "il", "ril") for x in (100, 200, 300)} | {
+        ("iterations", a, x) for a in ("rl", "ril") for x in (1000, 2000, 3000)} | {
+        ("demos", a, x) for a in ("il", "ril") for x in (500, 1000, 1500)}
+    pngs = sorted(p.name for p in (tmp_path / "rep").glob("*.png"))
+    assert len(pngs) == 13 and "gate_weight.png" in pngs
+    report = (tmp_path / "rep" / "REPORT.md").read_text()
+    assert all(f"## Sweep `{sweep}`" in report for sweep in ("episodes", "iterations", "demos"))
