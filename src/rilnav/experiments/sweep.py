@@ -46,6 +46,8 @@ AXES = {
     "demos": Axis(("il", "ril"), (500, 5000, 500), (500, 1500, 500), "expert demonstrations"),
 }
 SWEEPS = tuple(AXES)
+_LONGEST_FIRST = ("demos", "episodes", "iterations")
+"""The sweeps' tasks by measured duration (docs/BENCHMARKS.md), for scheduling."""
 
 
 def points(start: int, stop: int, step: int) -> tuple[int, ...]:
@@ -372,7 +374,9 @@ def run_sweeps(world: GridNavConfig, configs: Sequence[SweepConfig], db: str | P
     for config in configs:
         total += len(config.xs) * len(config.algos) * config.seeds
         tasks += [(world, config, seed, cells) for seed, cells in missing_cells(config, store.done(config.sweep))]
-    tasks.sort(key=lambda task: task[2])  # seed by seed: every sweep's first seed is done early
+    # Seed by seed, so every sweep's first seeds are done early; within a seed the longest task first, so the
+    # pool's last task, which may run alone, is a short one.
+    tasks.sort(key=lambda task: (task[2], _LONGEST_FIRST.index(task[1].sweep)))
     done = total - sum(len(task[3]) for task in tasks)
     if progress is not None:
         progress(SweepProgress(None, None, done, total, time.perf_counter() - start))
