@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -36,6 +36,10 @@ class EvalResult:
     def to_dict(self) -> dict[str, float | int | None]:
         """JSON-ready (NaN becomes None)."""
         return {key: (None if isinstance(v, float) and np.isnan(v) else v) for key, v in asdict(self).items()}
+
+
+METRIC_KEYS = tuple(field.name for field in fields(EvalResult))
+"""The metrics of an evaluation, in order: the JSON keys of `rilnav eval` and the results database's columns."""
 
 
 @dataclass(frozen=True)

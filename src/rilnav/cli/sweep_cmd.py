@@ -7,14 +7,15 @@ import sys
 from pathlib import Path
 
 from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.experiments.sweep import SWEEPS
 
-SWEEPS = ("episodes", "iterations", "demos")
 DEFAULT_DB = "out/results.db"
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     sweep = subparsers.add_parser("sweep", help="run one of the paper's sweeps into a results database (resumable)")
-    sweep.add_argument("sweep", choices=SWEEPS, help="the x axis: training episodes, gradient updates or demonstrations")
+    sweep.add_argument("sweep", choices=SWEEPS,
+                       help="the x axis: training episodes, gradient updates or demonstrations")
     sweep.add_argument("--range", metavar="START:STOP:STEP", help="x values (default: the paper's axis)")
     sweep.add_argument("--db", default=DEFAULT_DB, metavar="FILE", help=f"results database (default {DEFAULT_DB})")
     _add_run_options(sweep)

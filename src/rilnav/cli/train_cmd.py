@@ -6,13 +6,12 @@ import argparse
 import hashlib
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from rilnav.atomic import atomic_write, check_writable
 from rilnav.cli.world import add_world_options, load_world
-
-METRIC_KEYS = ("success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "time_to_goal_seconds",
-               "timeout_rate", "episodes")
+from rilnav.evaluate import METRIC_KEYS
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
@@ -164,8 +163,9 @@ def _interrupted(algo: str, out: Path, checkpointer, whole: bool) -> int:
 
 def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict]:
     """RIL's demonstrations and how to get them again on resume (the file and its SHA-256, or a collection)."""
-    from rilnav.agents.api import DEFAULT_NUM_DEMOS, _demonstrations
+    from rilnav.agents.api import DEFAULT_NUM_DEMOS
     from rilnav.demos import load as load_demos
+    from rilnav.expert.collect import collect_demonstrations
 
     if args.demos:
         path = Path(args.demos).resolve()
@@ -174,15 +174,15 @@ def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict
             raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
         return demos, {"demos_file": str(path), "demos_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     num_demos = args.num_demos or DEFAULT_NUM_DEMOS
-    return _demonstrations(world, None, num_demos, seed), {"num_demos": num_demos}
+    return collect_demonstrations(world, num_demos, seed=seed), {"num_demos": num_demos}
 
 
 def _demos_again(job: dict, world, seed: int):
-    from rilnav.agents.api import _demonstrations
     from rilnav.demos import load as load_demos
+    from rilnav.expert.collect import collect_demonstrations
 
     if "demos_file" not in job:
-        return _demonstrations(world, None, int(job["num_demos"]), seed)
+        return collect_demonstrations(world, int(job["num_demos"]), seed=seed)
     path = Path(job["demos_file"])
     if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != job.get("demos_sha256"):
         raise ValueError(f"the run's demonstrations {path} are missing or changed since the checkpoint")
@@ -222,8 +222,7 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         job = {"algo": args.algo}
         if args.algo == "ril":
             ril = RILConfig(**({"variant": args.variant} if args.variant else {}))
-            ril = RILConfig.from_dict({**ril.to_dict(), "dqn": with_budget(ril.dqn, args.episodes,
-                                                                             args.iterations).to_dict()})
+            ril = replace(ril, dqn=with_budget(ril.dqn, args.episodes, args.iterations))
             demos, source = _demos_job(args, world, seed)
             job.update(ril=ril.to_dict(), **source)
             dqn = ril.dqn

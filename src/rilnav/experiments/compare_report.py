@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import io
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -71,8 +71,25 @@ def format_table(results: Results) -> str:
 def markdown_table(results: Results) -> str:
     """The same table in GitHub markdown."""
     header, *body = _rows(results)
-    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * len(METRICS)]
+    return markdown_rows(header, body)
+
+
+def markdown_rows(header: Sequence[str], body: Iterable[Sequence[str]]) -> str:
+    """A GitHub markdown table, first column left-aligned, the others right-aligned."""
+    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
     return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in body])
+
+
+def verdict(subject: Summary | None, other: Summary | None, metric: str) -> str | None:
+    """"better", "worse", "not significant" or "one seed" for subject vs other on `metric` (significant: the 95%
+    intervals are disjoint); None when either has no value."""
+    if subject is None or other is None or subject.get("mean") is None or other.get("mean") is None:
+        return None
+    if min(seed_count(subject), seed_count(other)) < 2:
+        return "one seed"
+    if not intervals_disjoint(subject, other):
+        return "not significant"
+    return "better" if (subject["mean"] > other["mean"]) == HIGHER_IS_BETTER[metric] else "worse"
 
 
 def significance_lines(
@@ -87,27 +104,27 @@ def significance_lines(
     for other in others:
         for metric in metrics:
             a, b = results.get(subject, {}).get(metric), results.get(other, {}).get(metric)
-            if a is None or b is None or a.get("mean") is None or b.get("mean") is None:
+            found = verdict(a, b, metric)
+            if found is None:
                 continue
             head = f"{label(subject)} vs {label(other)} on {metric.replace('_', ' ')}"
             values = f"({format_cell(a, metric)} vs {format_cell(b, metric)})"
-            if min(_count(a), _count(b)) < 2:
-                verdict = "higher" if a["mean"] > b["mean"] else "lower" if a["mean"] < b["mean"] else "equal"
-                lines.append(f"{head}: {verdict} {values}; one seed only, so no interval and no significance test.")
-                continue
-            if not intervals_disjoint(a, b):
+            if found == "one seed":
+                order = "higher" if a["mean"] > b["mean"] else "lower" if a["mean"] < b["mean"] else "equal"
+                lines.append(f"{head}: {order} {values}; one seed only, so no interval and no significance test.")
+            elif found == "not significant":
                 lines.append(f"{head}: not significant: the {level} intervals overlap {values}.")
-                continue
-            verdict = "better" if (a["mean"] > b["mean"]) == HIGHER_IS_BETTER[metric] else "worse"
-            lines.append(f"{head}: {label(subject)} {verdict}, {level} intervals do not overlap {values}.")
+            else:
+                lines.append(f"{head}: {label(subject)} {found}, {level} intervals do not overlap {values}.")
     return lines
 
 
-def _count(summary: Summary) -> int:
-    return sum(value is not None for value in summary.get("per_seed", []))
+def seed_count(summary: Summary | None) -> int:
+    """How many seeds have a value in a summary."""
+    return sum(value is not None for value in (summary or {}).get("per_seed", []))
 
 
-def _seed_count(results: Results) -> int:
+def _seed_total(results: Results) -> int:
     subject = results.get("ril", {}).get("success_rate")
     if subject is not None:
         return len(subject["per_seed"])
@@ -130,7 +147,7 @@ def write_markdown(
     significance = significance_lines(results)
     parts = [
         f"# {title}",
-        f"Results over {_seed_count(results)} seeds. Intervals are {CONFIDENCE:.0%} percentile bootstrap intervals"
+        f"Results over {_seed_total(results)} seeds. Intervals are {CONFIDENCE:.0%} percentile bootstrap intervals"
         + " of the mean over seeds.",
         markdown_table(results),
         "## Significance",

@@ -28,29 +28,34 @@ from rilnav.experiments.compare_report import (
     METRICS,
     format_cell,
     label,
+    markdown_rows,
     ordered,
     save_figure,
+    seed_count,
+    verdict,
 )
-from rilnav.experiments.stats import CONFIDENCE, Summary, intervals_disjoint, summarise
+from rilnav.experiments.stats import (  # noqa: F401  (interquartile_mean: part of this module's API)
+    CONFIDENCE,
+    RESAMPLES,
+    Summary,
+    bootstrap_iqm,
+    interquartile_mean,
+    summarise,
+)
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
+from rilnav.experiments.sweep import SWEEPS  # report order; other sweeps found in a database follow, by name
 
-SWEEPS = ("episodes", "iterations", "demos")
-"""The paper's sweeps, in report order; other sweeps found in a database follow, by name."""
 SUBJECT = "ril"
 """The algorithm whose claims are tested against every other one of its sweep."""
 REFERENCES = ("expert", "random")
 """The algorithms of the reference pseudo-sweep, drawn as horizontal lines."""
 REPORT_NAME = "REPORT.md"
 GATE_FIGURE = "gate_weight.png"
-RESAMPLES = 10_000
-"""Bootstrap resamples of every interval (as in `stats.bootstrap_ci`)."""
 NONE = "—"
 
 Row = dict[str, Any]
 Curve = dict[int, Summary]
 """x -> summary over the seeds at that x."""
-Interval = tuple[float, float, float]
-"""(estimate, ci_low, ci_high)."""
 
 
 @dataclass(frozen=True)
@@ -200,66 +205,12 @@ def gate_rows(weights: Sequence[GateWeight]) -> list[GateRow]:
 # ---------------------------------------------------------------------------------------------------- statistics
 
 
-def _trimmed_means(batch: np.ndarray) -> np.ndarray:
-    """Row-wise interquartile mean of a 2-D array, NaN ignored: sort, drop floor(n/4) from each end, average."""
-    ordered_rows = np.sort(batch, axis=1)  # NaN sorts last
-    count = np.sum(~np.isnan(batch), axis=1)
-    cut = count // 4
-    position = np.arange(batch.shape[1])
-    keep = (position >= cut[:, None]) & (position < (count - cut)[:, None])
-    kept = np.maximum(count - 2 * cut, 1)
-    means = np.where(keep, np.nan_to_num(ordered_rows), 0.0).sum(axis=1) / kept
-    return np.where(count > 0, means, np.nan)
-
-
-def interquartile_mean(values: Iterable[float | None]) -> float:
-    """The IQM of `values` (None and NaN dropped) as rliable computes it (scipy's trim_mean at 0.25); NaN if empty."""
-    data = np.asarray([np.nan if v is None else float(v) for v in values], dtype=np.float64)
-    return float(_trimmed_means(data[None, :])[0]) if data.size else math.nan
-
-
-def bootstrap_iqm(scores: np.ndarray, confidence: float = CONFIDENCE, resamples: int = RESAMPLES,
-                  seed: int = 0) -> Interval:
-    """(IQM, ci_low, ci_high) of a seeds x points array (NaN = missing), resampling whole seeds (rows)."""
-    scores = np.asarray(scores, dtype=np.float64)
-    if scores.ndim != 2:
-        raise ValueError(f"scores must be a seeds x points array, got shape {scores.shape}")
-    present = scores[~np.isnan(scores)]
-    if present.size == 0:
-        return math.nan, math.nan, math.nan
-    estimate = interquartile_mean(present)
-    if len(scores) == 1 or np.ptp(present) == 0.0:
-        return estimate, estimate, estimate
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, len(scores), size=(resamples, len(scores)))
-    iqms = _trimmed_means(scores[picks].reshape(resamples, -1))
-    tail = (1.0 - confidence) / 2.0
-    low, high = np.nanquantile(iqms, [tail, 1.0 - tail])
-    return estimate, float(low), float(high)
-
-
 def seed_matrix(sweep: SweepData, algo: str, metric: str) -> np.ndarray:
     """`metric` of `algo` as a seeds x points array over the sweep's x values, NaN where missing."""
     cells = {(int(r["seed"]), int(r["x"])): r.get(metric) for r in sweep.rows if r["algo"] == algo}
     seeds = sorted({seed for seed, _ in cells})
     return np.asarray([[np.nan if cells.get((s, x)) is None else float(cells[(s, x)]) for x in sweep.xs]
                        for s in seeds], dtype=np.float64).reshape(len(seeds), len(sweep.xs))
-
-
-def _seeds(summary: Summary | None) -> int:
-    """How many seeds have a value in a summary."""
-    return sum(v is not None for v in (summary or {}).get("per_seed", []))
-
-
-def verdict(subject: Summary | None, other: Summary | None, metric: str) -> str | None:
-    """"better", "worse", "not significant" or "one seed" for subject vs other on `metric`; None if one is missing."""
-    if subject is None or other is None or subject.get("mean") is None or other.get("mean") is None:
-        return None
-    if min(_seeds(subject), _seeds(other)) < 2:
-        return "one seed"
-    if not intervals_disjoint(subject, other):
-        return "not significant"
-    return "better" if (subject["mean"] > other["mean"]) == HIGHER_IS_BETTER[metric] else "worse"
 
 
 def _is_best(sweep: SweepData, x: int, metric: str) -> bool:
@@ -292,12 +243,6 @@ def _name(metric: str) -> str:
 def _direction(metric: str) -> str:
     """"higher" or "lower", whichever is better for `metric`."""
     return "higher" if HIGHER_IS_BETTER[metric] else "lower"
-
-
-def _table(header: Sequence[str], body: Iterable[Sequence[str]]) -> str:
-    """A GitHub markdown table, first column left-aligned, the others right-aligned."""
-    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
-    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in body])
 
 
 def compact_points(points: Sequence[int], xs: Sequence[int]) -> str:
@@ -338,7 +283,7 @@ def significance_lines(sweep: SweepData) -> list[str]:
 
 def _seed_counts(sweeps: Sequence[SweepData]) -> list[int]:
     """The number of seeds behind every (sweep, algo, x) point."""
-    return [_seeds(summary) for sweep in sweeps for metrics in sweep.curves.values()
+    return [seed_count(summary) for sweep in sweeps for metrics in sweep.curves.values()
             for summary in metrics["success_rate"].values()]
 
 
@@ -357,7 +302,7 @@ def _intro(data: ReportData) -> list[str]:
         names = list(data.references)
         body = [[_name(m), *(format_cell({"mean": data.references[n][m]}, m) for n in names)] for m in METRICS]
         parts += ["Reference policies (dashed lines in every figure; mean over their rows):",
-                  _table(["metric", *(label(n) for n in names)], body)]
+                  markdown_rows(["metric", *(label(n) for n in names)], body)]
     else:
         parts.append("No reference rows (expert, random) in the database: the figures have no reference lines.")
     if data.registered_only:
@@ -365,10 +310,10 @@ def _intro(data: ReportData) -> list[str]:
     return parts
 
 
-def _metric_table(sweep: SweepData, metric: str) -> str:
+def _metricmarkdown_rows(sweep: SweepData, metric: str) -> str:
     """Rows = x, columns = algorithms, cells "mean [low, high]"."""
     body = [[str(x), *(format_cell(sweep.curves[a][metric].get(x), metric) for a in sweep.algos)] for x in sweep.xs]
-    return _table(["x", *(label(a) for a in sweep.algos)], body)
+    return markdown_rows(["x", *(label(a) for a in sweep.algos)], body)
 
 
 def _sweep_section(sweep: SweepData) -> list[str]:
@@ -378,7 +323,7 @@ def _sweep_section(sweep: SweepData) -> list[str]:
              str(sweep.config.get("method", "No method recorded for this sweep.")),
              f"Algorithms: {', '.join(label(a) for a in sweep.algos)}; x = {compact_points(sweep.xs, sweep.xs)}."]
     for metric in METRICS:
-        parts += [f"### {_name(metric)} ({_direction(metric)} is better)", _metric_table(sweep, metric)]
+        parts += [f"### {_name(metric)} ({_direction(metric)} is better)", _metricmarkdown_rows(sweep, metric)]
     parts.append(" ".join(f"![{_name(m)} vs {axis}]({figure_name(sweep.name, m)})" for m in CHART_METRICS))
     parts += ["### Significance", "\n".join(f"- {line}" for line in significance_lines(sweep))]
     parts += ["### Config", "```json\n" + json.dumps(sweep.config, indent=2, sort_keys=True, default=str) + "\n```"]
@@ -394,7 +339,7 @@ def _iqm_section(sweeps: Sequence[SweepData]) -> list[str]:
              "resamples), a resampled seed bringing all its x points with it.")]
     for sweep in sweeps:
         body = [[label(a), *(format_cell(_iqm_summary(sweep, a, m), m) for m in CHART_METRICS)] for a in sweep.algos]
-        parts += [f"### `{sweep.name}`", _table(["algorithm", *(_name(m) for m in CHART_METRICS)], body)]
+        parts += [f"### `{sweep.name}`", markdown_rows(["algorithm", *(_name(m) for m in CHART_METRICS)], body)]
     return parts
 
 
@@ -424,10 +369,10 @@ def _gate_section(data: ReportData) -> list[str]:
              "within Manhattan distance 2 of the agent, at each sweep's largest x: per count, the mean over seeds "
              "of each seed's mean w over those decisions, with its interval.")]
     if data.gate:
-        body = [[f"`{g.sweep}`", str(g.x), str(g.near_agents), str(_seeds(g.summary)), str(g.steps),
+        body = [[f"`{g.sweep}`", str(g.x), str(g.near_agents), str(seed_count(g.summary)), str(g.steps),
                  format_cell(g.summary, "gate_weight")] for g in data.gate]
         parts += [f"![gate weight by near agents]({GATE_FIGURE})",
-                  _table(["sweep", "x", "near agents", "seeds", "decisions", "mean w"], body)]
+                  markdown_rows(["sweep", "x", "near agents", "seeds", "decisions", "mean w"], body)]
     else:
         parts.append("No gate weights recorded in the database: no gate figure.")
     kept = _gate_kept(data.sweeps)

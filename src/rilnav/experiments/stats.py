@@ -1,4 +1,5 @@
-"""Percentile-bootstrap intervals of the mean over seeds, so every comparison states its uncertainty."""
+"""Percentile-bootstrap intervals of the mean over seeds, so every comparison states its uncertainty, and the
+interquartile mean (IQM, as rliable computes it) with an interval from resampling whole seeds."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import numpy as np
 
 CONFIDENCE = 0.95
 """The confidence level of every interval in a summary (reports quote it)."""
+RESAMPLES = 10_000
+"""Bootstrap resamples of every interval."""
 Summary = dict[str, Any]
 """`{"mean", "ci_low", "ci_high", "per_seed"}` with None for missing values: JSON-ready."""
 
@@ -23,7 +26,7 @@ def _json_number(value: float | None) -> float | None:
 
 
 def bootstrap_ci(
-    values: Iterable[float | None], confidence: float = CONFIDENCE, resamples: int = 10_000, seed: int = 0
+    values: Iterable[float | None], confidence: float = CONFIDENCE, resamples: int = RESAMPLES, seed: int = 0
 ) -> tuple[float, float, float]:
     """(mean, ci_low, ci_high) of the mean of `values` (None and NaN dropped), by a seeded percentile bootstrap."""
     if not 0.0 < confidence < 1.0:
@@ -61,3 +64,41 @@ def intervals_disjoint(a: Summary, b: Summary) -> bool:
         return False
     a_low, a_high, b_low, b_high = bounds
     return a_high < b_low or b_high < a_low
+
+
+def _trimmed_means(batch: np.ndarray) -> np.ndarray:
+    """Row-wise interquartile mean of a 2-D array, NaN ignored: sort, drop floor(n/4) from each end, average."""
+    ordered_rows = np.sort(batch, axis=1)  # NaN sorts last
+    count = np.sum(~np.isnan(batch), axis=1)
+    cut = count // 4
+    position = np.arange(batch.shape[1])
+    keep = (position >= cut[:, None]) & (position < (count - cut)[:, None])
+    kept = np.maximum(count - 2 * cut, 1)
+    means = np.where(keep, np.nan_to_num(ordered_rows), 0.0).sum(axis=1) / kept
+    return np.where(count > 0, means, np.nan)
+
+
+def interquartile_mean(values: Iterable[float | None]) -> float:
+    """The IQM of `values` (None and NaN dropped) as rliable computes it (scipy's trim_mean at 0.25); NaN if empty."""
+    data = np.asarray([np.nan if v is None else float(v) for v in values], dtype=np.float64)
+    return float(_trimmed_means(data[None, :])[0]) if data.size else math.nan
+
+
+def bootstrap_iqm(scores: np.ndarray, confidence: float = CONFIDENCE, resamples: int = RESAMPLES,
+                  seed: int = 0) -> tuple[float, float, float]:
+    """(IQM, ci_low, ci_high) of a seeds x points array (NaN = missing), resampling whole seeds (rows)."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if scores.ndim != 2:
+        raise ValueError(f"scores must be a seeds x points array, got shape {scores.shape}")
+    present = scores[~np.isnan(scores)]
+    if present.size == 0:
+        return math.nan, math.nan, math.nan
+    estimate = interquartile_mean(present)
+    if len(scores) == 1 or np.ptp(present) == 0.0:
+        return estimate, estimate, estimate
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(scores), size=(resamples, len(scores)))
+    iqms = _trimmed_means(scores[picks].reshape(resamples, -1))
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.nanquantile(iqms, [tail, 1.0 - tail])
+    return estimate, float(low), float(high)

@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from rilnav.atomic import atomic_write, check_writable
+from rilnav.evaluate import METRIC_KEYS
 
-METRICS = ("success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "time_to_goal_seconds",
-           "timeout_rate", "episodes")
+METRICS = METRIC_KEYS
 """The metric columns: the JSON keys of `rilnav eval`."""
 KEY = ("sweep", "algo", "x", "seed")
 COLUMNS = (*KEY, *METRICS, "config_hash", "version", "duration_seconds", "started_at", "finished_at", "details")

@@ -167,7 +167,8 @@ def method(config: SweepConfig) -> str:
             f"RL part: one DQN run of {config.episodes} episodes per seed, shared by every x. {ril_text}")
 
 
-def missing_cells(config: SweepConfig, done: set[tuple[str, int, int]]) -> list[tuple[int, tuple[tuple[str, int], ...]]]:
+def missing_cells(config: SweepConfig, done: set[tuple[str, int, int]]
+                  ) -> list[tuple[int, tuple[tuple[str, int], ...]]]:
     """Per seed, the (algo, x) cells not in `done`: the tasks still to run."""
     tasks = []
     for seed in range(config.seeds):
