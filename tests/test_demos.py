@@ -230,6 +230,27 @@ def test_each_inconsistency_is_a_demos_error_naming_it(case, grid_demos):
         Demonstrations(**kwargs(grid_demos, **changes))
 
 
+def test_success_after_a_collision_is_valid_where_collisions_do_not_end_the_episode(grid_demos, tmp_path):
+    d = grid_demos
+    both = np.zeros(d.n_episodes, dtype=bool)
+    both[0] = True
+    goes_on = d.config.replace(collision_ends_episode=False)
+    data = Demonstrations(**kwargs(d, config=goes_on, episode_success=np.ones(d.n_episodes, dtype=bool),
+                                   episode_collision=both, attempts=-1, attempt_successes=-1,
+                                   attempt_collisions=-1))
+    assert data.summary()["collision_rate"] == 1 / d.n_episodes and data.summary()["success_rate"] == 1.0
+    assert data.episode_terminated().all()  # every episode reached the goal
+    back = load(save(data, tmp_path / "goes_on.npz"))
+    assert back.episode_collision.tolist() == both.tolist() and back.config == goes_on
+
+
+def test_the_expert_records_collided_then_successful_episodes():
+    config = GridNavConfig(n_agents=8, collision_ends_episode=False)  # crowded: the expert sometimes collides
+    d = collect_demonstrations(config, 300, seed=0)
+    assert d.episode_success.all() and d.episode_collision.any()
+    assert d.attempt_collisions >= int(d.episode_collision.sum())
+
+
 def test_an_empty_dataset_is_consistent(grid_demos):
     empty = grid_demos.select_episodes([])
     assert empty.n_episodes == 0 and empty.n_transitions == 0

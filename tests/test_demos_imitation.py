@@ -20,6 +20,8 @@ ARRAYS = ("observations", "actions", "rewards", "episode_starts", "final_observa
 EGO = GridNavConfig(obs_mode="egocentric")
 MIXED = GridNavConfig(n_agents=8, obs_mode="egocentric", max_steps=6)
 """Crowded and short: the blind shortest path gives successes, collisions and truncations."""
+GOES_ON = GridNavConfig(n_agents=8, obs_mode="egocentric", max_steps=12, collision_ends_episode=False)
+"""Collisions do not end the episode: episodes collide and then reach the goal, or collide and run out of steps."""
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +42,15 @@ def mixed_demos():
     return d
 
 
-@pytest.mark.parametrize("fixture", ["ego_demos", "grid_demos", "mixed_demos"])
+@pytest.fixture(scope="module")
+def goes_on_demos():
+    d = collect_demonstrations(GOES_ON, 60, include_failures=True, policy=ShortestPathPolicy(GOES_ON))
+    assert (d.episode_success & d.episode_collision).any()  # collided, went on, reached the goal
+    assert (~d.episode_success & d.episode_collision).any()  # collided and ran out of steps: truncated
+    return d
+
+
+@pytest.mark.parametrize("fixture", ["ego_demos", "grid_demos", "mixed_demos", "goes_on_demos"])
 def test_to_trajectories_gives_imitation_trajectories(fixture, request):
     d = request.getfixturevalue(fixture)
     trajectories = to_trajectories(d)
@@ -56,13 +66,15 @@ def test_to_trajectories_gives_imitation_trajectories(fixture, request):
         assert np.array_equal(trajectory.obs[-1], d.final_observations[e])
         assert np.array_equal(trajectory.acts, d.actions[start:start + length])
         assert np.allclose(trajectory.rews, d.rewards[start:start + length], atol=1e-6)
-        assert trajectory.terminal == bool(d.episode_success[e] or d.episode_collision[e])
+        # terminal: the goal, or a collision where a collision ends the episode; else truncated at max_steps
+        ends = d.config.collision_ends_episode
+        assert trajectory.terminal == bool(d.episode_success[e] or (d.episode_collision[e] and ends))
         assert len(trajectory) == length
     trajectories[0].acts[0] = (trajectories[0].acts[0] + 1) % 4  # a copy: the dataset is untouched
     assert d.actions[0] != trajectories[0].acts[0]
 
 
-@pytest.mark.parametrize("fixture", ["ego_demos", "grid_demos", "mixed_demos"])
+@pytest.mark.parametrize("fixture", ["ego_demos", "grid_demos", "mixed_demos", "goes_on_demos"])
 def test_round_trip_through_trajectories(fixture, request):
     d = request.getfixturevalue(fixture)
     back = from_trajectories(to_trajectories(d), d.config)

@@ -43,6 +43,27 @@ def test_gymnasium_vector_wrappers_record_episode_statistics():
     assert finished > 0
 
 
+def test_gymnasium_make_max_episode_steps_is_a_time_limit_on_top_of_max_steps():
+    """gymnasium.make keeps max_episode_steps for its own TimeLimit wrapper (the env never sees it): a shorter
+    limit truncates there, a longer one needs max_steps (docs/environment.md)."""
+
+    def episode_length(env):
+        env.reset(seed=0)
+        for step in range(1, 1000):
+            _, _, terminated, truncated, _ = env.step(0)  # up: on the top row it stays put, never the goal
+            if truncated:
+                return step
+            assert not terminated
+        return None
+
+    layout = "A...\n....\n...G"
+    assert episode_length(gymnasium.make("rilnav/GridNav-v0", layout=layout, max_episode_steps=7)) == 7
+    assert episode_length(gymnasium.make("rilnav/GridNav-v0", layout=layout, max_episode_steps=250)) == 100
+    assert episode_length(gymnasium.make("rilnav/GridNav-v0", layout=layout, max_steps=250)) == 250
+    from rilnav.env.gym_env import GridNavEnv
+    assert episode_length(GridNavEnv(layout=layout, max_episode_steps=250)) == 250
+
+
 def test_gymnasium_single_env_wrappers():
     env = gymnasium.make("rilnav/GridNav-v0", max_episode_steps=7)
     env = gymnasium.wrappers.FlattenObservation(env)

@@ -64,6 +64,16 @@ def test_a_collision_is_recorded_as_a_failed_episode(tmp_path):
     assert data.episode_collision.tolist() == [True] and data.episode_success.tolist() == [False]
 
 
+def test_a_collision_the_agent_plays_on_from_is_recorded_with_the_success(tmp_path):
+    record = tmp_path / "human.npz"  # collisions do not end the episode: into X, put back, then to the goal
+    config = GridNavConfig(layout="AX.\n..G", collision_ends_episode=False)
+    play_keys(Player(config, record=record), pygame.K_RIGHT, pygame.K_DOWN, pygame.K_RIGHT, pygame.K_RIGHT)
+    data = demos.load(record)
+    assert data.actions.tolist() == [3, 1, 3, 3]
+    assert data.episode_success.tolist() == [True] and data.episode_collision.tolist() == [True]
+    assert data.summary()["collision_rate"] == 1.0
+
+
 def test_closing_the_window_quits():
     player = Player(GridNavConfig())
     player.open()

@@ -147,3 +147,15 @@ def test_render_gives_a_frame_per_env():
     rgb = GridNavVectorEnv(num_envs=2, render_mode="rgb_array")
     rgb.reset(seed=0)
     assert [f.shape for f in rgb.render()] == [(320, 320, 3)] * 2
+
+
+def test_seeds_up_to_2_64_give_env_i_seed_s_plus_i():
+    config = GridNavConfig(max_steps=25)
+    vec = GridNavVectorEnv(num_envs=4, config=config)
+    top = 2**64 - 4  # the last env gets the largest seed there is
+    obs, _ = vec.reset(seed=top)
+    for i in range(4):
+        single_obs, _ = GridNavEnv(config=config).reset(seed=top + i)
+        assert np.array_equal(obs[i], single_obs)
+    with pytest.raises(ValueError, match=r"seeds must be >= 0 and < 2\*\*64, got 18446744073709551616"):
+        vec.reset(seed=2**64 - 3)

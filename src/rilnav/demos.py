@@ -52,7 +52,8 @@ class Demonstrations:
     episode_success: np.ndarray
     """(E,) bool: the episode reached the goal."""
     episode_collision: np.ndarray
-    """(E,) bool: the episode had a collision."""
+    """(E,) bool: the episode had a collision (with `collision_ends_episode=False` a collided episode can still
+    succeed)."""
     map_seeds: np.ndarray
     """(E,) uint64: each episode's map seed."""
     map_episodes: np.ndarray
@@ -136,8 +137,9 @@ class Demonstrations:
         for name in ("episode_success", "episode_collision", "map_seeds", "map_episodes"):
             if getattr(self, name).shape != (e,):
                 raise DemosError(f"{name} has shape {getattr(self, name).shape}, expected ({e},) for {e} episodes")
-        if (self.episode_success & self.episode_collision).any():
-            raise DemosError("an episode cannot both succeed and collide")
+        if self.config.collision_ends_episode and (self.episode_success & self.episode_collision).any():
+            raise DemosError("an episode cannot both succeed and collide in a world where a collision ends the "
+                             "episode")
 
     def _check_attempt_counts(self) -> None:
         e = len(self.episode_starts)
@@ -181,9 +183,13 @@ class Demonstrations:
         next_obs[:-1] = self.observations[1:]
         next_obs[last] = self.final_observations
         terminated = np.zeros(self.n_transitions, dtype=np.bool_)
-        ended = self.episode_success | (self.episode_collision & self.config.collision_ends_episode)
-        terminated[last] = ended
+        terminated[last] = self.episode_terminated()
         return self.observations, self.actions, self.rewards, next_obs, terminated
+
+    def episode_terminated(self) -> np.ndarray:
+        """(E,) bool: the episode ended by termination (the goal, or a collision in a world where a collision
+        ends the episode), not by truncation at `max_steps`."""
+        return self.episode_success | (self.episode_collision & self.config.collision_ends_episode)
 
     def summary(self) -> dict[str, Any]:
         """What `rilnav demos info` prints: rates over every attempted episode, length over the kept ones."""
@@ -319,12 +325,13 @@ def to_trajectories(demos: Demonstrations) -> list[Any]:
     from imitation.data.types import TrajectoryWithRew
 
     trajectories = []
+    terminated = demos.episode_terminated()
     for e, (start, length) in enumerate(zip(demos.episode_starts, demos.episode_lengths)):
         rows = slice(start, start + length)
         obs = np.concatenate([demos.observations[rows], demos.final_observations[e:e + 1]])
         trajectories.append(TrajectoryWithRew(
             obs=obs, acts=demos.actions[rows].copy(), infos=None,
-            terminal=bool(demos.episode_success[e] or demos.episode_collision[e]),
+            terminal=bool(terminated[e]),
             rews=demos.rewards[rows].astype(np.float32),
         ))
     return trajectories
@@ -334,8 +341,9 @@ def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Dem
     """Demonstrations from imitation trajectories recorded in `config`'s world (rewards default to 0).
 
     Success and collision come from the trajectory's `infos` (`success`, `collision` keys, as rilnav's env
-    reports them) when it has them, else from its end: terminal with a final reward above
-    `reward_step + reward_goal / 2` is success, terminal otherwise is a collision. Trajectories do not say
+    reports them) when it has them, else from its rewards: terminal with a final reward above
+    `reward_step + reward_goal / 2` is success; terminal otherwise is a collision, or, in a world where a
+    collision does not end the episode, a step that paid `reward_step + reward_collision` is one. Trajectories do not say
     which map they were played on, so `map_seeds` are 0 and the episodes cannot be replayed.
     """
     if not trajectories:
@@ -360,11 +368,15 @@ def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Dem
         if infos is not None and len(infos) and isinstance(infos[-1], dict) and "success" in infos[-1]:
             won = bool(infos[-1]["success"])
             hit = any(bool(info.get("collision", False)) for info in infos)
-        else:  # no infos: read the outcome from the last reward
+        else:  # no infos: read the outcome from the rewards
             won = bool(trajectory.terminal) and last > config.reward_step + 0.5 * config.reward_goal
-            hit = bool(trajectory.terminal) and not won
+            if config.collision_ends_episode:
+                hit = bool(trajectory.terminal) and not won
+            else:  # the agent went on after each collision: look for a step that paid the collision reward
+                hit = config.reward_collision != 0 and bool(
+                    np.isclose(rews, config.reward_step + config.reward_collision).any())
         success.append(won)
-        collision.append(hit and not won)
+        collision.append(hit and not (won and config.collision_ends_episode))
     e = len(trajectories)
     return Demonstrations(
         observations=np.concatenate(observations), actions=np.concatenate(actions),

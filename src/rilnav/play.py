@@ -115,7 +115,7 @@ class Player:
         new = demos.Demonstrations(
             observations=np.stack(e.observations), actions=np.array(e.actions), rewards=np.array(e.rewards),
             episode_starts=np.array([0]), final_observations=final_obs[None], episode_success=np.array([success]),
-            episode_collision=np.array([e.collided and not success]), map_seeds=np.array([seed], dtype=np.uint64),
+            episode_collision=np.array([e.collided]), map_seeds=np.array([seed], dtype=np.uint64),
             map_episodes=np.array([episode]), config=self.config,
         )
         assert self.record is not None

@@ -118,7 +118,7 @@ class GridNavVectorEnv(VectorEnv):
             if is_list:
                 seeds = seed if isinstance(seed, np.ndarray) else list(seed)
             else:
-                seeds = seed + np.arange(self.num_envs)
+                seeds = [int(seed) + i for i in range(self.num_envs)]  # Python ints: no int64 overflow
             if np.shape(seeds) != (self.num_envs,):
                 raise ValueError(f"seed must be an int or {self.num_envs} ints, got {seed!r}")
         elif self._state is None:
