@@ -9,7 +9,10 @@ learning rate, gamma, epsilon schedule (linear 1.0 -> 0.05 over 5,000 steps) and
 (every 100 updates). rilnav's targets are Double DQN, one forward pass per update more than SB3's plain DQN
 (rilnav has no switch for plain targets). Only the steps after learning starts are timed. rilnav collects
 with its default 16 envs stepped together (SB3 with one env); rows with one env and with the default
-replay_ratio 2.0 are printed for information.
+replay_ratio 2.0 are printed for information. Each trainer's gradient-update calls are timed too (rilnav's
+`rl._update`, SB3's `DQN.train`), which splits its time per env step into the updates and everything else
+(collection, replay, bookkeeping). The "arithmetic floor" is the time of one update's matrix products alone
+(no activations, loss or optimiser): it bounds what any implementation of the same update can reach.
 
 BC: training samples per second on the same expert demonstrations (egocentric, collected with
 `collect_demonstrations`, the same training split), batch 256, a fixed number of batches: rilnav's
@@ -42,9 +45,11 @@ from torch import nn
 import rilnav  # noqa: F401  (registers rilnav/GridNav-v0)
 from rilnav.agents.il import BCConfig, accuracy, train_bc
 from rilnav.agents.networks import HIDDEN, N_ACTIONS
+from rilnav.agents import rl
 from rilnav.agents.rl import DQNConfig, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations, to_trajectories
 from rilnav.env.config import GridNavConfig
+from rilnav.env.core import observation_shape
 from rilnav.expert.collect import collect_demonstrations
 
 WORLD = GridNavConfig(obs_mode="egocentric")
@@ -64,6 +69,31 @@ Result = dict[str, float]  # rate, plus what the table prints beside it
 # -- DQN -------------------------------------------------------------------------------------------------
 
 
+class UpdateTimer:
+    """Wraps a trainer's update function and sums the seconds spent inside it (calls after `start()`)."""
+
+    def __init__(self, function: Callable) -> None:
+        self.function, self.seconds, self.timing = function, 0.0, False
+
+    def start(self) -> None:
+        self.seconds, self.timing = 0.0, True
+
+    def __call__(self, *args, **kwargs):
+        if not self.timing:
+            return self.function(*args, **kwargs)
+        start = time.perf_counter()
+        result = self.function(*args, **kwargs)
+        self.seconds += time.perf_counter() - start
+        return result
+
+
+def _split(rate_steps: int, seconds: float, update_seconds: float, updates: int) -> Result:
+    """The figures every DQN row prints: rate, and the time per env step split into updates and the rest."""
+    return {"rate": rate_steps / seconds, "steps": rate_steps, "updates_per_step": updates / rate_steps,
+            "update_ms": 1e3 * update_seconds / max(updates, 1),
+            "other_us_per_step": 1e6 * (seconds - update_seconds) / rate_steps}
+
+
 def rilnav_dqn(learning_starts: int, timed_steps: int, replay_ratio: float, num_envs: int, seed: int) -> Result:
     """Env steps/s of `train_dqn` over the steps after learning starts (updates included)."""
     config = DQNConfig(episodes=None, iterations=10**9, num_envs=num_envs, replay_ratio=replay_ratio,
@@ -72,17 +102,23 @@ def rilnav_dqn(learning_starts: int, timed_steps: int, replay_ratio: float, num_
                        epsilon_start=1.0, epsilon_end=EPSILON_END, epsilon_decay_steps=EPSILON_DECAY_STEPS,
                        max_grad_norm=10.0, augment=False)  # SB3 has no mirror augmentation: same work
     marks: dict[str, tuple[float, int, int]] = {}
+    timer = UpdateTimer(rl._update)
 
     def callback(log: TrainingLog) -> bool:
         if log.updates == 0:  # the last callback before the first update is where timing starts
             marks["start"] = (log.seconds, log.transitions, log.updates)
+            timer.start()
             return True
         marks["end"] = (log.seconds, log.transitions, log.updates)
         return log.transitions < learning_starts + timed_steps
 
-    train_dqn(WORLD, config, seed=seed, device="cpu", callback=callback)
+    rl._update = timer  # train_dqn looks `_update` up in its module on every call
+    try:
+        train_dqn(WORLD, config, seed=seed, device="cpu", callback=callback)
+    finally:
+        rl._update = timer.function
     (t0, n0, u0), (t1, n1, u1) = marks["start"], marks["end"]
-    return {"rate": (n1 - n0) / (t1 - t0), "steps": n1 - n0, "updates_per_step": (u1 - u0) / (n1 - n0)}
+    return _split(n1 - n0, t1 - t0, timer.seconds, u1 - u0)
 
 
 def sb3_dqn(learning_starts: int, timed_steps: int, seed: int) -> Result:
@@ -102,6 +138,7 @@ def sb3_dqn(learning_starts: int, timed_steps: int, seed: int) -> Result:
             if self.num_timesteps == learning_starts:  # SB3 trains once num_timesteps > learning_starts
                 self.start = time.perf_counter()
                 self.start_updates = self.model._n_updates
+                update_timer.start()
             return True
 
     env = gymnasium.make("rilnav/GridNav-v0", obs_mode="egocentric")
@@ -111,13 +148,44 @@ def sb3_dqn(learning_starts: int, timed_steps: int, seed: int) -> Result:
                 exploration_fraction=EPSILON_DECAY_STEPS / total, exploration_initial_eps=1.0,
                 exploration_final_eps=EPSILON_END, max_grad_norm=10.0,
                 policy_kwargs={"net_arch": [256, 256]}, device="cpu", seed=seed, verbose=0)
+    update_timer = UpdateTimer(model.train)
+    model.train = update_timer  # learn() calls self.train(...): the instance attribute wins
     timer = StartTimer()
     model.learn(total_timesteps=total, callback=timer)
     end = time.perf_counter()
     steps = model.num_timesteps - learning_starts
     env.close()
-    return {"rate": steps / (end - timer.start), "steps": steps,
-            "updates_per_step": (model._n_updates - timer.start_updates) / steps}
+    return _split(steps, end - timer.start, update_timer.seconds, model._n_updates - timer.start_updates)
+
+
+def update_floor(in_features: int, double_dqn: bool, repeats: int = 200) -> Result:
+    """Milliseconds of one update's matrix products alone (MLP in->256->256->4, batch 128): the forward
+    passes on next_obs (online and target for Double DQN, target only for plain DQN), the forward pass on obs
+    and the backward products (weight gradients of all three layers, input gradients of the top two)."""
+    generator = torch.Generator().manual_seed(0)
+    sizes = [(HIDDEN, in_features), (HIDDEN, HIDDEN), (N_ACTIONS, HIDDEN)]
+    weights = [torch.randn(size, generator=generator) * 0.05 for size in sizes]
+    biases = [torch.zeros(size[0]) for size in sizes]
+    x = torch.rand(DQN_BATCH, in_features, generator=generator)
+    passes = 3 if double_dqn else 2
+
+    def products() -> None:
+        for _ in range(passes):
+            activations = [x]
+            for weight, bias in zip(weights, biases, strict=True):
+                activations.append(torch.addmm(bias, activations[-1], weight.t()))
+        grad = torch.ones(DQN_BATCH, N_ACTIONS)
+        for layer in (2, 1, 0):
+            grad.t().mm(activations[layer])  # weight gradient
+            if layer > 0:
+                grad = grad.mm(weights[layer])  # input gradient
+    for _ in range(20):
+        products()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        products()
+    milliseconds = 1e3 * (time.perf_counter() - start) / repeats
+    return {"rate": milliseconds, "update_ms": milliseconds}
 
 
 # -- BC --------------------------------------------------------------------------------------------------
@@ -201,14 +269,34 @@ def _measure(cases: dict[str, Callable[[], Result]], repeats: int) -> dict[str, 
 def _table(title: str, unit: str, extra: str, results: dict[str, list[Result]], baseline: str,
            baseline_label: str) -> dict[str, float]:
     medians = {name: statistics.median(r["rate"] for r in runs) for name, runs in results.items()}
+    split = "update_ms" in next(iter(results.values()))[0]  # DQN rows: time per step split into updates / rest
     print(f"\n{title}")
-    print(f"{'case':50s} {'median ' + unit:>15s} {'min':>10s} {'max':>10s} {extra:>9s} {baseline_label:>10s}")
+    print(f"{'case':50s} {'median ' + unit:>15s} {'min':>10s} {'max':>10s} {extra:>9s} {baseline_label:>10s}"
+          + (f" {'ms/update':>10s} {'other us/step':>14s}" if split else ""))
     for name, runs in results.items():
         rates = [r["rate"] for r in runs]
         key = "updates_per_step" if "updates_per_step" in runs[0] else "accuracy"
-        print(f"{name:50s} {medians[name]:15,.0f} {min(rates):10,.0f} {max(rates):10,.0f} "
-              f"{statistics.median(r[key] for r in runs):9.3f} {medians[name] / medians[baseline]:10.2f}")
+        row = (f"{name:50s} {medians[name]:15,.0f} {min(rates):10,.0f} {max(rates):10,.0f} "
+               f"{statistics.median(r[key] for r in runs):9.3f} {medians[name] / medians[baseline]:10.2f}")
+        if split:
+            row += (f" {statistics.median(r['update_ms'] for r in runs):10.2f}"
+                    f" {statistics.median(r['other_us_per_step'] for r in runs):14.0f}")
+        print(row)
     return medians
+
+
+def _print_floor(floors: dict[str, list[Result]], dqn: dict[str, float], sb3_name: str) -> dict[str, float]:
+    """What the arithmetic floor allows at 0.25 updates per env step, against SB3's rate measured above."""
+    floor_ms = {name: statistics.median(r["update_ms"] for r in runs) for name, runs in floors.items()}
+    print(f"\nArithmetic floor: one update's matrix products alone (batch {DQN_BATCH}), median of "
+          f"{len(next(iter(floors.values())))}")
+    for name, milliseconds in floor_ms.items():
+        bound = 1e3 / (0.25 * milliseconds)
+        print(f"{name:50s} {milliseconds:6.2f} ms -> at most {bound:,.0f} env steps/s at 0.25 updates/step "
+              f"= {bound / dqn[sb3_name]:.2f}x SB3")
+    per_update = 1e3 * 0.25 ** -1 / (3 * dqn[sb3_name])
+    print(f"3x SB3 ({3 * dqn[sb3_name]:,.0f} env steps/s) leaves {per_update:.2f} ms per update for everything")
+    return floor_ms
 
 
 def _warm_up() -> None:
@@ -249,6 +337,11 @@ def main() -> None:
     dqn = _table(f"DQN training, env steps/s after {ls:,} learning-starts steps ({steps:,} timed steps, "
                  f"batch {DQN_BATCH}, MLP 256-256), median of {args.repeats}", "steps/s", "upd/step",
                  _measure(dqn_cases, args.repeats), sb3_name, "x SB3")
+    in_features = observation_shape(WORLD)[0]
+    floor = _print_floor(_measure({
+        "Double DQN targets (rilnav): 3 forward passes": lambda: update_floor(in_features, double_dqn=True),
+        "plain DQN targets (SB3): 2 forward passes": lambda: update_floor(in_features, double_dqn=False),
+    }, 5 * args.repeats), dqn, sb3_name)
 
     start = time.perf_counter()
     demos = collect_demonstrations(WORLD, args.episodes, seed=seed)
@@ -275,7 +368,8 @@ def main() -> None:
           f"(mse+SGD): {bc['rilnav train_bc mse+SGD (default)'] / bc[imitation_name]:.2f}x")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as file:
-            json.dump({"dqn_median_steps_per_second": dqn, "bc_median_samples_per_second": bc,
+            json.dump({"dqn_median_steps_per_second": dqn, "update_floor_ms": floor,
+                       "bc_median_samples_per_second": bc,
                        "repeats": args.repeats, "dqn_timed_steps": steps, "learning_starts": ls,
                        "bc_batches": batches}, file, indent=2)
 
