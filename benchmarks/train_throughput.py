@@ -43,9 +43,9 @@ import torch
 from torch import nn
 
 import rilnav  # noqa: F401  (registers rilnav/GridNav-v0)
+from rilnav.agents import rl
 from rilnav.agents.il import BCConfig, accuracy, train_bc
 from rilnav.agents.networks import HIDDEN, N_ACTIONS
-from rilnav.agents import rl
 from rilnav.agents.rl import DQNConfig, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations, to_trajectories
 from rilnav.env.config import GridNavConfig
