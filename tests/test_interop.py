@@ -20,6 +20,16 @@ def test_stable_baselines3_dqn_trains_on_the_env(obs_mode):
     assert env.action_space.contains(int(action))
 
 
+def test_stable_baselines3_sees_the_grid_planes_as_zero_one_values_not_an_image():
+    from stable_baselines3.common.preprocessing import is_image_space, preprocess_obs
+
+    env = gymnasium.make("rilnav/GridNav-v0")
+    obs, _ = env.reset(seed=0)
+    assert not is_image_space(env.observation_space)  # so MlpPolicy does not divide by 255
+    seen = preprocess_obs(torch.as_tensor(obs[None]), env.observation_space)
+    assert torch.equal(seen, torch.as_tensor(obs[None]).float())
+
+
 def test_stable_baselines3_ppo_on_a_vec_env():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
