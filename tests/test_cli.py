@@ -1,5 +1,6 @@
 """The command line: --version, python -m rilnav, env show, and bad input as one line with exit 2."""
 
+import importlib.util
 import os
 import signal
 import subprocess
@@ -173,7 +174,8 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["train", "qtable", "--out", "r"], "fixed text map"),
         (["train", "rl", "--out", "no/such/dir/r"], "does not exist"),
         (["train", "rl", "--out", "r", "--config", "bad.toml"], "n_obstacles=500"),
-        (["train", "rl", "--out", "r", "--seed", "-1"], "--seed -1"),
+        (["train", "rl", "--out", "r", "--seed", "-1"], "--seed -1 is out of range: allowed 0..65535"),
+        (["train", "rl", "--out", "r", "--seed", str(2**64)], "is out of range: allowed 0..65535"),
         (["train", "ppo", "--out", "r"], "invalid choice"),
         (["train", "il", "--out", "r", "--variant", "paper"], "--variant applies to ril only"),
         (["train", "ril", "--out", "r", "--variant", "both"], "invalid choice"),
@@ -181,6 +183,7 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["compare", "--seeds", "0"], "--seeds 0"),
         (["compare", "--episodes", "-3"], "--episodes -3"),
         (["compare", "--test-maps", "0"], "test_maps=0"),
+        (["compare", "--test-maps", str(2**41)], "test_maps=2199023255552 is too large"),
         (["compare", "--workers", "-1"], "workers=-1"),
         (["compare", "--variant", "none"], "invalid choice"),
         (["compare", "--config", "bad.toml"], "n_obstacles=500"),
@@ -189,10 +192,16 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["compare", "--json", "no/such/dir/x.json"], "does not exist"),
         (["eval", "missing_run"], "does not exist"),
         (["eval", ".", "--test-maps", "0"], "--test-maps 0"),
+        (["eval", ".", "--test-maps", str(2**41)], "--test-maps 2199023255552 is out of range"),
     ],
 )
 def test_train_and_eval_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     assert_refused(tmp_path, args, message)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("tensorboard") is not None, reason="tensorboard is installed")
+def test_tensorboard_without_the_package_is_refused_before_anything_is_written(tmp_path):
+    assert_refused(tmp_path, ["train", "rl", "--out", "r", "--tensorboard", "tb"], "needs the tensorboard package")
 
 
 SMALL_WORLD = 'height = 6\nwidth = 6\nn_obstacles = 3\nn_agents = 2\nmax_steps = 30\nobs_mode = "egocentric"\n'

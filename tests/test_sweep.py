@@ -206,13 +206,21 @@ def _cli(*args, timeout=120, **kwargs):
     (["report", "garbage.db", "--out", "rep"], "cannot use results database garbage.db"),
     (["results", "export", "garbage.db", "--csv", "x.csv"], "cannot use results database garbage.db"),
     (["reproduce", "--test-maps", "-3"], "--test-maps -3 must be >= 1"),
+    (["reproduce", "--test-maps", str(2**41)], "test_maps=2199023255552 is too large: allowed 1..1099511627776"),
+    (["sweep", "demos", "--seeds", "70000"], "seeds=70000 is too large: allowed 1..65536"),
+    # the world and the backend are refused before the output folder or the database is made
+    (["reproduce", "--config", "bad.toml"], "n_obstacles=500"),
+    (["reproduce", "--quick", "--backend", "ray", "--address", "auto", "--layout", "bad.txt"], "bad.txt"),
+    (["sweep", "demos", "--config", "bad.toml", "--db", "new/results.db"], "n_obstacles=500"),
 ])
 def test_bad_sweep_arguments_give_one_line_and_exit_2(tmp_path, args, message):
     (tmp_path / "garbage.db").write_bytes(b"garbage" * 50)
+    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
+    (tmp_path / "bad.txt").write_text("A..\nZ.G\n")
     result = _cli(*args, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr, result.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.db"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "bad.txt", "garbage.db"]
 
 
 def _count_rows(db):

@@ -5,14 +5,17 @@ from __future__ import annotations
 from typing import Any
 
 
-def require_ints(config: Any, names: tuple[str, ...], low: int = 1, optional: bool = False) -> None:
-    """Each field is an integer >= `low` (or None, when `optional`)."""
+def require_ints(config: Any, names: tuple[str, ...], low: int = 1, optional: bool = False,
+                 high: int | None = None) -> None:
+    """Each field is an integer >= `low` and, when given, <= `high` (or None, when `optional`)."""
     for name in names:
         value = getattr(config, name)
         if optional and value is None:
             continue
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name}={value!r} must be an integer >= {low}{' or None' if optional else ''}")
+        if high is not None and value > high:
+            raise ValueError(f"{name}={value!r} is too large: allowed {low}..{high}")
 
 
 def require_numbers(config: Any, names: tuple[str, ...], low: float, high: float, low_open: bool = False) -> None:

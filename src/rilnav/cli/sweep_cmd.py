@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.env.config import GridNavConfig
 from rilnav.experiments.sweep import SWEEPS
 
 DEFAULT_DB = "out/results.db"
@@ -70,15 +71,21 @@ def _configs(args: argparse.Namespace, sweeps: tuple[str, ...], xs: tuple[int, .
     return [make(sweep, **given) for sweep in sweeps]
 
 
-def _run(args: argparse.Namespace, configs: list, db: Path) -> int:
-    from tqdm import tqdm
-
-    from rilnav.atomic import check_writable
+def _checked_world(args: argparse.Namespace) -> GridNavConfig:
+    """The world, after the backend is checked: everything that can be refused is, before a file is made."""
     from rilnav.experiments.backends import check_backend
-    from rilnav.experiments.sweep import run_sweeps
 
     world = load_learning_world(args)
     check_backend(args.backend, args.address)
+    return world
+
+
+def _run(args: argparse.Namespace, configs: list, db: Path, world: GridNavConfig) -> int:
+    from tqdm import tqdm
+
+    from rilnav.atomic import check_writable
+    from rilnav.experiments.sweep import run_sweeps
+
     db.parent.mkdir(parents=True, exist_ok=True)
     check_writable(db)
 
@@ -113,7 +120,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     from rilnav.experiments.sweep import parse_range
 
     xs = parse_range(args.range) if args.range is not None else ()
-    return _run(args, _configs(args, (args.sweep,), xs), Path(args.db))
+    configs = _configs(args, (args.sweep,), xs)
+    return _run(args, configs, Path(args.db), _checked_world(args))
 
 
 def run_export_command(args: argparse.Namespace) -> int:
@@ -145,8 +153,9 @@ def run_reproduce_command(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     configs = _configs(args, SWEEPS)
+    world = _checked_world(args)
     out.mkdir(parents=True, exist_ok=True)
-    _run(args, configs, out / "results.db")
+    _run(args, configs, out / "results.db", world)
     paths = build_report(out / "results.db", out)
     print(f"wrote {len(paths)} file(s) to {out} ({out / 'REPORT.md'}) in {time.perf_counter() - start:.0f} s",
           file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.util
 import json
 import sys
 from dataclasses import replace
@@ -12,6 +13,7 @@ from pathlib import Path
 from rilnav.atomic import atomic_write, check_writable
 from rilnav.cli.world import add_world_options, load_world
 from rilnav.evaluate import METRIC_KEYS
+from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
@@ -52,8 +54,8 @@ def _check_counts(args: argparse.Namespace) -> None:
         value = getattr(args, name)
         if value is not None and value < 1:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
-    if args.seed < 0:
-        raise ValueError(f"--seed {args.seed} must be >= 0")
+    if not 0 <= args.seed <= MAX_DATASET_SEED:
+        raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
     if args.algo == "qtable" and args.iterations is not None:
         raise ValueError("--iterations does not apply to qtable (use --episodes)")
     if args.algo not in ("il", "ril") and (args.demos or args.num_demos):
@@ -62,6 +64,8 @@ def _check_counts(args: argparse.Namespace) -> None:
         raise ValueError("--variant applies to ril only")
     if args.algo == "il" and args.episodes is not None:
         raise ValueError("--episodes does not apply to il (use --num-demos or --iterations)")
+    if args.tensorboard is not None and importlib.util.find_spec("tensorboard") is None:
+        raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard")
     if args.algo not in ("rl", "ril") and args.tensorboard is not None:
         raise ValueError("--tensorboard applies to rl and ril (their DQN training) only")
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
@@ -272,8 +276,8 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
-    if args.test_maps < 1:
-        raise ValueError(f"--test-maps {args.test_maps} must be >= 1")
+    if not 1 <= args.test_maps <= RANGE_SIZE:
+        raise ValueError(f"--test-maps {args.test_maps} is out of range: allowed 1..{RANGE_SIZE}")
     if args.json:
         check_writable(args.json)
     import torch

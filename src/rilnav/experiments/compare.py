@@ -21,6 +21,7 @@ from rilnav.env.config import GridNavConfig
 from rilnav.experiments import compare_report
 from rilnav.experiments.backends import cores, run_tasks
 from rilnav.experiments.stats import summarise
+from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 ALGOS = ("rl", "il", "ril")
 ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
@@ -47,7 +48,9 @@ class CompareConfig:
     """Small budgets everywhere (a smoke run of the whole pipeline, about 30 s)."""
 
     def __post_init__(self) -> None:
-        require_ints(self, ("seeds", "episodes", "test_maps"))
+        require_ints(self, ("episodes",))
+        require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)  # dataset seeds 0 .. seeds - 1
+        require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("num_demos",), low=2)
         require_ints(self, ("workers",), low=0)
         require_bools(self, ("quick",))

@@ -27,6 +27,7 @@ from typing import Any
 from rilnav.checks import require_bools, require_ints
 from rilnav.env.config import GridNavConfig
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
+from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,9 @@ class SweepConfig:
     def __post_init__(self) -> None:
         if self.sweep not in AXES:
             raise ValueError(f"sweep={self.sweep!r} is unknown: allowed {', '.join(SWEEPS)}")
-        require_ints(self, ("seeds", "test_maps", "episodes"))
+        require_ints(self, ("episodes",))
+        require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)  # dataset seeds 0 .. seeds - 1
+        require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("num_demos",), low=2)
         require_bools(self, ("quick",))
         xs = tuple(self.xs) or points(*(AXES[self.sweep].quick_points if self.quick else AXES[self.sweep].points))
