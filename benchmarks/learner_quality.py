@@ -31,7 +31,7 @@ def main() -> None:
         for seed in args.seeds:
             start = time.perf_counter()
             policy = rilnav.train(algo, world, episodes=args.episodes if algo == "rl" else None,
-                                  num_demos=args.num_demos, seed=seed)
+                                  num_demos=args.num_demos if algo in ("il", "ril") else None, seed=seed)
             seconds = time.perf_counter() - start
             r = rilnav.evaluate(policy, world)
             rates.append(r.success_rate)

@@ -140,6 +140,40 @@ def test_networks_expose_features_and_act_on_a_batch_of_500_in_one_pass(obs_mode
         assert network(obs).shape == (500, 4) and network.features(obs).shape == (500, 256)
 
 
+@pytest.mark.parametrize("algo, kwargs, message", [
+    ("rl", {"config": {}}, "config must be a GridNavConfig, got dict"),
+    ("rl", {"episodes": 0}, "episodes=0 must be an integer >= 1"),
+    ("rl", {"iterations": "5"}, "iterations='5' must be an integer >= 1"),
+    ("rl", {"seed": 1.5}, "seed=1.5 is out of range"),
+    ("rl", {"seed": 2**16}, "seed=65536 is out of range: allowed integers 0..65535"),
+    ("rl", {"algo_config": BCConfig()}, "algo_config for rl must be a DQNConfig, got BCConfig"),
+    ("il", {"algo_config": {"lr": 1}}, "algo_config for il must be a BCConfig, got dict"),
+    ("rl", {"num_demos": 10}, "num_demos does not apply to rl"),
+    ("il", {"episodes": 5}, "episodes does not apply to il"),
+    ("il", {"iterations": 0}, "iterations=0 must be an integer >= 1"),
+    ("il", {"demos": "demos.npz"}, "demos must be Demonstrations"),
+    ("qtable", {"iterations": 5}, "iterations does not apply to qtable"),
+])
+def test_rilnav_train_refuses_bad_or_inapplicable_arguments_naming_them(algo, kwargs, message):
+    config = kwargs.pop("config", EGO)
+    with pytest.raises(ValueError, match=message):
+        rilnav.train(algo, config, **kwargs)
+
+
+def test_policies_and_evaluate_refuse_what_they_cannot_use():
+    policy = rilnav.train("il", EGO, num_demos=20, iterations=5)
+    with pytest.raises(ValueError, match=r"shape \(B, 77\) .* got \(77,\) \(one observation: pass obs\[None\]\)"):
+        policy.act(np.zeros(77, dtype=np.float32))
+    with pytest.raises(ValueError, match="the policy takes egocentric observations of shape \\(77,\\), the world gives grid"):
+        evaluate(policy, GridNavConfig(), n_maps=5)
+    with pytest.raises(ValueError, match="n_maps=2.5 must be an integer >= 1"):
+        evaluate(policy, EGO, n_maps=2.5)
+    with pytest.raises(ValueError, match="seeds must be >= 0"):
+        evaluate(policy, EGO, test_seeds=[-1])
+    with pytest.raises(ValueError, match="policy must have act"):
+        evaluate(None, EGO)
+
+
 def test_rilnav_train_returns_policies_that_act_save_and_load(tmp_path):
     policy = rilnav.train("il", EGO, num_demos=60, seed=0)
     obs = core.observe(core.reset(EGO, np.arange(8)))

@@ -122,6 +122,23 @@ def play_episodes(config: GridNavConfig, seeds: np.ndarray,
 
 def evaluate(policy: Policy | StatePolicy, config: GridNavConfig, test_seeds: np.ndarray | None = None,
              n_maps: int = 500) -> EvalResult:
-    """Metrics of `policy` on the test maps (default: the first `n_maps` of the fixed test range)."""
-    seeds = default_test_seeds(n_maps) if test_seeds is None else np.asarray(test_seeds, dtype=np.uint64)
+    """Metrics of `policy` on the test maps (default: the first `n_maps` of the fixed test range).
+
+    A policy, world or seed list that cannot be evaluated raises `ValueError` saying why."""
+    if not callable(getattr(policy, "act_state", None)) and not callable(getattr(policy, "act", None)):
+        raise ValueError(f"policy must have act(observations) or act_state(state), got {type(policy).__name__}")
+    if not isinstance(config, GridNavConfig):
+        raise ValueError(f"config must be a GridNavConfig, got {type(config).__name__}")
+    trained_in = getattr(policy, "world", None)  # rilnav's learners know the world they were trained in
+    if isinstance(trained_in, GridNavConfig) and not isinstance(policy, StatePolicy) \
+            and core.observation_shape(trained_in) != core.observation_shape(config):
+        raise ValueError(f"the policy takes {trained_in.obs_mode} observations of shape "
+                         f"{core.observation_shape(trained_in)}, the world gives {config.obs_mode} observations of "
+                         f"shape {core.observation_shape(config)}")
+    if test_seeds is None:
+        if isinstance(n_maps, bool) or not isinstance(n_maps, int) or n_maps < 1:
+            raise ValueError(f"n_maps={n_maps!r} must be an integer >= 1")
+        seeds = default_test_seeds(n_maps)
+    else:
+        seeds = core.as_seeds(test_seeds if isinstance(test_seeds, np.ndarray) else list(test_seeds))
     return run_episodes(policy, config, seeds).summary()

@@ -14,6 +14,7 @@ from rilnav.agents.ril import RILConfig, train_ril
 from rilnav.agents.rl import DQNConfig, DQNRun, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
+from rilnav.seeds import MAX_DATASET_SEED
 
 DEFAULT_NUM_DEMOS = 2000
 
@@ -30,7 +31,7 @@ def resolve_device(device: str) -> torch.device:
 
 
 def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iterations: int | None = None,
-          demos: Demonstrations | None = None, num_demos: int = DEFAULT_NUM_DEMOS, seed: int = 0,
+          demos: Demonstrations | None = None, num_demos: int | None = None, seed: int = 0,
           device: str = "cpu", algo_config: DQNConfig | BCConfig | RILConfig | QTableConfig | None = None,
           callback: Callable[[TrainingLog], bool | None] | None = None,
           on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
@@ -39,14 +40,16 @@ def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iter
     """Train `algo` ("rl", "il", "ril" or "qtable") in world `config`; returns a policy with `act`, `save`, `load`.
 
     rl: budgets `episodes` and/or `iterations` (gradient updates). il: `demos`, or `num_demos` expert episodes
-    collected on training maps of dataset `seed`; `iterations` caps the gradient updates. ril: both (its RL
-    part takes `episodes`/`iterations`, its IL part the demonstrations). qtable: `episodes`.
+    (default 2,000) collected on training maps of dataset `seed`; `iterations` caps the gradient updates. ril:
+    both (its RL part takes `episodes`/`iterations`, its IL part the demonstrations). qtable: `episodes`.
+    `algo_config` is the algorithm's own config (DQNConfig, BCConfig, RILConfig, QTableConfig). An argument
+    that does not apply to `algo`, or a bad value, raises `ValueError` naming it.
     rl and ril (its RL part): `on_step(run)` sees the DQN run's state after every collected batch
     (`training_checkpoint.Checkpointer` writes checkpoints from it), and `run` resumes a run restored by
     `training_checkpoint.load_checkpoint`; ril: `on_phase(name)` as each of its phases starts.
     """
-    if algo not in ALGOS:
-        raise ValueError(f"algo={algo!r} is unknown: allowed {', '.join(ALGOS)}")
+    _check_arguments(algo, config, episodes, iterations, demos, num_demos, seed, algo_config)
+    num_demos = DEFAULT_NUM_DEMOS if num_demos is None else num_demos
     torch_device = resolve_device(device)
     if algo not in ("rl", "ril") and (on_step is not None or run is not None):
         raise ValueError("checkpointing and resuming (on_step, run) apply to rl and ril only")
@@ -76,6 +79,37 @@ def train(algo: str, config: GridNavConfig, *, episodes: int | None = None, iter
         table_config = QTableConfig(**{**table_config.to_dict(), "episodes": episodes})
     table = train_qtable(config, table_config, seed=seed)
     return TablePolicy(table, config, table_config.to_dict(), seed, {"episodes": table_config.episodes})
+
+
+ALGO_CONFIGS = {"rl": DQNConfig, "il": BCConfig, "ril": RILConfig, "qtable": QTableConfig}
+"""The config type each algorithm takes as `algo_config`."""
+
+
+def _check_arguments(algo: str, config: GridNavConfig, episodes: int | None, iterations: int | None,
+                     demos: Demonstrations | None, num_demos: int | None, seed: int, algo_config: object) -> None:
+    """`train`'s arguments: the right types, in range, and only those that apply to `algo`."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo={algo!r} is unknown: allowed {', '.join(ALGOS)}")
+    if not isinstance(config, GridNavConfig):
+        raise ValueError(f"config must be a GridNavConfig, got {type(config).__name__}")
+    expected = ALGO_CONFIGS[algo]
+    if algo_config is not None and not isinstance(algo_config, expected):
+        raise ValueError(f"algo_config for {algo} must be a {expected.__name__}, got {type(algo_config).__name__}")
+    for name, value, low in (("episodes", episodes, 1), ("iterations", iterations, 1), ("num_demos", num_demos, 1)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < low):
+            raise ValueError(f"{name}={value!r} must be an integer >= {low} or None")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_DATASET_SEED:
+        raise ValueError(f"seed={seed!r} is out of range: allowed integers 0..{MAX_DATASET_SEED}")
+    if demos is not None and not isinstance(demos, Demonstrations):
+        raise ValueError(f"demos must be Demonstrations (rilnav.demos.load reads a file), got {type(demos).__name__}")
+    not_applying = {"il": ("episodes",), "qtable": ("iterations", "demos", "num_demos"), "rl": ("demos", "num_demos"),
+                    "ril": ()}[algo]
+    given = {"episodes": episodes, "iterations": iterations, "demos": demos, "num_demos": num_demos}
+    for name in not_applying:
+        if given[name] is not None:
+            raise ValueError(f"{name} does not apply to {algo}")
+    if demos is not None and num_demos is not None:
+        raise ValueError("give demos or num_demos, not both")
 
 
 def with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) -> DQNConfig:

@@ -11,6 +11,7 @@ from rilnav.agents import checkpoint
 from rilnav.agents.gate import Gate, IntegratedPolicy
 from rilnav.agents.networks import HIDDEN, PolicyNetwork, QNetwork
 from rilnav.agents.qtable import QTablePolicy
+from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 
 ALGOS = ("rl", "il", "ril", "qtable")
@@ -30,6 +31,11 @@ class NetworkPolicy:
 
     def _tensor(self, observations: np.ndarray) -> torch.Tensor:
         array = np.asarray(observations)
+        shape = core.observation_shape(self.world)
+        if array.ndim != len(shape) + 1 or array.shape[1:] != shape:
+            hint = " (one observation: pass obs[None])" if array.shape == shape else ""
+            raise ValueError(f"observations must have shape (B, {', '.join(map(str, shape))}) for this policy's "
+                             f"{self.world.obs_mode} observations, got {array.shape}{hint}")
         return torch.as_tensor(array if array.flags.writeable else array.copy(), device=self.device)
 
     def scores(self, observations: np.ndarray) -> torch.Tensor:

@@ -104,7 +104,7 @@ def run_train(args: argparse.Namespace) -> int:
     check_writable(out / "config.json" if out.is_dir() else out)
     import torch
 
-    from rilnav.agents.api import DEFAULT_NUM_DEMOS, resolve_device, train
+    from rilnav.agents.api import resolve_device, train
     from rilnav.demos import load as load_demos
 
     torch.set_num_threads(1)
@@ -113,7 +113,7 @@ def run_train(args: argparse.Namespace) -> int:
     if demos is not None and demos.config != world:
         raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
     policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
-                   num_demos=args.num_demos or DEFAULT_NUM_DEMOS, seed=args.seed, device=args.device)
+                   num_demos=args.num_demos, seed=args.seed, device=args.device)
     policy.save(out)
     _print_trained(args.algo, policy, out)
     return 0
