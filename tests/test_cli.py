@@ -193,10 +193,32 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["eval", "missing_run"], "does not exist"),
         (["eval", ".", "--test-maps", "0"], "--test-maps 0"),
         (["eval", ".", "--test-maps", str(2**41)], "--test-maps 2199023255552 is out of range"),
+        (["demos", "collect", "--episodes", "20000000", "--out", "d.npz"], "allowed 1..16777216"),
     ],
 )
 def test_train_and_eval_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     assert_refused(tmp_path, args, message)
+
+
+NO_MAP = "height = 1\nwidth = 5\nn_obstacles = 2\nn_agents = 0\nmin_goal_distance = 4\n"
+"""Valid fields, but no map of this world has a reachable goal."""
+
+
+@pytest.mark.parametrize("args", [
+    ["env", "show", "--config", "nomap.toml"],
+    ["demos", "collect", "--episodes", "5", "--out", "d.npz", "--config", "nomap.toml"],
+    ["train", "rl", "--out", "r", "--config", "nomap.toml"],
+    ["compare", "--quick", "--out", "c", "--config", "nomap.toml"],
+    ["sweep", "demos", "--quick", "--db", "s.db", "--config", "nomap.toml"],
+])
+def test_a_world_that_cannot_make_a_map_is_refused_before_anything_is_written(tmp_path, args):
+    (tmp_path / "nomap.toml").write_text(NO_MAP)
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        "rilnav: error: no map with a reachable goal found in 10000 attempts for seed 0, episode 0 (1x5, "
+        "n_obstacles=2, min_goal_distance=4): lower n_obstacles or min_goal_distance"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nomap.toml"]
 
 
 @pytest.mark.skipif(importlib.util.find_spec("tensorboard") is not None, reason="tensorboard is installed")

@@ -66,7 +66,7 @@ def test_large_grids_reset_quickly():
 def test_an_impossible_world_raises_a_clear_error():
     # One row, start and goal at the two ends: any obstacle blocks every path.
     config = GridNavConfig(height=1, width=10, n_obstacles=4, n_agents=0, min_goal_distance=9)
-    with pytest.raises(RuntimeError, match="no map with a reachable goal.*lower n_obstacles"):
+    with pytest.raises(ValueError, match="no map with a reachable goal.*lower n_obstacles"):
         core.reset(config, [0])
 
 

@@ -7,6 +7,7 @@ from rilnav import GridNavConfig
 from rilnav.env import core
 from rilnav.evaluate import evaluate, run_episodes
 from rilnav.expert import ExpertPolicy, ShortestPathPolicy
+from rilnav.expert.collect import collect_demonstrations
 
 # The short way along the top row is the moving agent's only corridor; the safe way is the long detour.
 DETOUR = "A..o..G\n.XXXXX.\n......."
@@ -102,3 +103,15 @@ def test_success_on_200_default_maps():
     assert result.success_rate >= 0.97 and result.collision_rate <= 0.03
     plain = evaluate(ShortestPathPolicy(config), config, n_maps=200)
     assert plain.success_rate < result.success_rate
+
+
+def test_collection_gives_up_when_the_demonstrator_can_never_succeed():
+    from rilnav.expert.collect import HOPELESS_ATTEMPTS
+
+    world = GridNavConfig(height=3, width=3, n_obstacles=0, n_agents=0, max_steps=1, min_goal_distance=2)
+    with pytest.raises(ValueError, match=f"reached the goal in none of {HOPELESS_ATTEMPTS + 240} attempts"):
+        collect_demonstrations(world, 3)
+    kept = collect_demonstrations(world, 3, include_failures=True)  # failures kept: nothing to give up on
+    assert kept.n_episodes == 3 and not kept.episode_success.any()
+    with pytest.raises(ValueError, match="more than the 16777216 training maps"):
+        collect_demonstrations(world, 2**24 + 1)

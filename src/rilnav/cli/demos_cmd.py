@@ -10,7 +10,7 @@ import sys
 from rilnav import demos
 from rilnav.cli.world import add_world_options, load_world
 from rilnav.expert.collect import collect_demonstrations
-from rilnav.seeds import MAX_DATASET_SEED
+from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -34,8 +34,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_collect(args: argparse.Namespace) -> int:
-    if args.episodes < 1:
-        raise ValueError(f"--episodes {args.episodes} must be >= 1")
+    if not 1 <= args.episodes <= DATASET_STRIDE:
+        raise ValueError(f"--episodes {args.episodes} is out of range: allowed 1..{DATASET_STRIDE} (the training "
+                         "maps of one dataset seed)")
     if not 0 <= args.seed <= MAX_DATASET_SEED:
         raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
     config = load_world(args)

@@ -28,6 +28,9 @@ def load_world(args: argparse.Namespace) -> GridNavConfig:
             config = config.replace(layout=text)
         except ValueError as error:
             raise ValueError(f"layout file {path}: {error}") from None
+    from rilnav.env import core
+
+    core.reset(config, [0])  # a world that cannot make a map is refused here, before any output exists
     return config
 
 

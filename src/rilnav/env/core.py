@@ -420,7 +420,7 @@ def as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
 def _raise_map_failure(state: EnvState, failed: int) -> None:
     if failed >= 0:
         c = state.config
-        raise RuntimeError(
+        raise ValueError(  # a world that cannot make maps is a bad config value
             f"no map with a reachable goal found in {MAX_MAP_ATTEMPTS} attempts for seed {state.seed[failed]}, "
             f"episode {state.episode[failed]} ({c.height}x{c.width}, n_obstacles={c.n_obstacles}, "
             f"min_goal_distance={c.min_goal_distance}): lower n_obstacles or min_goal_distance"

@@ -43,12 +43,16 @@ def _play_batch(policy: Policy | StatePolicy, config: GridNavConfig, seeds: np.n
         t += 1
         length[ended] = t
         active &= ~ended
-    return [
-        {"observations": history[: length[i], i], "final": history[length[i], i], "actions": actions[: length[i], i],
-         "rewards": rewards[: length[i], i], "success": bool(success[i]), "collision": bool(collided[i]),
-         "seed": int(seeds[i])}
+    return [  # copies: a view would keep the whole batch's buffers alive for as long as the record
+        {"observations": history[: length[i], i].copy(), "final": history[length[i], i].copy(),
+         "actions": actions[: length[i], i].copy(), "rewards": rewards[: length[i], i].copy(),
+         "success": bool(success[i]), "collision": bool(collided[i]), "seed": int(seeds[i])}
         for i in range(batch)
     ]
+
+
+HOPELESS_ATTEMPTS = 10_000
+"""Attempts without a single success after which collection gives up: the demonstrator cannot succeed here."""
 
 
 def collect_demonstrations(config: GridNavConfig, episodes: int, seed: int = 0, include_failures: bool = False,
@@ -61,6 +65,8 @@ def collect_demonstrations(config: GridNavConfig, episodes: int, seed: int = 0, 
     """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
+    if episodes > DATASET_STRIDE:
+        raise ValueError(f"episodes={episodes} is more than the {DATASET_STRIDE} training maps a dataset can try")
     if batch_size < 1:
         raise ValueError(f"batch_size={batch_size} must be >= 1")
     policy = ExpertPolicy(config) if policy is None else policy
@@ -68,7 +74,12 @@ def collect_demonstrations(config: GridNavConfig, episodes: int, seed: int = 0, 
     attempted = successes = collisions = 0
     while len(kept) < episodes:
         if attempted >= DATASET_STRIDE:
-            raise RuntimeError(f"only {len(kept)} of {episodes} episodes succeeded in {attempted} attempts")
+            raise ValueError(f"only {len(kept)} of {episodes} episodes succeeded in {attempted} attempts (all the "
+                             "training maps of this dataset seed)")
+        if successes == 0 and not include_failures and attempted >= HOPELESS_ATTEMPTS:
+            raise ValueError(f"the demonstrator reached the goal in none of {attempted} attempts: it cannot succeed "
+                             "in this world (see max_steps and min_goal_distance), or keep the failures too (include_failures, "
+                             "--include-failures)")
         n = min(batch_size, DATASET_STRIDE - attempted)
         for record in _play_batch(policy, config, train_seeds(attempted + n, seed)[attempted:]):
             if len(kept) == episodes:
