@@ -194,6 +194,11 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["eval", ".", "--test-maps", "0"], "--test-maps 0"),
         (["eval", ".", "--test-maps", str(2**41)], "--test-maps 2199023255552 is out of range"),
         (["demos", "collect", "--episodes", "20000000", "--out", "d.npz"], "allowed 1..16777216"),
+        (["train", "rl", "--out", "bad.toml"], "--out bad.toml is a file, not a folder"),
+        (["train", "il", "--out", "bad.toml", "--num-demos", "10"], "--out bad.toml is a file, not a folder"),
+        (["train", "rl", "--resume", "bad.toml"], "--resume bad.toml is a file, not a run directory"),
+        (["eval", "bad.toml"], "run directory bad.toml is a file, not a run directory"),
+        (["sweep", "demos", "--db", "bad.toml/o.db"], "--db's folder bad.toml is a file, not a folder"),
     ],
 )
 def test_train_and_eval_bad_input_is_one_line_and_exit_2(tmp_path, args, message):

@@ -8,6 +8,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from contextlib import closing
 from datetime import datetime
 
 import numpy as np
@@ -194,6 +195,20 @@ def test_near_agents_counts_moving_agents_within_manhattan_distance_two():
 def _cli(*args, timeout=120, **kwargs):
     return subprocess.run([sys.executable, "-m", "rilnav", *args], capture_output=True, text=True, timeout=timeout,
                           **kwargs)
+
+
+def test_another_programs_sqlite_database_is_refused_and_left_unchanged(tmp_path):
+    foreign = tmp_path / "theirs.db"
+    with closing(sqlite3.connect(foreign)) as connection:
+        connection.execute("CREATE TABLE customers (name TEXT)")
+        connection.execute("INSERT INTO customers VALUES ('ada')")
+        connection.commit()
+    before = foreign.read_bytes()
+    for create in (True, False):
+        with pytest.raises(StoreError, match="theirs.db is not a rilnav results database .*customers"):
+            ResultsStore(foreign, create=create)
+    assert foreign.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["theirs.db"]
+
 
 
 @pytest.mark.parametrize("args, message", [

@@ -30,6 +30,19 @@ def check_writable(path: str | Path) -> Path:
     return path
 
 
+def make_folder(path: str | Path, option: str = "--out") -> Path:
+    """Create the output folder `path` (and its parents) for the command line option `option`; a file in its
+    place, or a folder that cannot be made, is a `ValueError` naming the option."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{option} {path} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"{option} {path}: cannot create the folder ({error.strerror})") from None
+    return path
+
+
 def _default_mode() -> int:
     umask = os.umask(0)
     os.umask(umask)

@@ -88,7 +88,8 @@ def load_run(run_dir: str | Path) -> tuple[dict, GridNavConfig, dict[str, torch.
     """(config.json contents, the world, the weights) of a run directory; raises `CheckpointError`."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
-        raise CheckpointError(f"run directory {run_dir} does not exist")
+        raise CheckpointError(f"run directory {run_dir} is a file, not a run directory" if run_dir.exists()
+                              else f"run directory {run_dir} does not exist")
     meta = _read_json(run_dir / CONFIG_FILE)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         raise CheckpointError(f"{run_dir / CONFIG_FILE} is not a rilnav run config")

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from rilnav.atomic import check_writable
+from rilnav.atomic import check_writable, make_folder
 from rilnav.cli.world import add_world_options, load_learning_world
 
 
@@ -41,7 +41,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {out} is a file, not a folder")
     if args.json:
         check_writable(args.json)
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out, "--out")
     check_writable(out / "compare.json")
 
     import torch

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from rilnav.atomic import make_folder
 from rilnav.cli.world import add_world_options, load_learning_world
 from rilnav.env.config import GridNavConfig
 from rilnav.experiments.sweep import SWEEPS
@@ -86,7 +87,7 @@ def _run(args: argparse.Namespace, configs: list, db: Path, world: GridNavConfig
     from rilnav.atomic import check_writable
     from rilnav.experiments.sweep import run_sweeps
 
-    db.parent.mkdir(parents=True, exist_ok=True)
+    make_folder(db.parent, "--db's folder")
     check_writable(db)
 
     import torch
@@ -154,7 +155,7 @@ def run_reproduce_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {out} is a file, not a folder")
     configs = _configs(args, SWEEPS)
     world = _checked_world(args)
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out, "--out")
     _run(args, configs, out / "results.db", world)
     paths = build_report(out / "results.db", out)
     print(f"wrote {len(paths)} file(s) to {out} ({out / 'REPORT.md'}) in {time.perf_counter() - start:.0f} s",

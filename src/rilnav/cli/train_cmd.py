@@ -10,7 +10,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from rilnav.atomic import atomic_write, check_writable
+from rilnav.atomic import atomic_write, check_writable, make_folder
 from rilnav.cli.world import add_world_options, load_world
 from rilnav.evaluate import METRIC_KEYS
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
@@ -34,12 +34,13 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard scalars here (needs tensorboard)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--checkpoint-every", type=int, metavar="N",
-                       help="rl: write RUN_DIR/checkpoint.safetensors every N training episodes (Ctrl-C always "
+                       help="rl and ril: write RUN_DIR/checkpoint.safetensors every N training episodes (Ctrl-C always "
                             "writes one)")
     train.add_argument("--no-checkpoint-replay", action="store_true",
-                       help="rl: leave the replay buffer out of checkpoints (smaller; a resumed run then differs)")
+                       help="rl and ril: leave the replay buffer out of checkpoints (smaller; a resumed run then "
+                            "differs)")
     train.add_argument("--resume", metavar="RUN_DIR",
-                       help="rl: continue the run in RUN_DIR from its checkpoint (world, budgets, seed from it)")
+                       help="rl and ril: continue the run in RUN_DIR from its checkpoint (world, budgets, seed from it)")
     train.set_defaults(run=run_train)
 
     evaluate = subparsers.add_parser("eval", help="evaluate a run directory on the fixed test maps")
@@ -92,7 +93,11 @@ def _tensorboard(directory: str | None):
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
         raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard") from None
-    return SummaryWriter(directory)
+    make_folder(directory, "--tensorboard")
+    try:
+        return SummaryWriter(directory)
+    except OSError as error:
+        raise ValueError(f"--tensorboard {directory}: cannot write there ({error.strerror})") from None
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -101,6 +106,8 @@ def run_train(args: argparse.Namespace) -> int:
         return _run_checkpointed(args)
     world = load_world(args)  # il and qtable: seconds, no progress bar, no checkpoints
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
     check_writable(out / "config.json" if out.is_dir() else out)
     import torch
 
@@ -210,6 +217,8 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
     out = Path(args.resume or args.out)
     ril, demos = None, None
     if args.resume is not None:
+        if not out.is_dir():
+            raise ValueError(f"--resume {out} is {'a file' if out.exists() else 'missing'}, not a run directory")
         if not (out / CHECKPOINT_FILE).is_file() and (out / "model.safetensors").is_file():
             raise ValueError(f"{out} is a finished run: it has no checkpoint left to resume from")
         world, dqn, seed, run = load_checkpoint(out / CHECKPOINT_FILE, device)
@@ -222,6 +231,8 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         print(f"resuming {out} at episode {run.log.episodes} ({run.log.updates} updates)", file=sys.stderr)
     else:
         world, seed, run = load_world(args), args.seed, None
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out {out} is a file, not a folder")
         check_writable(out / "config.json" if out.is_dir() else out)
         job = {"algo": args.algo}
         if args.algo == "ril":
@@ -232,11 +243,11 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
             dqn = ril.dqn
         else:
             dqn = with_budget(DQNConfig(), args.episodes, args.iterations)
-        out.mkdir(exist_ok=True)
+    writer = _tensorboard(args.tensorboard)
+    make_folder(out, "--out")
     checkpointer = Checkpointer(out / CHECKPOINT_FILE, world, dqn, seed, args.checkpoint_every,
                                 replay=not args.no_checkpoint_replay, start_episodes=run.log.episodes if run else 0,
                                 job=job)
-    writer = _tensorboard(args.tensorboard)
     state = {"phase": "rl" if args.algo == "rl" else None, "stop": False}
 
     def on_interrupt(signum, frame) -> None:

@@ -76,6 +76,10 @@ def _connect(path: Path, create: bool) -> Iterator[sqlite3.Connection]:
     try:
         with closing(sqlite3.connect(path, timeout=30, isolation_level=None)) as connection:
             connection.row_factory = sqlite3.Row
+            tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if tables and "meta" not in tables:  # someone else's database: leave it as it is
+                raise StoreError(f"{path} is not a rilnav results database (it has the tables "
+                                 f"{', '.join(sorted(tables))}): use another file")
             if create:
                 connection.execute("PRAGMA journal_mode=WAL")
                 connection.executescript(_SCHEMA)
