@@ -81,6 +81,10 @@ def _edit_config(run_dir, **changes):
     (lambda d: _edit_config(d, world={"height": -1}), "invalid world"),
     (lambda d: _edit_config(d, world=GridNavConfig(obs_mode="grid").to_dict()), "do not fit the network"),
     (lambda d: _edit_config(d, world=EGO.replace(view_size=3).to_dict()), "has shape"),
+    (lambda d: _edit_config(d, seed="x"), "seed='x' must be an integer >= 0"),
+    (lambda d: (d / METRICS_FILE).unlink(), "metrics.json is missing"),
+    (lambda d: (d / METRICS_FILE).write_text("[1, 2]"), "metrics.json must hold a JSON object"),
+    (lambda d: (d / METRICS_FILE).write_text('{"episodes": 1'), "not valid JSON"),
 ])
 def test_broken_run_directories_name_the_problem(saved_runs, tmp_path, breakage, message):
     run_dir = _copy(saved_runs["il"][1], tmp_path)

@@ -100,6 +100,8 @@ def load_run(run_dir: str | Path) -> tuple[dict, GridNavConfig, dict[str, torch.
     for key in ("algo", "seed", "world", "algo_config"):
         if key not in meta:
             raise CheckpointError(f"{run_dir / CONFIG_FILE} lacks {key!r}")
+    if isinstance(meta["seed"], bool) or not isinstance(meta["seed"], int) or meta["seed"] < 0:
+        raise CheckpointError(f"{run_dir / CONFIG_FILE}: seed={meta['seed']!r} must be an integer >= 0")
     try:
         world = GridNavConfig.from_dict(meta["world"])
     except (ValueError, TypeError) as error:
@@ -134,5 +136,11 @@ def load_state_dict_checked(module: torch.nn.Module, tensors: dict[str, torch.Te
 
 
 def read_metrics(run_dir: str | Path) -> dict:
+    """The run's training figures; a run directory without them, or with anything but a JSON object, is refused."""
     path = Path(run_dir) / METRICS_FILE
-    return _read_json(path) if path.exists() else {}
+    if not path.is_file():
+        raise CheckpointError(f"{path} is missing: not a complete rilnav run directory")
+    metrics = _read_json(path)
+    if not isinstance(metrics, dict):
+        raise CheckpointError(f"{path} must hold a JSON object of training figures, not {type(metrics).__name__}")
+    return metrics
