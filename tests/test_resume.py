@@ -198,7 +198,7 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_130(tmp_path):
     (["il", "--out", "r", "--tensorboard", "tb"], "--tensorboard applies to rl and ril"),
     (["ril", "--resume", "nowhere", "--num-demos", "5"], "drop --num-demos"),
     (["rl", "--out", "r", "--checkpoint-every", "0"], "--checkpoint-every 0 must be >= 1"),
-    (["rl", "--resume", "nowhere"], "nowhere/checkpoint.safetensors does not exist"),
+    (["rl", "--resume", "nowhere"], "--resume nowhere does not exist: no training checkpoint to resume from"),
     (["rl", "--resume", "nowhere", "--episodes", "5"], "drop --episodes"),
     (["rl"], "give --out RUN_DIR (or --resume RUN_DIR)"),
 ])

@@ -65,10 +65,10 @@ def _check_counts(args: argparse.Namespace) -> None:
         raise ValueError("--variant applies to ril only")
     if args.algo == "il" and args.episodes is not None:
         raise ValueError("--episodes does not apply to il (use --num-demos or --iterations)")
-    if args.tensorboard is not None and importlib.util.find_spec("tensorboard") is None:
-        raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard")
     if args.algo not in ("rl", "ril") and args.tensorboard is not None:
         raise ValueError("--tensorboard applies to rl and ril (their DQN training) only")
+    if args.tensorboard is not None and importlib.util.find_spec("tensorboard") is None:
+        raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard")
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every} must be >= 1")
     if args.algo not in ("rl", "ril") and (args.resume or args.checkpoint_every is not None
@@ -218,7 +218,8 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
     ril, demos = None, None
     if args.resume is not None:
         if not out.is_dir():
-            raise ValueError(f"--resume {out} is {'a file' if out.exists() else 'missing'}, not a run directory")
+            raise ValueError(f"--resume {out} is a file, not a run directory" if out.exists()
+                             else f"--resume {out} does not exist: no training checkpoint to resume from")
         if not (out / CHECKPOINT_FILE).is_file() and (out / "model.safetensors").is_file():
             raise ValueError(f"{out} is a finished run: it has no checkpoint left to resume from")
         world, dqn, seed, run = load_checkpoint(out / CHECKPOINT_FILE, device)
