@@ -197,6 +197,17 @@ def _cli(*args, timeout=120, **kwargs):
                           **kwargs)
 
 
+@pytest.mark.slow
+def test_an_unreachable_ray_cluster_is_refused_before_the_database_is_made(tmp_path):
+    pytest.importorskip("ray")
+    result = _cli("sweep", "demos", "--quick", "--backend", "ray", "--address", "ray://127.0.0.1:1", "--db",
+                  "o.db", "--range", "50:50:50", "--seeds", "1", "--test-maps", "5", "--no-progress", cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith(
+        "rilnav: error: cannot reach the Ray cluster at ray://127.0.0.1:1"), result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_another_programs_sqlite_database_is_refused_and_left_unchanged(tmp_path):
     foreign = tmp_path / "theirs.db"
     with closing(sqlite3.connect(foreign)) as connection:

@@ -9,8 +9,9 @@ import multiprocessing
 import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from typing import Any
 
 BACKENDS = ("process", "ray")
@@ -84,22 +85,47 @@ def _run_pool(function: Callable[..., Any], tasks: Sequence[tuple], on_result: C
     pool.shutdown()
 
 
+def _start_ray(workers: int, address: str | None) -> None:
+    """Start a local Ray with `workers` CPUs (0: one per core), or connect to the cluster at `address`."""
+    import ray
+
+    options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+    if address is None:
+        options["num_cpus"] = workers or cores()
+    else:
+        options["address"] = address
+    try:
+        ray.init(**options)
+    except ConnectionError as error:
+        raise ValueError(f"cannot reach the Ray cluster at {address}: {error}") from None
+
+
+@contextmanager
+def backend_session(backend: str, workers: int = 0, address: str | None = None) -> Iterator[None]:
+    """Ray started (or its cluster reached) for the whole block, so an unreachable cluster is refused before the
+    caller writes anything; `run_tasks` inside it uses that session. Nothing to do for processes."""
+    if backend != "ray":
+        yield
+        return
+    import ray
+
+    if ray.is_initialized():
+        yield
+        return
+    _start_ray(workers, address)
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
 def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Callable[[Any], None], workers: int,
              address: str | None) -> None:
     import ray
 
     started_here = not ray.is_initialized()
     if started_here:
-        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                   "configure_logging": False}
-        if address is None:
-            options["num_cpus"] = workers or cores()
-        else:
-            options["address"] = address
-        try:
-            ray.init(**options)
-        except ConnectionError as error:
-            raise ValueError(f"cannot reach the Ray cluster at {address}: {error}") from None
+        _start_ray(workers, address)
     remote = ray.remote(num_cpus=1, max_retries=0)(function)
     pending = [remote.remote(*task) for task in tasks]
     try:

@@ -364,37 +364,39 @@ def run_sweeps(world: GridNavConfig, configs: Sequence[SweepConfig], db: str | P
                progress: Callable[[SweepProgress], None] | None = None) -> int:
     """Run the cells of every sweep in `configs` not yet in the database `db`, all in one pool (so no core idles
     between sweeps); returns the number of rows written."""
-    from rilnav.experiments.backends import check_backend, run_tasks
+    from rilnav.experiments.backends import backend_session, check_backend, run_tasks
 
     check_backend(backend, address)
     if len({config.test_maps for config in configs}) > 1:
         raise ValueError("sweeps written to one database must share their test maps (--test-maps)")
-    start = time.perf_counter()
-    store = ResultsStore(db)
-    for config in configs:
-        store.register_sweep(config.sweep, config.describe(world), config.config_hash(world), _now())
-    written = record_references(store, world, configs[0].test_maps, max(config.seeds for config in configs))
-    tasks, total = [], 0
-    for config in configs:
-        total += len(config.xs) * len(config.algos) * config.seeds
-        tasks += [(world, config, seed, cells) for seed, cells in missing_cells(config, store.done(config.sweep))]
-    # Seed by seed, so every sweep's first seeds are done early; within a seed the longest task first, so the
-    # pool's last task, which may run alone, is a short one.
-    tasks.sort(key=lambda task: (task[2], _LONGEST_FIRST.index(task[1].sweep)))
-    done = total - sum(len(task[3]) for task in tasks)
-    if progress is not None:
-        progress(SweepProgress(None, None, done, total, time.perf_counter() - start))
-    counts = {"written": written, "done": done}
-
-    def store_rows(result: tuple[str, int, list[dict], list[GateWeight]]) -> None:
-        sweep, seed, rows, gates = result
-        store.add(rows, gates)
-        counts["written"] += len(rows)
-        counts["done"] += len(rows)
+    with backend_session(backend, workers, address):  # a cluster that cannot be reached: nothing written
+        start = time.perf_counter()
+        store = ResultsStore(db)
+        for config in configs:
+            store.register_sweep(config.sweep, config.describe(world), config.config_hash(world), _now())
+        written = record_references(store, world, configs[0].test_maps, max(config.seeds for config in configs))
+        tasks, total = [], 0
+        for config in configs:
+            total += len(config.xs) * len(config.algos) * config.seeds
+            missing = missing_cells(config, store.done(config.sweep))
+            tasks += [(world, config, seed, cells) for seed, cells in missing]
+        # Seed by seed, so every sweep's first seeds are done early; within a seed the longest task first, so the
+        # pool's last task, which may run alone, is a short one.
+        tasks.sort(key=lambda task: (task[2], _LONGEST_FIRST.index(task[1].sweep)))
+        done = total - sum(len(task[3]) for task in tasks)
         if progress is not None:
-            progress(SweepProgress(sweep, seed, counts["done"], total, time.perf_counter() - start))
+            progress(SweepProgress(None, None, done, total, time.perf_counter() - start))
+        counts = {"written": written, "done": done}
 
-    run_tasks(_task, tasks, store_rows, backend, workers, address)
+        def store_rows(result: tuple[str, int, list[dict], list[GateWeight]]) -> None:
+            sweep, seed, rows, gates = result
+            store.add(rows, gates)
+            counts["written"] += len(rows)
+            counts["done"] += len(rows)
+            if progress is not None:
+                progress(SweepProgress(sweep, seed, counts["done"], total, time.perf_counter() - start))
+
+        run_tasks(_task, tasks, store_rows, backend, workers, address)
     return counts["written"]
 
 
