@@ -203,8 +203,10 @@ def test_an_unreachable_ray_cluster_is_refused_before_the_database_is_made(tmp_p
     result = _cli("sweep", "demos", "--quick", "--backend", "ray", "--address", "ray://127.0.0.1:1", "--db",
                   "o.db", "--range", "50:50:50", "--seeds", "1", "--test-maps", "5", "--no-progress", cwd=tmp_path)
     assert result.returncode == 2, result.stderr
-    assert result.stderr.strip().splitlines()[-1].startswith(
-        "rilnav: error: cannot reach the Ray cluster at ray://127.0.0.1:1"), result.stderr
+    last = result.stderr.strip().splitlines()[-1]  # Ray may print its own warnings first
+    # "cannot reach the Ray cluster at ray://127.0.0.1:1", or, where Ray lacks its client, that ray[client] is needed
+    assert last.startswith("rilnav: error:") and ("cannot reach the Ray cluster" in last or "ray[client]" in last), \
+        result.stderr
     assert list(tmp_path.iterdir()) == []
 
 
