@@ -164,7 +164,8 @@ def test_policies_and_evaluate_refuse_what_they_cannot_use():
     policy = rilnav.train("il", EGO, num_demos=20, iterations=5)
     with pytest.raises(ValueError, match=r"shape \(B, 77\) .* got \(77,\) \(one observation: pass obs\[None\]\)"):
         policy.act(np.zeros(77, dtype=np.float32))
-    with pytest.raises(ValueError, match="the policy takes egocentric observations of shape \\(77,\\), the world gives grid"):
+    with pytest.raises(ValueError,
+                       match=r"the policy takes egocentric observations of shape \(77,\), the world gives grid"):
         evaluate(policy, GridNavConfig(), n_maps=5)
     with pytest.raises(ValueError, match="n_maps=2.5 must be an integer >= 1"):
         evaluate(policy, EGO, n_maps=2.5)

@@ -343,8 +343,8 @@ def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Dem
     Success and collision come from the trajectory's `infos` (`success`, `collision` keys, as rilnav's env
     reports them) when it has them, else from its rewards: terminal with a final reward above
     `reward_step + reward_goal / 2` is success; terminal otherwise is a collision, or, in a world where a
-    collision does not end the episode, a step that paid `reward_step + reward_collision` is one. Trajectories do not say
-    which map they were played on, so `map_seeds` are 0 and the episodes cannot be replayed.
+    collision does not end the episode, a step that paid `reward_step + reward_collision` is one. Trajectories
+    do not say which map they were played on, so `map_seeds` are 0 and the episodes cannot be replayed.
     """
     if not trajectories:
         raise DemosError("no trajectories to convert")

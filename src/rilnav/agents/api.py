@@ -95,9 +95,9 @@ def _check_arguments(algo: str, config: GridNavConfig, episodes: int | None, ite
     expected = ALGO_CONFIGS[algo]
     if algo_config is not None and not isinstance(algo_config, expected):
         raise ValueError(f"algo_config for {algo} must be a {expected.__name__}, got {type(algo_config).__name__}")
-    for name, value, low in (("episodes", episodes, 1), ("iterations", iterations, 1), ("num_demos", num_demos, 1)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < low):
-            raise ValueError(f"{name}={value!r} must be an integer >= {low} or None")
+    for name, value in (("episodes", episodes), ("iterations", iterations), ("num_demos", num_demos)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(f"{name}={value!r} must be an integer >= 1 or None")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_DATASET_SEED:
         raise ValueError(f"seed={seed!r} is out of range: allowed integers 0..{MAX_DATASET_SEED}")
     if demos is not None and not isinstance(demos, Demonstrations):

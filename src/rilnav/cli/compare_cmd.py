@@ -37,8 +37,6 @@ def run_compare_command(args: argparse.Namespace) -> int:
     config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
     world = load_learning_world(args)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder")
     if args.json:
         check_writable(args.json)
     make_folder(out, "--out")

@@ -34,13 +34,14 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard scalars here (needs tensorboard)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--checkpoint-every", type=int, metavar="N",
-                       help="rl and ril: write RUN_DIR/checkpoint.safetensors every N training episodes (Ctrl-C always "
-                            "writes one)")
+                       help="rl and ril: write RUN_DIR/checkpoint.safetensors every N training episodes "
+                            "(Ctrl-C always writes one)")
     train.add_argument("--no-checkpoint-replay", action="store_true",
                        help="rl and ril: leave the replay buffer out of checkpoints (smaller; a resumed run then "
                             "differs)")
     train.add_argument("--resume", metavar="RUN_DIR",
-                       help="rl and ril: continue the run in RUN_DIR from its checkpoint (world, budgets, seed from it)")
+                       help="rl and ril: continue the run in RUN_DIR from its checkpoint (world, budgets, seed "
+                            "from it)")
     train.set_defaults(run=run_train)
 
     evaluate = subparsers.add_parser("eval", help="evaluate a run directory on the fixed test maps")
@@ -100,15 +101,20 @@ def _tensorboard(directory: str | None):
         raise ValueError(f"--tensorboard {directory}: cannot write there ({error.strerror})") from None
 
 
+def _checked_run_dir(out: Path) -> Path:
+    """`--out`: a folder (or a new one) whose run files can be written, checked before any training."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    check_writable(out / "config.json" if out.is_dir() else out)
+    return out
+
+
 def run_train(args: argparse.Namespace) -> int:
     _check_counts(args)
     if args.algo in ("rl", "ril"):
         return _run_checkpointed(args)
     world = load_world(args)  # il and qtable: seconds, no progress bar, no checkpoints
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder")
-    check_writable(out / "config.json" if out.is_dir() else out)
+    out = _checked_run_dir(Path(args.out))
     import torch
 
     from rilnav.agents.api import resolve_device, train
@@ -232,9 +238,7 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         print(f"resuming {out} at episode {run.log.episodes} ({run.log.updates} updates)", file=sys.stderr)
     else:
         world, seed, run = load_world(args), args.seed, None
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"--out {out} is a file, not a folder")
-        check_writable(out / "config.json" if out.is_dir() else out)
+        _checked_run_dir(out)
         job = {"algo": args.algo}
         if args.algo == "ril":
             ril = RILConfig(**({"variant": args.variant} if args.variant else {}))

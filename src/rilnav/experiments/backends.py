@@ -123,19 +123,14 @@ def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Ca
              address: str | None) -> None:
     import ray
 
-    started_here = not ray.is_initialized()
-    if started_here:
-        _start_ray(workers, address)
-    remote = ray.remote(num_cpus=1, max_retries=0)(function)
-    pending = [remote.remote(*task) for task in tasks]
-    try:
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            on_result(ray.get(done[0]))
-    except BaseException:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        raise
-    finally:
-        if started_here:
-            ray.shutdown()
+    with backend_session("ray", workers, address):
+        remote = ray.remote(num_cpus=1, max_retries=0)(function)
+        pending = [remote.remote(*task) for task in tasks]
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                on_result(ray.get(done[0]))
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise

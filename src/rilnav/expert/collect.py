@@ -78,8 +78,8 @@ def collect_demonstrations(config: GridNavConfig, episodes: int, seed: int = 0, 
                              "training maps of this dataset seed)")
         if successes == 0 and not include_failures and attempted >= HOPELESS_ATTEMPTS:
             raise ValueError(f"the demonstrator reached the goal in none of {attempted} attempts: it cannot succeed "
-                             "in this world (see max_steps and min_goal_distance), or keep the failures too (include_failures, "
-                             "--include-failures)")
+                             "in this world (see max_steps and min_goal_distance), or keep the failures too "
+                             "(include_failures, --include-failures)")
         n = min(batch_size, DATASET_STRIDE - attempted)
         for record in _play_batch(policy, config, train_seeds(attempted + n, seed)[attempted:]):
             if len(kept) == episodes:
