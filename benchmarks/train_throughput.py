@@ -45,12 +45,14 @@ from torch import nn
 import rilnav  # noqa: F401  (registers rilnav/GridNav-v0)
 from rilnav.agents import rl
 from rilnav.agents.il import BCConfig, accuracy, train_bc
-from rilnav.agents.networks import HIDDEN, N_ACTIONS
+from rilnav.agents.networks import HIDDEN
+
+N_ACTIONS = 4  # GridNav's actions
 from rilnav.agents.rl import DQNConfig, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations, to_trajectories
 from rilnav.env.config import GridNavConfig
 from rilnav.env.core import observation_shape
-from rilnav.expert.collect import collect_demonstrations
+from rilnav.collect import collect_demonstrations
 
 WORLD = GridNavConfig(obs_mode="egocentric")
 DQN_BATCH = 128

@@ -40,7 +40,7 @@ def test_round_trip_is_bit_exact(saved_runs, algo):
         for (name, a), (_, b) in zip(policy.network.state_dict().items(), loaded.network.state_dict().items(),
                                      strict=True):
             assert torch.equal(a, b), name
-        obs = core.observe(core.reset(policy.world, np.arange(32)))
+        obs = core.observe(core.reset(policy.world.config, np.arange(32)))
         assert np.array_equal(loaded.act(obs), policy.act(obs))
     meta = json.loads((run_dir / CONFIG_FILE).read_text())
     assert meta["algo"] == algo and meta["versions"]["rilnav"] == rilnav.__version__

@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from rilnav import GridNavConfig
+from rilnav.worlds import as_world
 from rilnav.agents.checkpoint import CheckpointError
 from rilnav.agents.policies import load
 from rilnav.agents.rl import DQNConfig, train_dqn
@@ -42,7 +43,7 @@ def test_a_resumed_run_equals_the_uninterrupted_one(tmp_path, n_step):
     whole, whole_log = train_dqn(SMALL, config, seed=2)
     path = _interrupted_at(tmp_path / CHECKPOINT_FILE, config, 40)
     world, restored_config, seed, run = load_checkpoint(path)
-    assert (world, restored_config, seed) == (SMALL, config, 2) and 40 <= run.log.episodes < 90
+    assert (world, restored_config, seed) == (as_world(SMALL), config, 2) and 40 <= run.log.episodes < 90
     resumed, log = train_dqn(world, restored_config, seed=seed, run=run)
     assert same_weights(whole, resumed)
     assert (log.episodes, log.updates, log.transitions, log.successes) == \
@@ -193,9 +194,9 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_130(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["il", "--out", "r", "--checkpoint-every", "5"], "apply to rl and ril only"),
-    (["qtable", "--out", "r", "--resume", "r"], "apply to rl and ril only"),
-    (["il", "--out", "r", "--tensorboard", "tb"], "--tensorboard applies to rl and ril"),
+    (["il", "--out", "r", "--checkpoint-every", "5"], "--checkpoint-every does not apply to il (only to rl and ril)"),
+    (["qtable", "--out", "r", "--resume", "r"], "--resume does not apply to qtable (only to rl and ril)"),
+    (["il", "--out", "r", "--tensorboard", "tb"], "--tensorboard does not apply to il (only to rl and ril)"),
     (["ril", "--resume", "nowhere", "--num-demos", "5"], "drop --num-demos"),
     (["rl", "--out", "r", "--checkpoint-every", "0"], "--checkpoint-every 0 must be >= 1"),
     (["rl", "--resume", "nowhere"], "--resume nowhere does not exist: no training checkpoint to resume from"),
@@ -218,7 +219,7 @@ def test_a_resumed_ril_equals_the_uninterrupted_one(tmp_path):
     from rilnav.agents.api import train_ril_policy
     from rilnav.agents.gate_training import GateConfig
     from rilnav.agents.ril import RILConfig
-    from rilnav.expert.collect import collect_demonstrations
+    from rilnav.collect import collect_demonstrations
 
     ril = RILConfig(variant="guided", dqn=DQNConfig(episodes=70, learning_starts=100, batch_size=32),
                     fine_tune_episodes=10, dagger_rounds=1, dagger_maps=30,

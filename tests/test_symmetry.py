@@ -6,7 +6,7 @@ import pytest
 
 from rilnav import GridNavConfig
 from rilnav.agents.rl import DQNConfig, train_dqn
-from rilnav.agents.symmetry import _mirror_ops, _transform, mirror_symmetries
+from rilnav.env.symmetry import _mirror_ops, _transform, mirror_symmetries
 from rilnav.env import core
 
 MAP = ["A...X.", ".X....", "...X..", "X.....", "..X..G", "......"]

@@ -5,13 +5,13 @@ Importing rilnav registers the Gymnasium id `rilnav/GridNav-v0` (single and nati
 
 from typing import Any
 
+from rilnav._version import __version__
 from rilnav.env.config import GridNavConfig
 from rilnav.env.registration import register_envs
 from rilnav.evaluate import (
     evaluate,  # the function; the module stays importable as rilnav.evaluate
 )
 
-__version__ = "0.1.0"
 __all__ = ["GridNavConfig", "__version__", "evaluate", "train"]
 
 register_envs()

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from rilnav import atomic
-from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 from rilnav.safe_npz import NpzError, read_npz
+from rilnav.worlds import GridNavWorld, World, WorldError, as_world, from_dict
 
 FORMAT_NAME = "rilnav-demonstrations"
 FORMAT_VERSION = 1
@@ -37,12 +37,12 @@ def _frozen(array: np.ndarray, dtype: Any) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Demonstrations:
-    """E episodes, N transitions in total, in the world `config` (whose `obs_mode` the observations use)."""
+    """E episodes, N transitions in total, in the world `config` (whose observations they are)."""
 
     observations: np.ndarray
     """(N, *obs_shape): the observation before each action (uint8 planes or float32 vectors)."""
     actions: np.ndarray
-    """(N,) int64 in 0..3: the demonstrator's action."""
+    """(N,) int64 in 0..n-1 (GridNav: 0 up, 1 down, 2 left, 3 right): the demonstrator's action."""
     rewards: np.ndarray
     """(N,) float64: the reward that followed."""
     episode_starts: np.ndarray
@@ -58,8 +58,9 @@ class Demonstrations:
     """(E,) uint64: each episode's map seed."""
     map_episodes: np.ndarray
     """(E,) int64: each episode's episode counter under its seed (0 for the first map of a seed)."""
-    config: GridNavConfig
-    """The world the episodes were recorded in."""
+    config: GridNavConfig | World
+    """The world the episodes were recorded in: a `GridNavConfig` (a GridNav world is stored as its config), or
+    any other `World`."""
     attempts: int = -1
     """Episodes attempted to make this dataset (more than E when failures were dropped); -1 means E."""
     attempt_successes: int = -1
@@ -67,12 +68,14 @@ class Demonstrations:
     attempt_collisions: int = -1
     """Attempted episodes with a collision; -1 means the kept collisions."""
     obs_mode: str = field(init=False)
-    """The observation mode (the config's)."""
+    """The observation mode: GridNav's ("grid" or "egocentric"), "box" for other worlds."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.config, GridNavConfig):
-            raise DemosError(f"config must be a GridNavConfig, got {type(self.config).__name__}")
-        object.__setattr__(self, "obs_mode", self.config.obs_mode)
+        if isinstance(self.config, GridNavWorld):
+            object.__setattr__(self, "config", self.config.config)
+        if not isinstance(self.config, (GridNavConfig, World)):
+            raise DemosError(f"config must be a GridNavConfig or a World, got {type(self.config).__name__}")
+        object.__setattr__(self, "obs_mode", self.config.obs_mode if isinstance(self.config, GridNavConfig) else "box")
         float_grids = self._freeze_arrays()
         self._check_observations(float_grids)
         self._check_transitions_and_episodes()
@@ -81,7 +84,7 @@ class Demonstrations:
     def _freeze_arrays(self) -> list[str]:
         """Replace every array field by a read-only copy of its dtype; returns grid observation fields that
         arrived as floats (refused once their shapes are known to be right)."""
-        obs_dtype = core.observation_dtype(self.config)
+        obs_dtype = self.world.observation_dtype
         seeds = np.asarray(self.map_seeds)
         if seeds.dtype.kind == "i" and (seeds < 0).any():
             raise DemosError("map_seeds must be >= 0")
@@ -103,7 +106,7 @@ class Demonstrations:
         return float_grids
 
     def _check_observations(self, float_grids: list[str]) -> None:
-        obs_shape = core.observation_shape(self.config)
+        obs_shape = self.world.observation_shape
         n, e = len(self.actions), len(self.episode_starts)
         if e == 0 and n:
             raise DemosError(f"{n} transitions but no episode boundaries")
@@ -115,10 +118,11 @@ class Demonstrations:
                              f"({e}, {', '.join(map(str, obs_shape))})")
         if float_grids:
             raise DemosError(f"{float_grids[0]}: grid observations must be integers 0 or 1, not floats")
+        space = self.world.observation_space
         for name in ("observations", "final_observations"):
             values = getattr(self, name)
-            low, high = (0, 1) if self.obs_mode == "grid" else (-1.0, 1.0)
-            if values.size and (values.min() < low or values.max() > high):
+            if values.size and not (np.all(values >= space.low) and np.all(values <= space.high)):
+                low, high = np.min(space.low).item(), np.max(space.high).item()
                 raise DemosError(f"{name} must lie in [{low}, {high}] for obs_mode {self.obs_mode!r}")
 
     def _check_transitions_and_episodes(self) -> None:
@@ -126,8 +130,10 @@ class Demonstrations:
         if self.rewards.shape != (n,) or self.actions.ndim != 1:
             raise DemosError(f"actions and rewards must both have shape ({n},), got {self.actions.shape} "
                              f"and {self.rewards.shape}")
-        if n and (self.actions.min() < 0 or self.actions.max() > 3):
-            raise DemosError("actions must be in 0..3 (up, down, left, right)")
+        n_actions = self.world.n_actions
+        if n and (self.actions.min() < 0 or self.actions.max() >= n_actions):
+            names = " (up, down, left, right)" if isinstance(self.config, GridNavConfig) else ""
+            raise DemosError(f"actions must be in 0..{n_actions - 1}{names}")
         if not np.isfinite(self.rewards).all():
             raise DemosError("rewards must be finite")
         if e:
@@ -137,7 +143,7 @@ class Demonstrations:
         for name in ("episode_success", "episode_collision", "map_seeds", "map_episodes"):
             if getattr(self, name).shape != (e,):
                 raise DemosError(f"{name} has shape {getattr(self, name).shape}, expected ({e},) for {e} episodes")
-        if self.config.collision_ends_episode and (self.episode_success & self.episode_collision).any():
+        if self.world.collision_ends_episode and (self.episode_success & self.episode_collision).any():
             raise DemosError("an episode cannot both succeed and collide in a world where a collision ends the "
                              "episode")
 
@@ -155,6 +161,11 @@ class Demonstrations:
             raise DemosError("attempt_successes and attempt_collisions cannot exceed attempts")
 
     # -- views -------------------------------------------------------------------------------------------
+
+    @property
+    def world(self) -> World:
+        """The world the episodes were recorded in, as a `World`."""
+        return as_world(self.config)
 
     @property
     def n_episodes(self) -> int:
@@ -189,7 +200,7 @@ class Demonstrations:
     def episode_terminated(self) -> np.ndarray:
         """(E,) bool: the episode ended by termination (the goal, or a collision in a world where a collision
         ends the episode), not by truncation at `max_steps`."""
-        return self.episode_success | (self.episode_collision & self.config.collision_ends_episode)
+        return self.episode_success | (self.episode_collision & self.world.collision_ends_episode)
 
     def summary(self) -> dict[str, Any]:
         """What `rilnav demos info` prints: rates over every attempted episode, length over the kept ones."""
@@ -307,13 +318,15 @@ def load(path: str | Path) -> Demonstrations:
     if missing:
         raise DemosError(f"{path} lacks the arrays {', '.join(missing)}")
     try:
-        config = GridNavConfig.from_dict(header["config"])
+        config = from_dict(header["config"])
+        if isinstance(config, GridNavWorld):
+            config = config.config
         return Demonstrations(**{name: data[name] for name in _ARRAYS}, config=config,
                               attempts=header["attempts"], attempt_successes=header["attempt_successes"],
                               attempt_collisions=header["attempt_collisions"])
     except DemosError as error:
         raise DemosError(f"{path}: {error}") from None
-    except (ValueError, KeyError, TypeError) as error:
+    except (ValueError, KeyError, TypeError, WorldError) as error:
         raise DemosError(f"{path}: invalid header or config: {error}") from None
 
 

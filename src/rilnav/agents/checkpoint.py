@@ -15,8 +15,9 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
+from rilnav._version import __version__
 from rilnav.atomic import atomic_write
-from rilnav.env.config import GridNavConfig
+from rilnav.worlds import World, WorldError, from_dict
 
 FORMAT_NAME = "rilnav-run"
 FORMAT_VERSION = 1
@@ -28,9 +29,7 @@ class CheckpointError(ValueError):
 
 
 def versions() -> dict[str, str]:
-    import rilnav
-
-    return {"rilnav": rilnav.__version__, "torch": torch.__version__, "numpy": np.__version__,
+    return {"rilnav": __version__, "torch": torch.__version__, "numpy": np.__version__,
             "python": platform.python_version()}
 
 
@@ -45,7 +44,7 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def save_run(run_dir: str | Path, algo: str, world: GridNavConfig, algo_config: dict, seed: int,
+def save_run(run_dir: str | Path, algo: str, world: World, algo_config: dict, seed: int,
              tensors: dict[str, torch.Tensor], metrics: dict | None = None) -> Path:
     """Write a run directory (created if needed; its files are replaced one by one, atomically)."""
     run_dir = Path(run_dir)
@@ -84,7 +83,7 @@ def _read_json(path: Path) -> Any:
         raise CheckpointError(f"{path} is not valid JSON (truncated or corrupt?): {error}") from None
 
 
-def load_run(run_dir: str | Path) -> tuple[dict, GridNavConfig, dict[str, torch.Tensor]]:
+def load_run(run_dir: str | Path) -> tuple[dict, World, dict[str, torch.Tensor]]:
     """(config.json contents, the world, the weights) of a run directory; raises `CheckpointError`."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -103,8 +102,8 @@ def load_run(run_dir: str | Path) -> tuple[dict, GridNavConfig, dict[str, torch.
     if isinstance(meta["seed"], bool) or not isinstance(meta["seed"], int) or meta["seed"] < 0:
         raise CheckpointError(f"{run_dir / CONFIG_FILE}: seed={meta['seed']!r} must be an integer >= 0")
     try:
-        world = GridNavConfig.from_dict(meta["world"])
-    except (ValueError, TypeError) as error:
+        world = from_dict(meta["world"])
+    except (ValueError, TypeError, WorldError) as error:
         raise CheckpointError(f"{run_dir / CONFIG_FILE}: invalid world: {error}") from None
     weights_path = run_dir / WEIGHTS_FILE
     if not weights_path.is_file():

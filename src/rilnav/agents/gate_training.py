@@ -24,9 +24,9 @@ import torch
 
 from rilnav.agents.gate import IntegratedPolicy, mixture
 from rilnav.checks import require_ints, require_numbers
-from rilnav.env import core
-from rilnav.env.config import GridNavConfig
-from rilnav.evaluate import play_episodes, run_episodes
+from rilnav.evaluate import run_episodes
+from rilnav.rollout import rollout
+from rilnav.worlds import World
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ class GateLog:
     seconds: float = 0.0
 
 
-def train_gate(policy: IntegratedPolicy, world: GridNavConfig, train_seeds: np.ndarray, selection_seeds: np.ndarray,
+def train_gate(policy: IntegratedPolicy, world: World, train_seeds: np.ndarray, selection_seeds: np.ndarray,
                config: GateConfig, seed: int = 0) -> GateLog:
     """Fit `policy.gate` in place to maximise the integrated policy's greedy return on validation maps."""
     start = time.perf_counter()
@@ -130,20 +130,20 @@ def _principal_directions(x: torch.Tensor, count: int) -> torch.Tensor:
     return vt[:k].T / spread
 
 
-def _visited_features(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.ndarray) -> torch.Tensor:
+def _visited_features(policy: IntegratedPolicy, world: World, seeds: np.ndarray) -> torch.Tensor:
     """[h_rl; h_il] of every state the policy visits, greedily, in one episode per map."""
     seen = []
 
-    def choose(state: core.EnvState, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        h, q_values, il_logits = policy.parts(obs[rows])
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        h, q_values, il_logits = policy.parts(batch.observations()[rows])
         seen.append(h)
         return mixture(policy.gate(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
 
-    play_episodes(world, seeds, choose)
+    rollout(world, seeds, choose)
     return torch.cat(seen)
 
 
-def _greedy_returns(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.ndarray, directions: torch.Tensor,
+def _greedy_returns(policy: IntegratedPolicy, world: World, seeds: np.ndarray, directions: torch.Tensor,
                     candidates: np.ndarray) -> np.ndarray:
     """Mean greedy return of each candidate (z, b) over the maps: every candidate on every map, one batch."""
     population, maps = len(candidates), len(seeds)
@@ -153,17 +153,17 @@ def _greedy_returns(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.nd
     owner = np.repeat(np.arange(population), maps)
     gate = policy.gate
 
-    def choose(state: core.EnvState, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        h, q_values, il_logits = policy.parts(obs[rows])
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        h, q_values, il_logits = policy.parts(batch.observations()[rows])
         projected = ((h - gate.mean) / gate.scale) @ directions
         logits = (projected * z[owner[rows]]).sum(dim=1) + b[owner[rows]]
         return mixture(torch.sigmoid(logits), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
 
-    returns = play_episodes(world, np.tile(seeds, population), choose)
+    returns = rollout(world, np.tile(seeds, population), choose).returns
     return returns.reshape(population, maps).mean(axis=1)
 
 
-def _references(policy: IntegratedPolicy, world: GridNavConfig, seeds: np.ndarray) -> dict[str, dict]:
+def _references(policy: IntegratedPolicy, world: World, seeds: np.ndarray) -> dict[str, dict]:
     """Greedy metrics of the pure policies, the fixed even mixture and the kept gate."""
     out = {}
     for name, weight in (("rl", 1.0), ("il", 0.0), ("fixed_0.5", 0.5), ("gate", None)):

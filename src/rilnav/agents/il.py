@@ -1,7 +1,7 @@
 """The IL module: behaviour cloning from `Demonstrations` (paper Alg. 2).
 
 Default loss: the paper's Eq. 3, the squared error between the expert's action and the network's output,
-read for four discrete actions as the mean squared error between the one-hot expert action and the
+read for n discrete actions as the mean squared error between the one-hot expert action and the
 softmax of the policy logits, minimised by mini-batch SGD (Eq. 5; with momentum). Option: cross-entropy
 with Adam. The demonstrations are split by episode into training and validation; training stops when the
 validation accuracy (agreement with the expert) has not improved for `patience` epochs, and the best
@@ -19,10 +19,10 @@ import torch
 from torch import nn
 
 from rilnav.agents.networks import PolicyNetwork
-from rilnav.agents.symmetry import mirror_symmetries
 from rilnav.checks import require_bools, require_ints
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
+from rilnav.worlds import World, as_world
 
 LOSSES = ("mse", "cross_entropy")
 
@@ -97,6 +97,25 @@ def accuracy(network: nn.Module, observations: np.ndarray, actions: np.ndarray, 
     return correct / max(len(actions), 1)
 
 
+def with_budget(config: BCConfig, episodes: int | None, iterations: int | None) -> BCConfig:
+    """BC's update budget is `train`'s `iterations` argument (`max_updates`), not a config field."""
+    return config
+
+
+def train_il(request):
+    """The registry's train function: a `BCPolicy` cloned from the demonstrations."""
+    from rilnav.agents.policies import BCPolicy
+
+    demos, config = request.demos, request.algo_config
+    network, log = train_bc(demos, config, seed=request.seed, device=request.device, max_updates=request.iterations)
+    metrics = {"demonstrations": demos.n_episodes, "transitions": demos.n_transitions,
+               "epochs": len(log.train_loss), "best_epoch": log.best_epoch,
+               "validation_accuracy": max(log.validation_accuracy, default=float("nan")),
+               "train_accuracy": accuracy(network, demos.observations, demos.actions, request.device),
+               "samples_per_second": log.samples_seen / max(log.seconds, 1e-9), "seconds": log.seconds}
+    return BCPolicy(network, request.world, config.to_dict(), request.seed, metrics, device=request.device)
+
+
 def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",
              max_updates: int | None = None) -> tuple[PolicyNetwork, BCLog]:
     """Clone the demonstrator; returns the best-on-validation policy network and the log.
@@ -105,7 +124,7 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
     """
     torch.manual_seed(seed)
     train, validation = demos.split(config.validation_fraction, seed=seed)
-    network = PolicyNetwork(demos.config).to(torch.device(device))
+    network = PolicyNetwork(demos.world).to(torch.device(device))
     log = fit_bc(network, (train.observations, train.actions), (validation.observations, validation.actions),
                  config, seed=seed, device=device, max_updates=max_updates, world=demos.config)
     return network, log
@@ -113,7 +132,7 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
 
 def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation: tuple[np.ndarray, np.ndarray],
            config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",
-           max_updates: int | None = None, world: GridNavConfig | None = None) -> BCLog:
+           max_updates: int | None = None, world: World | GridNavConfig | None = None) -> BCLog:
     """Train `network` in place on (observations, actions) pairs, early-stopping on the validation pairs.
 
     Used by `train_bc` and by RIL's DAgger fine-tuning (expert-labelled states the integrated policy visited).
@@ -129,7 +148,9 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
         optimizer = torch.optim.Adam(network.parameters(), lr=config.resolved_learning_rate)
     obs_all = torch.tensor(train[0], device=device)  # a copy: the dataset is read-only
     actions_all = torch.tensor(train[1], device=device)
-    symmetries = mirror_symmetries(world) if config.augment else None
+    symmetries = as_world(world).symmetries() if config.augment else None
+    if config.augment and symmetries is None:
+        raise ValueError(f"BC with augment=True needs a world with symmetries; {as_world(world).describe()} has none")
     val_obs, val_actions = validation
     log, best_state, best_accuracy, stale, updates = BCLog(), None, -1.0, 0, 0
     start = time.perf_counter()

@@ -1,24 +1,26 @@
-"""Networks: an encoder per observation mode exposing its feature vector `h`, and Q / policy heads.
+"""Networks built from a world's spaces: an encoder exposing its feature vector `h`, and Q / policy heads with
+one output per action of the world's `Discrete(n)`.
 
-- `GridEncoder` (`grid` observations): re-centres the four planes on the agent (a (2H-1) x (2W-1) window,
+- a flat `Box` (GridNav's `egocentric` observations, MiniGrid's flattened image): `MLPEncoder`;
+- an image-like `Box` (C, H, W) or (H, W, C): `ImageEncoder`, a small CNN;
+- GridNav's `grid` observations (the world's encoder hint "recentred-planes"): `GridEncoder` re-centres the four planes on the agent (a (2H-1) x (2W-1) window,
   outside the grid reading as obstacle, so the agent is always in the middle and the goal plane says where
   the goal lies relative to it), then a small CNN. The re-centring is what lets one network generalise over
   random maps: the policy becomes translation-invariant.
-- `EgocentricEncoder` (`egocentric` observations): an MLP.
 
 The gate of the RIL module reads `h` from both the RL and the IL network.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
 from rilnav.env.config import GridNavConfig
-from rilnav.env.core import observation_shape
+from rilnav.worlds import World, as_world
 
 HIDDEN = 256
-N_ACTIONS = 4
 
 
 class GridEncoder(nn.Module):
@@ -54,8 +56,8 @@ class GridEncoder(nn.Module):
         return self.fc(self.conv(self.recentre(obs)))
 
 
-class EgocentricEncoder(nn.Module):
-    """(B, 3 V^2 + 2) float32 -> (B, HIDDEN) features."""
+class MLPEncoder(nn.Module):
+    """(B, D) -> (B, HIDDEN) features: two ReLU layers."""
 
     def __init__(self, in_features: int, hidden: int = HIDDEN) -> None:
         super().__init__()
@@ -66,20 +68,53 @@ class EgocentricEncoder(nn.Module):
         return self.net(obs.float())
 
 
-def make_encoder(config: GridNavConfig) -> nn.Module:
-    """The encoder for the config's observation mode."""
-    if config.obs_mode == "grid":
+class ImageEncoder(nn.Module):
+    """(B, C, H, W) or (B, H, W, C) images (uint8 scaled by 1/255) -> (B, HIDDEN): two convolutions, a layer."""
+
+    def __init__(self, shape: tuple[int, int, int], channels_last: bool, scale: float, hidden: int = HIDDEN) -> None:
+        super().__init__()
+        self.channels_last, self.scale = channels_last, scale
+        in_channels = shape[-1] if channels_last else shape[0]
+        self.conv = nn.Sequential(nn.Conv2d(in_channels, 16, 3, padding=1), nn.ReLU(),
+                                  nn.Conv2d(16, 32, 3, stride=2, padding=1), nn.ReLU(), nn.Flatten())
+        with torch.no_grad():
+            probe = torch.zeros(1, *shape)
+            conv_features = self.conv(self._planes(probe)).shape[1]
+        self.fc = nn.Sequential(nn.Linear(conv_features, hidden), nn.ReLU())
+        self.out_features = hidden
+
+    def _planes(self, obs: torch.Tensor) -> torch.Tensor:
+        planes = obs.float() * self.scale
+        return planes.permute(0, 3, 1, 2) if self.channels_last else planes
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.fc(self.conv(self._planes(obs)))
+
+
+def make_encoder(world: World) -> nn.Module:
+    """The encoder for the world's observations (see the module docstring)."""
+    if world.encoder == "recentred-planes":
+        config = world.config
         return GridEncoder(config.height, config.width)
-    return EgocentricEncoder(observation_shape(config)[0])
+    shape = world.observation_shape
+    if len(shape) == 1:
+        return MLPEncoder(shape[0])
+    if len(shape) == 3:
+        channels_last = shape[-1] < shape[0]
+        scale = 1 / 255 if world.observation_dtype == np.uint8 else 1.0
+        return ImageEncoder(shape, channels_last, scale)
+    raise ValueError(f"observations of shape {shape} are neither flat nor images: rilnav's networks take a flat "
+                     "Box or an image-like (C, H, W) / (H, W, C) Box")
 
 
 class EncoderWithHead(nn.Module):
-    """The observation mode's encoder and a linear head to four outputs; `features(obs)` is `h`."""
+    """The world's encoder and a linear head with one output per action; `features(obs)` is `h`."""
 
-    def __init__(self, config: GridNavConfig) -> None:
+    def __init__(self, world: World | GridNavConfig) -> None:
         super().__init__()
-        self.encoder = make_encoder(config)
-        self.head = nn.Linear(self.encoder.out_features, N_ACTIONS)
+        world = as_world(world)
+        self.encoder = make_encoder(world)
+        self.head = nn.Linear(self.encoder.out_features, world.n_actions)
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         return self.encoder(obs)
@@ -89,7 +124,7 @@ class EncoderWithHead(nn.Module):
 
 
 class QNetwork(EncoderWithHead):
-    """The RL network: outputs Q(s, .) for the four actions; its features are `h_rl`."""
+    """The RL network: outputs Q(s, .) for each action; its features are `h_rl`."""
 
 
 class PolicyNetwork(EncoderWithHead):

@@ -11,6 +11,7 @@ import numpy as np
 from rilnav.checks import require_ints, require_numbers
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
+from rilnav.worlds import World, as_world
 
 
 @dataclass(frozen=True)
@@ -34,11 +35,28 @@ class QTableConfig:
         return asdict(self)
 
 
-def check_world(world: GridNavConfig) -> None:
-    """Tabular Q-learning needs a fixed map (a `layout`) and no moving agents."""
+def with_budget(config: QTableConfig, episodes: int | None, iterations: int | None = None) -> QTableConfig:
+    """`config` with `episodes` training episodes (None: as it is); qtable has no update budget."""
+    return config if episodes is None else QTableConfig(**{**config.to_dict(), "episodes": episodes})
+
+
+def check_world(world: World | GridNavConfig) -> None:
+    """Tabular Q-learning needs a GridNav world with a fixed map (a `layout`) and no moving agents."""
+    world = getattr(as_world(world), "config", None)
+    if not isinstance(world, GridNavConfig):
+        raise ValueError("qtable learns only in GridNav worlds (a fixed text map without moving agents)")
     if world.layout is None or world.n_agents:
         raise ValueError("qtable needs a fixed text map (layout) without moving agents ('o'); "
                          f"got layout={'set' if world.layout else None}, n_agents={world.n_agents}")
+
+
+def train_table(request):
+    """The registry's train function: a `TablePolicy`."""
+    from rilnav.agents.policies import TablePolicy
+
+    config = request.algo_config
+    table = train_qtable(request.world.config, config, seed=request.seed)
+    return TablePolicy(table, request.world, config.to_dict(), request.seed, {"episodes": config.episodes})
 
 
 def train_qtable(world: GridNavConfig, config: QTableConfig, seed: int = 0) -> np.ndarray:
@@ -64,14 +82,14 @@ def train_qtable(world: GridNavConfig, config: QTableConfig, seed: int = 0) -> n
 class QTablePolicy:
     """Greedy on a Q table; reads the agent's cell from the core state or from `grid` observations."""
 
-    def __init__(self, table: np.ndarray, world: GridNavConfig) -> None:
-        self.table, self.world = table, world
+    def __init__(self, table: np.ndarray, config: GridNavConfig) -> None:
+        self.table, self.config = table, config
 
     def act_state(self, state: core.EnvState) -> np.ndarray:
-        return self.table[state.agent[:, 0] * self.world.width + state.agent[:, 1]].argmax(axis=1)
+        return self.table[state.agent[:, 0] * self.config.width + state.agent[:, 1]].argmax(axis=1)
 
     def act(self, observations: np.ndarray) -> np.ndarray:
-        if self.world.obs_mode != "grid":
+        if self.config.obs_mode != "grid":
             raise ValueError("a Q table acts from 'grid' observations or core states")
         flat = np.asarray(observations)[:, 3].reshape(len(observations), -1)
         return self.table[flat.argmax(axis=1)].argmax(axis=1)

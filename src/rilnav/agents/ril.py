@@ -28,11 +28,10 @@ from rilnav.agents.networks import HIDDEN
 from rilnav.agents.rl import DQNConfig, DQNRun, Guidance, TrainingLog, train_dqn
 from rilnav.checks import require_ints, require_numbers
 from rilnav.demos import Demonstrations
-from rilnav.env import core
 from rilnav.env.config import GridNavConfig
-from rilnav.evaluate import play_episodes, run_episodes
-from rilnav.expert.planner import ExpertPolicy
-from rilnav.seeds import DATASET_STRIDE, validation_seeds
+from rilnav.evaluate import run_episodes
+from rilnav.rollout import rollout
+from rilnav.worlds import StatePolicy, World, as_world
 
 VARIANTS = ("paper", "guided")
 DEFAULT_VARIANT = "paper"
@@ -105,11 +104,11 @@ class RILParts:
     gate: Gate
 
 
-def _seeds(seed: int, purpose: int, n: int) -> np.ndarray:
-    return validation_seeds(n, seed * DATASET_STRIDE + purpose)
+def _seeds(world: World, seed: int, purpose: int, n: int) -> np.ndarray:
+    return world.seeds.validation(n, seed * world.seeds.dataset_stride + purpose)
 
 
-def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, seed: int,
+def train_ril(world: World | GridNavConfig, config: RILConfig, demos: Demonstrations, seed: int,
               make_rl: Callable[[torch.nn.Module], object], make_il: Callable[[torch.nn.Module], object],
               device: str | torch.device = "cpu", rl: object | None = None, il: object | None = None,
               callback: Callable[[TrainingLog], bool | None] | None = None, *,
@@ -123,7 +122,10 @@ def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, se
     `on_step` / `run`: checkpoint hooks of the RL part's training (see `train_dqn`). `on_phase(name)` is called
     as each phase starts: "il", "rl", "validation", "rl_fine_tune", "il_dagger", "gate".
     """
+    world = as_world(world)
     phase = on_phase or (lambda name: None)
+    if config.dagger_rounds:
+        world.require_expert("RIL's DAgger rounds (dagger_rounds=0 skips them)")
     if config.variant == "guided" and rl is not None:
         raise ValueError("the guided variant trains its own RL part; do not pass a trained one")
     device = torch.device(device)
@@ -149,7 +151,7 @@ def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, se
     log.seconds["rl"] = time.perf_counter() - clock
 
     phase("validation")
-    selection = _seeds(seed, _SELECTION, config.gate.selection_maps)
+    selection = _seeds(world, seed, _SELECTION, config.gate.selection_maps)
     log.validation_before = {name: run_episodes(part, world, selection).summary().to_dict()
                              for name, part in (("rl", rl), ("il", il))}
 
@@ -161,7 +163,7 @@ def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, se
                        learning_rate=config.fine_tune_learning_rate,
                        learning_starts=min(config.dqn.learning_starts, 500))
         q_network, fine_log = train_dqn(world, fine, seed=seed, device=device, q_net=rl.network,
-                                        map_seeds=_seeds(seed, _FINE_TUNE, fine.num_envs))
+                                        map_seeds=_seeds(world, seed, _FINE_TUNE, fine.num_envs))
         tuned = make_rl(q_network)
         after = run_episodes(tuned, world, selection).summary().to_dict()
         kept = after["average_reward"] > log.validation_before["rl"]["average_reward"]
@@ -179,14 +181,57 @@ def train_ril(world: GridNavConfig, config: RILConfig, demos: Demonstrations, se
     clock = time.perf_counter()
     phase("gate")
     integrated = IntegratedPolicy(rl, il, gate, config.gate.temperature)
-    gate_log = train_gate(integrated, world, _seeds(seed, _GATE_TRAIN, config.gate.train_maps), selection,
+    gate_log = train_gate(integrated, world, _seeds(world, seed, _GATE_TRAIN, config.gate.train_maps), selection,
                           config.gate, seed=seed)
     log.gate = asdict(gate_log)
     log.seconds["gate"] = time.perf_counter() - clock
     return RILParts(rl, il, gate), log
 
 
-def _dagger(world: GridNavConfig, config: RILConfig, demos: Demonstrations, seed: int, rl: object, il: object,
+def with_budget(config: RILConfig, episodes: int | None, iterations: int | None) -> RILConfig:
+    """`config` with these budgets on its RL part."""
+    from rilnav.agents.rl import with_budget as dqn_with_budget
+
+    return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
+
+
+def train_ril_request(request):
+    """The registry's train function: a `RILPolicy`."""
+    return train_ril_policy(request.world, request.algo_config, request.demos, request.seed, request.device,
+                            callback=request.callback, on_step=request.on_step, run=request.run,
+                            on_phase=request.on_phase)
+
+
+def train_ril_policy(world: World | GridNavConfig, ril: RILConfig, demos: Demonstrations, seed: int,
+                     device: torch.device, callback: Callable[[TrainingLog], bool | None] | None = None,
+                     rl: object | None = None, il: object | None = None, *,
+                     on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
+                     on_phase: Callable[[str], None] | None = None):
+    """RIL (Alg. 4) as a saveable `RILPolicy`; `rl`/`il` reuse already trained baselines as its starting parts.
+    `on_step`, `run`, `on_phase`: checkpoint hooks (see `train_ril`)."""
+    from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy
+
+    world = as_world(world)
+
+    def make_rl(network: torch.nn.Module) -> DQNPolicy:
+        return DQNPolicy(network, world, ril.dqn.to_dict(), seed, device=device)
+
+    def make_il(network: torch.nn.Module) -> BCPolicy:
+        return BCPolicy(network, world, ril.bc.to_dict(), seed, device=device)
+
+    parts, log = train_ril(world, ril, demos, seed, make_rl, make_il, device=device, rl=rl, il=il,
+                           callback=callback, on_step=on_step, run=run, on_phase=on_phase)
+    metrics = {"variant": ril.variant, "demonstrations": demos.n_episodes, "seconds": log.seconds,
+               "rl": log.rl,
+               "fine_tune": log.fine_tune, "dagger_transitions": log.dagger_transitions,
+               "validation_before": log.validation_before,
+               "validation_after": log.gate["references"],
+               "gate_training": {key: log.gate[key] for key in ("mean_return", "best_return", "selection_return",
+                                                                 "kept", "seconds")}}
+    return RILPolicy(parts.rl, parts.il, parts.gate, world, ril.to_dict(), seed, metrics)
+
+
+def _dagger(world: World, config: RILConfig, demos: Demonstrations, seed: int, rl: object, il: object,
             gate: Gate, make_il: Callable[[torch.nn.Module], object], device: torch.device, log: RILLog) -> object:
     """DAgger on validation maps: the integrated policy (untrained gate, w = 0.5) plays, the expert labels
     the states it visits, and IL trains further on the demonstrations plus every label so far."""
@@ -198,9 +243,9 @@ def _dagger(world: GridNavConfig, config: RILConfig, demos: Demonstrations, seed
     network = type(il.network)(world).to(device)
     network.load_state_dict(il.network.state_dict())
     il = make_il(network)
-    expert = ExpertPolicy(world)
+    expert = world.require_expert("RIL's DAgger rounds")
     for round_ in range(config.dagger_rounds):
-        maps = _seeds(seed, _DAGGER + round_ * config.dagger_maps, config.dagger_maps)
+        maps = _seeds(world, seed, _DAGGER + round_ * config.dagger_maps, config.dagger_maps)
         obs, labels, episode = _visited_states(IntegratedPolicy(rl, il, gate, config.gate.temperature), expert,
                                                world, maps)
         held_out = episode % 10 == 0  # whole episodes, like the demonstrations' split
@@ -216,17 +261,18 @@ def _dagger(world: GridNavConfig, config: RILConfig, demos: Demonstrations, seed
     return il
 
 
-def _visited_states(policy: IntegratedPolicy, expert: ExpertPolicy, world: GridNavConfig,
+def _visited_states(policy: IntegratedPolicy, expert: StatePolicy, world: World,
                     seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every state `policy` visits in one episode per map: observations, the expert's actions there, and
     the index of the episode each belongs to."""
     seen_obs, seen_labels, seen_episode = [], [], []
 
-    def choose(state: core.EnvState, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        obs = batch.observations()
         seen_obs.append(obs[rows].copy())
-        seen_labels.append(expert.act_state(state)[rows])
+        seen_labels.append(np.asarray(expert.act_state(batch.state))[rows])
         seen_episode.append(rows)
         return policy.act(obs)[rows]
 
-    play_episodes(world, seeds, choose)
+    rollout(world, seeds, choose)
     return np.concatenate(seen_obs), np.concatenate(seen_labels).astype(np.int64), np.concatenate(seen_episode)

@@ -1,10 +1,11 @@
-"""The RL module: DQN (paper Alg. 1, Eq. 1, with a deep network) on the native batched vector env.
+"""The RL module: DQN (paper Alg. 1, Eq. 1, with a deep network) on a world's vector env.
 
 Double DQN targets with a target network, Huber loss, Adam, gradient clipping, a linear epsilon-greedy
 schedule over a fixed number of env steps (never a share of the budget, so learning curves can be read
 off one run), a NumPy replay buffer. Truncation is not termination: a truncated transition bootstraps.
-Experience comes from the native `GridNavVectorEnv` with Gymnasium's NEXT_STEP autoreset: the step after a
-done is the new episode's reset, and that transition is not stored.
+Experience comes from the world's vector env (GridNav's native `GridNavVectorEnv`; a `SyncVectorEnv` of any
+other Gymnasium env) with Gymnasium's NEXT_STEP autoreset: the step after a done is the new episode's reset,
+and that transition is not stored.
 Budgets: `episodes` (finished training episodes) and `iterations` (gradient updates); training stops at
 whichever is reached first.
 Options for RIL (paper Alg. 4): continue from a trained network on other maps (fine-tuning on validation
@@ -17,6 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -24,13 +26,11 @@ from torch import nn
 
 from rilnav.agents.networks import QNetwork
 from rilnav.agents.replay import NStepReturns, ReplayBuffer
-from rilnav.agents.symmetry import Symmetries, mirror_symmetries
 from rilnav.checks import require_bools, require_ints, require_numbers
-from rilnav.env import core
 from rilnav.env.config import GridNavConfig
-from rilnav.env.vector import GridNavVectorEnv
+from rilnav.env.symmetry import Symmetries
 from rilnav.policy import Policy
-from rilnav.seeds import train_seeds
+from rilnav.worlds import World, as_world
 
 
 @dataclass(frozen=True)
@@ -70,8 +70,8 @@ class DQNConfig:
     max_grad_norm: float = 10.0
     """Gradient clipping."""
     augment: bool = True
-    """Replay each sampled transition in a random mirrored frame of the map (`symmetry`; measured: median
-    success 0.886 -> 0.928 over 5 seeds, docs/algorithms.md)."""
+    """Replay each sampled transition in a random mirrored frame of the map, in worlds that have symmetries
+    (GridNav's mirrors; measured: median success 0.886 -> 0.928 over 5 seeds, docs/algorithms.md)."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("episodes", "iterations"), optional=True)
@@ -170,7 +170,8 @@ class DQNRun:
     buffer: ReplayBuffer
     n_step: NStepReturns
     rng: np.random.Generator
-    envs: GridNavVectorEnv
+    envs: Any
+    """The world's vector env (a Gymnasium `VectorEnv`)."""
     obs: np.ndarray
     """The observations the next actions are chosen from."""
     resetting: np.ndarray
@@ -180,10 +181,11 @@ class DQNRun:
     """Fractional gradient updates owed (replay_ratio * transitions so far - updates done)."""
 
 
-def start_run(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
+def start_run(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
               q_net: QNetwork | None = None, map_seeds: np.ndarray | None = None,
               prefill: tuple[np.ndarray, ...] | None = None) -> DQNRun:
     """A fresh run: networks, optimiser, replay buffer (with `prefill` transitions) and envs on their first maps."""
+    world = as_world(world)
     device = torch.device(device)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -194,14 +196,14 @@ def start_run(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
     target_net = QNetwork(world).to(device)
     target_net.load_state_dict(q_net.state_dict())
     optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
-    buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
+    buffer = ReplayBuffer(config.buffer_size, world.observation_shape, world.observation_dtype)
     if prefill is not None:
         obs_, actions_, rewards_, next_obs_, terminated_ = prefill
         buffer.add(obs_, actions_, rewards_, next_obs_, np.where(terminated_, 0.0, config.gamma))
-    # The native vector env, NEXT_STEP autoreset: env i starts on training map train_seeds(...)[i] and plays
-    # its next episodes; the step after a done only resets that env, and is not stored.
-    envs = GridNavVectorEnv(num_envs=config.num_envs, config=world)
-    seeds = train_seeds(config.num_envs, seed) if map_seeds is None else np.asarray(map_seeds)[:config.num_envs]
+    # The world's vector env, NEXT_STEP autoreset: env i starts on training map train(...)[i] and plays its
+    # next episodes; the step after a done only resets that env, and is not stored.
+    envs = world.vector_env(config.num_envs)
+    seeds = world.seeds.train(config.num_envs, seed) if map_seeds is None else np.asarray(map_seeds)[:config.num_envs]
     if len(seeds) != config.num_envs:
         raise ValueError(f"map_seeds has {len(seeds)} seeds, fewer than num_envs={config.num_envs}")
     obs, _ = envs.reset(seed=[int(s) for s in seeds])
@@ -209,7 +211,7 @@ def start_run(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
                   rng, envs, obs, np.zeros(config.num_envs, dtype=np.bool_), TrainingLog())
 
 
-def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
+def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
               callback: Callable[[TrainingLog], bool | None] | None = None, *, q_net: QNetwork | None = None,
               map_seeds: np.ndarray | None = None, guidance: Guidance | None = None,
               snapshots: Snapshots | None = None, run: DQNRun | None = None,
@@ -223,18 +225,20 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
     restored from a checkpoint) instead of starting one. `on_step(run)`: called after every collected batch,
     before `callback`, with the run's state (to write checkpoints).
     """
+    world = as_world(world)
     device = torch.device(device)
     guidance = guidance or Guidance()
     if run is None:
         run = start_run(world, config, seed, device, q_net, map_seeds, guidance.prefill)
-    symmetries = mirror_symmetries(world) if config.augment else None
+    symmetries = world.symmetries() if config.augment else None
+    n_actions = world.n_actions
     log = run.log
     start = time.perf_counter() - log.seconds
     while not finished_budget(config, log):  # (a resumed run may have stopped right at its budget)
         epsilon = epsilon_at(config, log.transitions)
         actions = greedy_actions(run.q_net, run.obs, device)
         explore = run.rng.random(config.num_envs) < epsilon
-        actions[explore] = run.rng.integers(0, 4, size=int(explore.sum()))
+        actions[explore] = run.rng.integers(0, n_actions, size=int(explore.sum()))
         guide_probability = guidance.probability(log.transitions)
         if guide_probability > 0:  # no draw otherwise: unguided runs keep their random stream
             guided = run.rng.random(config.num_envs) < guide_probability
@@ -248,7 +252,8 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
             run.buffer.add(*finished)
         log.transitions += int(real.sum())
         log.episodes += int(done.sum())
-        log.successes += int(info["success"][real].sum())
+        if "success" in info:  # (absent from a SyncVectorEnv's info when every env was resetting)
+            log.successes += int(np.asarray(info["success"])[real].sum())
         run.resetting = done
         run.obs = next_obs
 
@@ -278,6 +283,30 @@ def train_dqn(world: GridNavConfig, config: DQNConfig, seed: int = 0, device: st
         if callback is not None and callback(log) is False:
             break
     return run.q_net, log
+
+
+def with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) -> DQNConfig:
+    """`dqn` with these budgets (both None: `dqn` as it is)."""
+    if episodes is None and iterations is None:
+        return dqn
+    return DQNConfig(**{**dqn.to_dict(), "episodes": episodes, "iterations": iterations})
+
+
+def dqn_metrics(log: TrainingLog) -> dict:
+    """The training figures a DQN run directory's metrics.json holds."""
+    return {"episodes": log.episodes, "transitions": log.transitions, "updates": log.updates,
+            "training_success_rate": log.successes / max(log.episodes, 1), "final_loss": log.last_loss,
+            "seconds": log.seconds}
+
+
+def train_rl(request):
+    """The registry's train function: a `DQNPolicy` trained from interaction."""
+    from rilnav.agents.policies import DQNPolicy
+
+    network, log = train_dqn(request.world, request.algo_config, seed=request.seed, device=request.device,
+                             callback=request.callback, run=request.run, on_step=request.on_step)
+    return DQNPolicy(network, request.world, request.algo_config.to_dict(), request.seed, dqn_metrics(log),
+                     device=request.device)
 
 
 def finished_budget(config: DQNConfig, log: TrainingLog) -> bool:

@@ -2,7 +2,9 @@
 the replay buffer (optional), the envs' state and the pending n-step transitions, with the counters, the random
 generator's state and the configuration as JSON in its header, and a SHA-256 of the arrays so a corrupt file
 is refused. Written atomically: a reader sees the previous checkpoint or the new one, never half of one.
-With the replay buffer saved, a resumed run is bit-identical to the uninterrupted one."""
+With the replay buffer saved, a resumed run is bit-identical to the uninterrupted one in a world whose vector
+env can snapshot its state (GridNav); in other worlds the envs restart on fresh training maps at the resumed
+episode count (the learner's state is restored exactly, the episodes in flight are not)."""
 
 from __future__ import annotations
 
@@ -23,9 +25,7 @@ from rilnav.agents.networks import QNetwork
 from rilnav.agents.replay import NStepReturns, ReplayBuffer
 from rilnav.agents.rl import DQNConfig, DQNRun, TrainingLog
 from rilnav.atomic import atomic_write
-from rilnav.env import core
-from rilnav.env.config import GridNavConfig
-from rilnav.env.vector import GridNavVectorEnv
+from rilnav.worlds import World, from_dict
 
 FORMAT_NAME = "rilnav-dqn-checkpoint"
 FORMAT_VERSION = 1
@@ -41,7 +41,7 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
-def save_checkpoint(path: str | Path, run: DQNRun, world: GridNavConfig, config: DQNConfig, seed: int,
+def save_checkpoint(path: str | Path, run: DQNRun, world: World, config: DQNConfig, seed: int,
                     replay: bool = True, job: dict | None = None) -> Path:
     """Write `run`'s state to `path` atomically; `replay=False` leaves the replay buffer out (smaller; the
     resumed run then refills it before learning again, so it no longer equals the uninterrupted one). `job`:
@@ -53,7 +53,9 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: GridNavConfig, config:
     optimizer = run.optimizer.state_dict()
     for index, state in optimizer["state"].items():
         arrays.update({f"optimizer.{index}.{k}": v.detach().cpu().numpy().reshape(-1) for k, v in state.items()})
-    arrays.update({f"env.{k}": v for k, v in run.envs.snapshot().items()})
+    envs_saved = callable(getattr(run.envs, "snapshot", None))
+    if envs_saved:
+        arrays.update({f"env.{k}": v for k, v in run.envs.snapshot().items()})
     arrays["obs"], arrays["resetting"] = np.asarray(run.obs), run.resetting.copy()
     buffer = run.buffer
     if replay:
@@ -66,7 +68,7 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: GridNavConfig, config:
         "seed": seed, "log": asdict(run.log), "update_credit": run.update_credit,
         "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state().numpy().tolist(),
         "optimizer_groups": optimizer["param_groups"], "optimizer_state_keys": sorted(optimizer["state"]),
-        "replay": {"saved": replay, "size": buffer.size, "next": buffer._next},
+        "replay": {"saved": replay, "size": buffer.size, "next": buffer._next}, "envs_saved": envs_saved,
         "versions": versions(), "sha256": _digest(arrays), "job": job or {"algo": "rl"},
     }
     arrays = {name: np.ascontiguousarray(value) for name, value in arrays.items()}
@@ -113,7 +115,7 @@ def read_checkpoint(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
 
 
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu"
-                    ) -> tuple[GridNavConfig, DQNConfig, int, DQNRun]:
+                    ) -> tuple[World, DQNConfig, int, DQNRun]:
     """(world, DQN config, seed, run) restored from a checkpoint; raises `CheckpointError` when it is unusable."""
     header, arrays = read_checkpoint(path)
     try:
@@ -123,8 +125,8 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu"
 
 
 def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
-             ) -> tuple[GridNavConfig, DQNConfig, int, DQNRun]:
-    world = GridNavConfig.from_dict(header["world"])
+             ) -> tuple[World, DQNConfig, int, DQNRun]:
+    world = from_dict(header["world"])
     config = DQNConfig(**header["dqn"])
     seed = header["seed"]
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -152,7 +154,7 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
         state[index] = entry
     optimizer.load_state_dict({"state": state, "param_groups": header["optimizer_groups"]})
 
-    buffer = ReplayBuffer(config.buffer_size, core.observation_shape(world), core.observation_dtype(world))
+    buffer = ReplayBuffer(config.buffer_size, world.observation_shape, world.observation_dtype)
     replay = header["replay"]
     if replay["saved"]:
         size = int(replay["size"])
@@ -166,27 +168,33 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
                 raise ValueError(f"replay.{name} has shape {stored.shape} {stored.dtype}, expected "
                                  f"{(size, *target.shape[1:])} {target.dtype}")
             target[:size] = stored
-        if ((buffer.actions[:size] < 0) | (buffer.actions[:size] > 3)).any():
-            raise ValueError("replay actions must lie in 0..3")
+        if ((buffer.actions[:size] < 0) | (buffer.actions[:size] >= world.n_actions)).any():
+            raise ValueError(f"replay actions must lie in 0..{world.n_actions - 1}")
         buffer.size, buffer._next = size, int(replay["next"])
 
     n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
     lengths = arrays["pending.lengths"]
     if lengths.shape != (config.num_envs,) or lengths.min(initial=0) < 0 or lengths.max(initial=0) >= config.n_step:
         raise ValueError("pending n-step lengths do not fit num_envs and n_step")
+    envs_saved = header.get("envs_saved", True)
     offset = 0
-    for env, length in enumerate(lengths):
+    for env, length in enumerate(lengths if envs_saved else ()):  # restarted envs: their episodes are gone
         for row in range(offset, offset + int(length)):
             n_step._queues[env].append((arrays["pending.obs"][row], arrays["pending.actions"][row],
                                         arrays["pending.rewards"][row]))
         offset += int(length)
 
-    envs = GridNavVectorEnv(num_envs=config.num_envs, config=world)
-    env_arrays = {k[len("env."):]: v for k, v in arrays.items() if k.startswith("env.")}
-    envs.reset(seed=[int(s) for s in env_arrays["seed"]])
-    envs.restore(env_arrays)
+    envs = world.vector_env(config.num_envs)
     obs, resetting = arrays["obs"], arrays["resetting"]
-    if obs.shape != envs.observation_space.shape or obs.dtype != core.observation_dtype(world) \
+    if envs_saved:
+        env_arrays = {k[len("env."):]: v for k, v in arrays.items() if k.startswith("env.")}
+        envs.reset(seed=[int(s) for s in env_arrays["seed"]])
+        envs.restore(env_arrays)
+    else:  # fresh training maps after those the run has played
+        episodes = int(header["log"]["episodes"])
+        obs, _ = envs.reset(seed=[int(s) for s in world.seeds.train(config.num_envs + episodes, seed)[episodes:]])
+        resetting = np.zeros(config.num_envs, dtype=np.bool_)
+    if obs.shape != envs.observation_space.shape or obs.dtype != world.observation_dtype \
             or resetting.shape != (config.num_envs,):
         raise ValueError("the saved observations do not fit the envs")
 
@@ -202,7 +210,9 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
 def checkpoint_job(path: str | Path) -> dict[str, Any]:
     """The `job` a checkpoint was saved with (`{"algo": "rl"}` for a plain DQN run); checked like a load."""
     job = read_checkpoint(path)[0].get("job")
-    if not isinstance(job, dict) or job.get("algo") not in ("rl", "ril"):
+    from rilnav.agents.registry import online_algorithms
+
+    if not isinstance(job, dict) or job.get("algo") not in online_algorithms():
         raise CheckpointError(f"{path} does not say which training it belongs to (job {job!r})")
     return job
 
@@ -211,7 +221,7 @@ class Checkpointer:
     """`on_step` hook of `train_dqn`: keeps the latest run state and writes a checkpoint every `every` finished
     episodes (None: only when `save` is called, e.g. on Ctrl-C)."""
 
-    def __init__(self, path: str | Path, world: GridNavConfig, config: DQNConfig, seed: int,
+    def __init__(self, path: str | Path, world: World, config: DQNConfig, seed: int,
                  every: int | None = None, replay: bool = True, start_episodes: int = 0,
                  job: dict | None = None) -> None:
         if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):

@@ -8,8 +8,8 @@ import math
 import sys
 
 from rilnav import demos
-from rilnav.cli.world import add_world_options, load_world
-from rilnav.expert.collect import collect_demonstrations
+from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.collect import collect_demonstrations
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED
 
 
@@ -39,7 +39,7 @@ def run_collect(args: argparse.Namespace) -> int:
                          "maps of one dataset seed)")
     if not 0 <= args.seed <= MAX_DATASET_SEED:
         raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
-    config = load_world(args)
+    config = load_learning_world(args)
     demos.check_writable(args.out)
     from tqdm import tqdm
 

@@ -14,7 +14,7 @@ from rilnav.env.gym_env import GridNavEnv
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("show", help="print a map and play an episode of a random policy")
-    add_world_options(parser)
+    add_world_options(parser, env=False)
     parser.add_argument("--seed", type=int, default=0, help="map seed (the random policy uses it too)")
     parser.add_argument("--gif", metavar="OUT.gif", help="also save the episode as an animated GIF")
     parser.set_defaults(run=run)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 
-from rilnav import __version__
+from rilnav._version import __version__
 from rilnav.cli import compare_cmd, demos_cmd, env_show, play_cmd, sweep_cmd, train_cmd
 from rilnav.cli.errors import EXIT_BAD_INPUT, ArgumentParser, UsageError
 

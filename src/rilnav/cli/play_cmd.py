@@ -9,7 +9,7 @@ from rilnav.cli.world import add_world_options, load_world
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("play", help="play in a window (arrows move, R restarts, Esc quits)")
-    add_world_options(parser)
+    add_world_options(parser, env=False)
     parser.add_argument("--seed", type=int, default=0, help="seed of the first map; each episode takes the next")
     parser.add_argument("--record", metavar="FILE", help="append every finished episode to this demonstrations file")
     parser.set_defaults(run=run)

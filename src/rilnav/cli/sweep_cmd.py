@@ -44,7 +44,7 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
-    add_world_options(parser)
+    add_world_options(parser, env=False)
     parser.add_argument("--quick", action="store_true",
                         help="2 seeds, 3 points per axis, 200 test maps, small budgets (a smoke run)")
     parser.add_argument("--seeds", type=int, help="training seeds per point (default 5; --quick: 2)")

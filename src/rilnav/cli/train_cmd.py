@@ -1,4 +1,4 @@
-"""`rilnav train {rl,il,qtable}` and `rilnav eval RUN_DIR`."""
+"""`rilnav train ALGO` (any registered algorithm) and `rilnav eval RUN_DIR`."""
 
 from __future__ import annotations
 
@@ -11,14 +11,19 @@ from dataclasses import replace
 from pathlib import Path
 
 from rilnav.atomic import atomic_write, check_writable, make_folder
-from rilnav.cli.world import add_world_options, load_world
-from rilnav.evaluate import METRIC_KEYS
+from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.rollout import METRIC_KEYS
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
+
+ALGORITHMS = ("rl", "il", "ril", "qtable")
+"""The registry's names (`rilnav.agents.registry.names()`; a test checks they agree), listed here so that
+`rilnav --help` does not import torch."""
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.add_parser("train", help="train RL (DQN), IL (behaviour cloning), RIL or tabular Q-learning")
-    train.add_argument("algo", choices=("rl", "il", "ril", "qtable"))
+    train = subparsers.add_parser("train", help="train a registered algorithm: rl (DQN), il (behaviour cloning), "
+                                                "ril, qtable")
+    train.add_argument("algo", choices=ALGORITHMS)
     train.add_argument("--out", metavar="RUN_DIR", help="run directory to write (required unless --resume)")
     add_world_options(train)
     train.add_argument("--episodes", type=int, help="training episodes (rl, ril, qtable)")
@@ -51,40 +56,43 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     evaluate.set_defaults(run=run_eval)
 
 
+def _flag(name: str) -> str:
+    return f"--{name.replace('_', '-')}"
+
+
 def _check_counts(args: argparse.Namespace) -> None:
+    from rilnav.agents import registry
+
     for name in ("episodes", "iterations", "num_demos"):
         value = getattr(args, name)
         if value is not None and value < 1:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
     if not 0 <= args.seed <= MAX_DATASET_SEED:
         raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
-    if args.algo == "qtable" and args.iterations is not None:
-        raise ValueError("--iterations does not apply to qtable (use --episodes)")
-    if args.algo not in ("il", "ril") and (args.demos or args.num_demos):
-        raise ValueError("--demos and --num-demos apply to il and ril only")
-    if args.algo != "ril" and args.variant is not None:
-        raise ValueError("--variant applies to ril only")
-    if args.algo == "il" and args.episodes is not None:
-        raise ValueError("--episodes does not apply to il (use --num-demos or --iterations)")
-    if args.algo not in ("rl", "ril") and args.tensorboard is not None:
-        raise ValueError("--tensorboard applies to rl and ril (their DQN training) only")
+    registry.check_applicable(args.algo, {
+        name: getattr(args, name) not in (None, False)
+        for name in ("episodes", "iterations", "demos", "num_demos", "variant", "tensorboard", "checkpoint_every",
+                     "no_checkpoint_replay", "resume")}, spell=_flag)
     if args.tensorboard is not None and importlib.util.find_spec("tensorboard") is None:
         raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard")
     if args.checkpoint_every is not None and args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every} must be >= 1")
-    if args.algo not in ("rl", "ril") and (args.resume or args.checkpoint_every is not None
-                                           or args.no_checkpoint_replay):
-        raise ValueError("--checkpoint-every, --no-checkpoint-replay and --resume apply to rl and ril only")
     if args.resume is None and args.out is None:
         raise ValueError("give --out RUN_DIR (or --resume RUN_DIR)")
     if args.resume is not None:
         if args.out is not None and Path(args.out) != Path(args.resume):
             raise ValueError("--resume writes into its own RUN_DIR: drop --out")
-        given = [f"--{name.replace('_', '-')}" for name in ("config", "layout", "episodes", "iterations", "tensorboard",
-                                                            "demos", "num_demos", "variant")
+        given = [f"--{name.replace('_', '-')}" for name in ("config", "layout", "env", "episodes", "iterations",
+                                                            "tensorboard", "demos", "num_demos", "variant")
                  if getattr(args, name) is not None] + ["--seed"] * (args.seed != 0)
         if given:
             raise ValueError(f"--resume takes the world, budgets and seed from the checkpoint: drop {', '.join(given)}")
+
+
+def _check_demos_world(args: argparse.Namespace, demos, world) -> None:
+    if demos is not None and demos.world != world:
+        raise ValueError(f"{args.demos} was recorded in another world ({demos.world.describe()}) than the one given "
+                         f"({world.describe()}; see --config/--layout/--env and docs/cli.md)")
 
 
 def _tensorboard(directory: str | None):
@@ -111,9 +119,11 @@ def _checked_run_dir(out: Path) -> Path:
 
 def run_train(args: argparse.Namespace) -> int:
     _check_counts(args)
-    if args.algo in ("rl", "ril"):
+    from rilnav.agents import registry
+
+    if registry.get(args.algo).online:
         return _run_checkpointed(args)
-    world = load_world(args)  # il and qtable: seconds, no progress bar, no checkpoints
+    world = load_learning_world(args)  # offline learners: seconds, no progress bar, no checkpoints
     out = _checked_run_dir(Path(args.out))
     import torch
 
@@ -123,8 +133,7 @@ def run_train(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     resolve_device(args.device)
     demos = load_demos(args.demos) if args.demos else None
-    if demos is not None and demos.config != world:
-        raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
+    _check_demos_world(args, demos, world)
     policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
                    num_demos=args.num_demos, seed=args.seed, device=args.device)
     policy.save(out)
@@ -182,13 +191,12 @@ def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict
     """RIL's demonstrations and how to get them again on resume (the file and its SHA-256, or a collection)."""
     from rilnav.agents.api import DEFAULT_NUM_DEMOS
     from rilnav.demos import load as load_demos
-    from rilnav.expert.collect import collect_demonstrations
+    from rilnav.collect import collect_demonstrations
 
     if args.demos:
         path = Path(args.demos).resolve()
         demos = load_demos(path)
-        if demos.config != world:
-            raise ValueError(f"{args.demos} was recorded in another world than the one given (--config/--layout)")
+        _check_demos_world(args, demos, world)
         return demos, {"demos_file": str(path), "demos_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     num_demos = args.num_demos or DEFAULT_NUM_DEMOS
     return collect_demonstrations(world, num_demos, seed=seed), {"num_demos": num_demos}
@@ -196,7 +204,7 @@ def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict
 
 def _demos_again(job: dict, world, seed: int):
     from rilnav.demos import load as load_demos
-    from rilnav.expert.collect import collect_demonstrations
+    from rilnav.collect import collect_demonstrations
 
     if "demos_file" not in job:
         return collect_demonstrations(world, int(job["num_demos"]), seed=seed)
@@ -237,7 +245,7 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
             demos = _demos_again(job, world, seed)
         print(f"resuming {out} at episode {run.log.episodes} ({run.log.updates} updates)", file=sys.stderr)
     else:
-        world, seed, run = load_world(args), args.seed, None
+        world, seed, run = load_learning_world(args), args.seed, None
         _checked_run_dir(out)
         job = {"algo": args.algo}
         if args.algo == "ril":

@@ -1,20 +1,32 @@
-"""CLI options shared by every command that takes a world: `--config FILE` and `--layout FILE`."""
+"""CLI options shared by every command that takes a world: `--config FILE`, `--layout FILE` (GridNav) and
+`--env ID` (any registered Gymnasium env, MiniGrid's included).
+
+One rule for learning (docs/cli.md): the commands that train or collect demonstrations (`train`, `demos
+collect`, `compare`, `sweep`) see GridNav with egocentric observations unless a `--config` file sets
+`obs_mode`: the mode the learners are measured and tuned in (docs/algorithms.md)."""
 
 from __future__ import annotations
 
 import argparse
+import tomllib
 from pathlib import Path
 
 from rilnav.env.config import GridNavConfig
+from rilnav.worlds import World, as_world, make
+
+LEARNING_OBS_MODE = "egocentric"
 
 
-def add_world_options(parser: argparse.ArgumentParser) -> None:
+def add_world_options(parser: argparse.ArgumentParser, env: bool = True) -> None:
     parser.add_argument("--config", metavar="FILE", help="world config as TOML (GridNavConfig fields)")
     parser.add_argument("--layout", metavar="FILE", help="a text map (A G X o .) to use instead of random maps")
+    if env:
+        parser.add_argument("--env", metavar="ID", help="a registered Gymnasium env id instead of GridNav (e.g. "
+                                                        "MiniGrid-Dynamic-Obstacles-8x8-v0)")
 
 
 def load_world(args: argparse.Namespace) -> GridNavConfig:
-    """The world the options describe (defaults when neither is given); raises ValueError on bad input."""
+    """The GridNav world the options describe (defaults when neither is given); raises ValueError on bad input."""
     config = GridNavConfig.from_toml(args.config) if args.config else GridNavConfig()
     if args.layout:
         path = Path(args.layout)
@@ -34,10 +46,25 @@ def load_world(args: argparse.Namespace) -> GridNavConfig:
     return config
 
 
-def load_learning_world(args: argparse.Namespace) -> GridNavConfig:
-    """The world for commands that train learners: as `load_world`, but without --config the default world with
-    egocentric observations, the mode the learners are measured and tuned in (docs/algorithms.md)."""
+def load_learning_world(args: argparse.Namespace) -> World:
+    """The world for commands that train learners or collect demonstrations: `--env`, or GridNav by the one
+    rule above. Refused with a `ValueError` before any output exists."""
+    env_id = getattr(args, "env", None)
+    if env_id is not None:
+        if args.config or args.layout:
+            raise ValueError("--env takes a Gymnasium env as it is: drop --config and --layout")
+        world = make(env_id)
+        world.check()
+        return world
     world = load_world(args)
-    if args.config is None:
-        world = world.replace(obs_mode="egocentric")
-    return world
+    if not _sets_obs_mode(args.config):
+        world = world.replace(obs_mode=LEARNING_OBS_MODE)
+    return as_world(world)
+
+
+def _sets_obs_mode(path: str | None) -> bool:
+    """Whether the config file names `obs_mode` (at the top level or under [world]); it was read already."""
+    if path is None:
+        return False
+    data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    return "obs_mode" in data or "obs_mode" in (data.get("world") or {})

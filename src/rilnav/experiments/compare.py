@@ -17,13 +17,14 @@ import numpy as np
 
 from rilnav.atomic import atomic_write
 from rilnav.checks import require_bools, require_ints
-from rilnav.env.config import GridNavConfig
+from rilnav.worlds import World, as_world
 from rilnav.experiments import compare_report
 from rilnav.experiments.backends import cores, run_tasks
 from rilnav.experiments.stats import summarise
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 ALGOS = ("rl", "il", "ril")
+"""What compare trains (the registry's learners RL, IL and RIL; RIL reuses the seed's RL and IL parts)."""
 ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
 """RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
 
@@ -77,15 +78,15 @@ def _ril_config(config: CompareConfig):
     return ril
 
 
-def run_seed(world: GridNavConfig, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
+def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
     """Train RL, IL and RIL with one seed and evaluate them on the test maps (runs in a worker process)."""
     import torch
 
-    from rilnav.agents.api import train, train_ril_policy
+    from rilnav.agents.api import train
+    from rilnav.agents.ril import train_ril_policy
     from rilnav.agents.gate import IntegratedPolicy
     from rilnav.evaluate import evaluate
-    from rilnav.expert.collect import collect_demonstrations
-    from rilnav.seeds import test_seeds
+    from rilnav.collect import collect_demonstrations
 
     torch.set_num_threads(1)
     start, seconds = time.perf_counter(), {}
@@ -107,7 +108,7 @@ def run_seed(world: GridNavConfig, config: CompareConfig, seed: int, runs_dir: s
     ril = train_ril_policy(world, ril_config, demos, seed, torch.device("cpu"), rl=reuse_rl, il=il)
     seconds["ril"] = time.perf_counter() - clock
 
-    maps = test_seeds(config.test_maps)
+    maps = world.seeds.test(config.test_maps)
     metrics = {name: evaluate(policy, world, maps).to_dict() for name, policy in (("rl", rl), ("il", il), ("ril", ril))}
     # Where RIL's gain comes from: its fine-tuned parts alone, and its mixture with the gate fixed at w = 0.5.
     even = IntegratedPolicy(ril.rl, ril.il, ril.gate, ril.temperature, fixed_weight=0.5)
@@ -125,16 +126,15 @@ def run_seed(world: GridNavConfig, config: CompareConfig, seed: int, runs_dir: s
             "gate_kept": ril.metrics["gate_training"]["kept"]}
 
 
-def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path,
+def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
                 progress: Callable[[dict], None] | None = None) -> dict:
     """Run the comparison; writes the run directories under `out_dir/runs` and returns the JSON document."""
-    from rilnav import __version__
+    from rilnav._version import __version__
     from rilnav.evaluate import evaluate
-    from rilnav.expert.planner import ExpertPolicy
     from rilnav.policy import RandomPolicy
-    from rilnav.seeds import test_seeds
 
     start = time.perf_counter()
+    world = as_world(world)
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -150,12 +150,13 @@ def run_compare(world: GridNavConfig, config: CompareConfig, out_dir: str | Path
     run_tasks(run_seed, tasks, collect, "process", workers)
     per_seed.sort(key=lambda row: row["seed"])
 
-    maps = test_seeds(config.test_maps)
-    expert = evaluate(ExpertPolicy(world), world, maps).to_dict()
-    randoms = [evaluate(RandomPolicy(seed), world, maps).to_dict() for seed in range(config.seeds)]
+    maps = world.seeds.test(config.test_maps)
     by_algo = {name: [row["metrics"][name] for row in per_seed] for name in ALGOS}
-    by_algo["expert"] = [expert]
-    by_algo["random"] = randoms
+    expert = world.expert()
+    if expert is not None:
+        by_algo["expert"] = [evaluate(expert, world, maps).to_dict()]
+    by_algo["random"] = [evaluate(RandomPolicy(seed, world.n_actions), world, maps).to_dict()
+                         for seed in range(config.seeds)]
     results = {name: {key: summarise([m[key] for m in rows]) for key in compare_report.METRICS}
                for name, rows in by_algo.items()}
     ablations = {name: {key: summarise([row["ablations"][name][key] for row in per_seed])
@@ -182,10 +183,11 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
         with atomic_write(path) as file:
             file.write(text.encode())
     compare_report.bar_chart(paths["chart"], document["results"])
-    _ril_gif(out_dir / "runs" / "seed0" / "ril", paths["gif"])
+    if not _ril_gif(out_dir / "runs" / "seed0" / "ril", paths["gif"]):
+        del paths["gif"]
     compare_report.write_markdown(paths["markdown"], document["results"], title="rilnav compare: RL vs IL vs RIL",
                                   config=document["config"], notes=report_notes(document),
-                                  chart=paths["chart"].name, gif=paths["gif"].name,
+                                  chart=paths["chart"].name, gif=paths["gif"].name if "gif" in paths else None,
                                   ablations=document.get("ablations"))
     return paths
 
@@ -213,18 +215,31 @@ def report_notes(document: dict) -> list[str]:
     return notes
 
 
-def _ril_gif(run_dir: Path, path: Path) -> None:
+class _Frames:
+    """Recorder of the rollout loop: a picture of env 0 before its first step and after each."""
+
+    def __init__(self, world: World) -> None:
+        self.world, self.frames = world, []
+
+    def before_step(self, batch, rows: np.ndarray, actions: np.ndarray) -> None:
+        if not self.frames:
+            self.frames.append(self.world.frame(batch, 0))
+
+    def after_step(self, batch, rows: np.ndarray, outcome, ended: np.ndarray) -> None:
+        self.frames.append(self.world.frame(batch, 0))
+
+
+def _ril_gif(run_dir: Path, path: Path) -> bool:
+    """A GIF of the run's policy on test map 0 (False, and none written, for a world that cannot draw)."""
     from rilnav.agents.policies import load
-    from rilnav.env import core
-    from rilnav.env.render import rgb_frame, save_gif
-    from rilnav.seeds import test_seeds
+    from rilnav.env.render import save_gif
+    from rilnav.rollout import policy_choice, rollout
 
     policy = load(run_dir)
-    state = core.reset(policy.world, test_seeds(1))
-    frames = [rgb_frame(state)]
-    for _ in range(policy.world.max_steps):
-        result = core.step_inplace(state, np.asarray(policy.act(core.observe(state)), dtype=np.int64))
-        frames.append(rgb_frame(state))
-        if result.terminated[0] or result.truncated[0]:
-            break
-    save_gif(frames, path, fps=6)
+    world = policy.world
+    frames = _Frames(world)
+    rollout(world, world.seeds.test(1), policy_choice(policy), frames)
+    if any(frame is None for frame in frames.frames):
+        return False
+    save_gif(frames.frames, path, fps=6)
+    return True

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from rilnav.env import core
-from rilnav.env.config import GridNavConfig
-from rilnav.evaluate import play_episodes
+from rilnav.rollout import rollout
+from rilnav.worlds import World
 
 NEAR = 2
 """Manhattan distance within which a moving agent counts as near: it can collide with the agent next step."""
@@ -21,17 +21,18 @@ def near_agents(state: core.EnvState, radius: int = NEAR) -> np.ndarray:
     return (distance <= radius).sum(axis=1).astype(np.int64)
 
 
-def weight_by_crowding(policy, world: GridNavConfig, seeds: np.ndarray) -> list[tuple[int, int, float]]:
+def weight_by_crowding(policy, world: World, seeds: np.ndarray) -> list[tuple[int, int, float]]:
     """(near agents, decisions, mean w) for each crowding level seen while `policy` (an `IntegratedPolicy`)
-    plays one greedy episode per map."""
+    plays one greedy episode per map of a GridNav world."""
     near_seen, weights_seen = [], []
 
-    def choose(state: core.EnvState, obs: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        near_seen.append(near_agents(state)[rows])
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        obs = batch.observations()
+        near_seen.append(near_agents(batch.state)[rows])
         weights_seen.append(policy.weights(obs)[rows])
         return policy.act(obs)[rows]
 
-    play_episodes(world, seeds, choose)
+    rollout(world, seeds, choose)
     near, weights = np.concatenate(near_seen), np.concatenate(weights_seen).astype(np.float64)
     return [(int(level), int((near == level).sum()), float(weights[near == level].mean()))
             for level in np.unique(near)]

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from rilnav.checks import require_bools, require_ints
-from rilnav.env.config import GridNavConfig
+from rilnav.worlds import World, as_world
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
@@ -133,15 +133,15 @@ class SweepConfig:
     def algos(self) -> tuple[str, ...]:
         return AXES[self.sweep].algos
 
-    def identity(self, world: GridNavConfig) -> dict:
+    def identity(self, world: World) -> dict:
         """What the results depend on (not the x values or the seed count, which a resumed sweep may extend)."""
         return {"sweep": self.sweep, "world": world.to_dict(), "test_maps": self.test_maps, "quick": self.quick,
                 "episodes": self.episodes, "num_demos": self.num_demos, "ril": self.ril.to_dict()}
 
-    def config_hash(self, world: GridNavConfig) -> str:
+    def config_hash(self, world: World) -> str:
         return _hash(self.identity(world))
 
-    def describe(self, world: GridNavConfig) -> dict:
+    def describe(self, world: World) -> dict:
         """The sweeps table's record: identity plus axis, method, x values and seeds."""
         return {**self.identity(world), "axis": AXES[self.sweep].label, "method": method(self),
                 "xs": list(self.xs), "seeds": self.seeds, "algos": list(self.algos)}
@@ -189,7 +189,7 @@ def _now() -> str:
 class _Cells:
     """One task's work: builds the RL and IL parts lazily (once each) and turns policies into rows."""
 
-    world: GridNavConfig
+    world: World
     config: SweepConfig
     seed: int
     maps: Any
@@ -204,7 +204,7 @@ class _Cells:
         return self._cache[key]
 
     def record(self, algo: str, x: int, policy: Any, started: str, seconds: float, details: dict) -> None:
-        from rilnav import __version__
+        from rilnav._version import __version__
         from rilnav.evaluate import evaluate
 
         clock = time.perf_counter()
@@ -215,7 +215,7 @@ class _Cells:
                           "finished_at": _now(), "details": details})
 
 
-def run_cells(world: GridNavConfig, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
+def run_cells(world: World, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
               ) -> tuple[list[dict], list[GateWeight]]:
     """Train and evaluate one seed's cells of a sweep (runs in a worker); returns rows and gate weights."""
     import torch
@@ -223,6 +223,7 @@ def run_cells(world: GridNavConfig, config: SweepConfig, seed: int, cells: Seque
     from rilnav.seeds import test_seeds
 
     torch.set_num_threads(1)
+    world = as_world(world)
     work = _Cells(world, config, seed, test_seeds(config.test_maps), config.config_hash(world))
     for x in sorted({x for _, x in cells}):
         wanted = {algo for algo, at in cells if at == x}
@@ -257,7 +258,7 @@ def _part(work: _Cells, algo: str, x: int) -> tuple[Any, float | None, dict]:
 
 def _demos_at(work: _Cells, x: int):
     """The demonstrations of a cell: a prefix of one collection per seed."""
-    from rilnav.expert.collect import collect_demonstrations
+    from rilnav.collect import collect_demonstrations
 
     config = work.config
     total = max(config.xs) if config.sweep in ("episodes", "demos") else config.num_demos
@@ -333,14 +334,14 @@ class SweepProgress:
     seconds: float
 
 
-def record_references(store: ResultsStore, world: GridNavConfig, test_maps: int, seeds: int) -> int:
+def record_references(store: ResultsStore, world: World, test_maps: int, seeds: int) -> int:
     """The expert (once) and the random policy (per seed) on the test maps, if not stored yet."""
-    from rilnav import __version__
+    from rilnav._version import __version__
     from rilnav.evaluate import evaluate
-    from rilnav.expert.planner import ExpertPolicy
     from rilnav.policy import RandomPolicy
     from rilnav.seeds import test_seeds
 
+    world = as_world(world)
     identity = {"world": world.to_dict(), "test_maps": test_maps}
     config_hash = _hash(identity)
     store.register_sweep(REFERENCE, {**identity, "method": "the expert planner once; a uniform random policy "
@@ -351,7 +352,8 @@ def record_references(store: ResultsStore, world: GridNavConfig, test_maps: int,
     rows = []
     for algo, seed in wanted:
         started, clock = _now(), time.perf_counter()
-        policy = ExpertPolicy(world) if algo == "expert" else RandomPolicy(seed)
+        policy = world.require_expert("the expert reference") if algo == "expert" \
+            else RandomPolicy(seed, world.n_actions)
         metrics = evaluate(policy, world, test_seeds(test_maps)).to_dict()
         rows.append({"sweep": REFERENCE, "algo": algo, "x": 0, "seed": seed, **metrics, "config_hash": config_hash,
                      "version": __version__, "duration_seconds": time.perf_counter() - clock,
@@ -359,7 +361,7 @@ def record_references(store: ResultsStore, world: GridNavConfig, test_maps: int,
     return store.add(rows)
 
 
-def run_sweeps(world: GridNavConfig, configs: Sequence[SweepConfig], db: str | Path, backend: str = "process",
+def run_sweeps(world: World, configs: Sequence[SweepConfig], db: str | Path, backend: str = "process",
                workers: int = 0, address: str | None = None,
                progress: Callable[[SweepProgress], None] | None = None) -> int:
     """Run the cells of every sweep in `configs` not yet in the database `db`, all in one pool (so no core idles
@@ -400,14 +402,14 @@ def run_sweeps(world: GridNavConfig, configs: Sequence[SweepConfig], db: str | P
     return counts["written"]
 
 
-def run_sweep(world: GridNavConfig, config: SweepConfig, db: str | Path, backend: str = "process",
+def run_sweep(world: World, config: SweepConfig, db: str | Path, backend: str = "process",
               workers: int = 0, address: str | None = None,
               progress: Callable[[SweepProgress], None] | None = None) -> int:
     """Run the cells of one sweep not yet in the database `db`; returns the number of rows written."""
     return run_sweeps(world, [config], db, backend, workers, address, progress)
 
 
-def _task(world: GridNavConfig, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
+def _task(world: World, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
           ) -> tuple[str, int, list[dict], list[GateWeight]]:
     rows, gates = run_cells(world, config, seed, cells)
     return config.sweep, seed, rows, gates

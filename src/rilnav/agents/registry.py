@@ -1,0 +1,152 @@
+"""The algorithm registry: each algorithm declares once its name, config type, train function, policy class,
+and which budgets and arguments apply to it. The API (`rilnav.train`), the CLI, checkpoints, `compare`, the
+sweeps and the reports read this table; none keeps a list of algorithm names of its own.
+
+Adding an algorithm is one module (its config dataclass, `train_<name>(request) -> policy`, a policy class
+with `algo`, `act`, `save` and `from_run`) plus one `register(Algorithm(...))` line here
+(docs/architecture.md shows a worked example)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from rilnav.demos import Demonstrations
+from rilnav.worlds import World
+
+BUDGETS = ("episodes", "iterations")
+DEMONSTRATION_ARGUMENTS = ("demos", "num_demos")
+ONLINE_ARGUMENTS = ("on_step", "run", "tensorboard", "checkpoint_every", "no_checkpoint_replay", "resume")
+"""Checkpointing and resuming a training run, and its live scalars: online learners only (the API's `on_step`
+and `run`; the CLI's flags)."""
+
+
+@dataclass(frozen=True)
+class TrainRequest:
+    """Everything a train function gets, checked against its registry entry by `rilnav.train`."""
+
+    world: World
+    algo_config: Any
+    """The algorithm's config, with the given budgets already applied."""
+    seed: int
+    device: torch.device
+    iterations: int | None = None
+    demos: Demonstrations | None = None
+    """The demonstrations (given, or collected from the world's expert), for algorithms that take them."""
+    callback: Callable | None = None
+    """Called with the training log as it goes (returning False stops); online learners."""
+    on_step: Callable | None = None
+    run: Any = None
+    on_phase: Callable[[str], None] | None = None
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One registry entry."""
+
+    name: str
+    summary: str
+    """One line for `--help` and the docs."""
+    config_type: type
+    """The `algo_config` dataclass; `with_budgets(config, episodes, iterations)` applies the budgets."""
+    train: Callable[[TrainRequest], Any]
+    policy_type: type
+    """Has `algo == name`, and `from_run(meta, world, tensors, metrics, where, device)` to load a run."""
+    budgets: tuple[str, ...]
+    """Which of `episodes` and `iterations` apply."""
+    with_budgets: Callable[[Any, int | None, int | None], Any]
+    """(config, episodes, iterations) -> the config with these budgets (None: unchanged)."""
+    demonstrations: bool = False
+    """Learns from demonstrations (`demos` or `num_demos`; default: 2,000 collected from the world's expert)."""
+    online: bool = False
+    """Trains from interaction with a DQN run: progress callback, checkpoints and resume."""
+    options: tuple[str, ...] = ()
+    """Algorithm-specific options of `rilnav train` (fields of its config), e.g. RIL's `variant`."""
+    check_world: Callable[[World], None] | None = None
+    """Raises `ValueError` for a world the algorithm cannot learn in."""
+
+
+ALGORITHMS: dict[str, Algorithm] = {}
+
+
+def register(algorithm: Algorithm) -> Algorithm:
+    if algorithm.name in ALGORITHMS:
+        raise ValueError(f"algorithm {algorithm.name!r} is already registered")
+    ALGORITHMS[algorithm.name] = algorithm
+    return algorithm
+
+
+def get(name: str) -> Algorithm:
+    """The entry of `name`, or a `ValueError` listing the registered names."""
+    _register_builtins()
+    if name not in ALGORITHMS:
+        raise ValueError(f"algo={name!r} is unknown: allowed {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[name]
+
+
+def names() -> tuple[str, ...]:
+    _register_builtins()
+    return tuple(ALGORITHMS)
+
+
+def learners() -> tuple[str, ...]:
+    """The algorithms that learn in any world (what `compare` and the sweeps run by default)."""
+    return tuple(name for name in names() if ALGORITHMS[name].check_world is None)
+
+
+def online_algorithms() -> tuple[str, ...]:
+    return tuple(name for name in names() if ALGORITHMS[name].online)
+
+
+def demonstration_algorithms() -> tuple[str, ...]:
+    return tuple(name for name in names() if ALGORITHMS[name].demonstrations)
+
+
+def _others(names_: tuple[str, ...]) -> str:
+    return " and ".join(names_) if len(names_) <= 2 else ", ".join(names_[:-1]) + " and " + names_[-1]
+
+
+def check_applicable(algo: str, given: dict[str, bool], spell: Callable[[str], str] = str) -> None:
+    """Refuse an argument that does not apply to `algo` (`given`: argument name -> whether it was given).
+    `spell` writes a name as the caller's user knows it (the API's `num_demos`, the CLI's `--num-demos`)."""
+    entry = get(algo)
+    for name, was_given in given.items():
+        if not was_given:
+            continue
+        if name in BUDGETS and name not in entry.budgets:
+            use = " or ".join(spell(b) for b in entry.budgets) or "no budget"
+            raise ValueError(f"{spell(name)} does not apply to {algo} (it takes {use})")
+        if name in DEMONSTRATION_ARGUMENTS and not entry.demonstrations:
+            raise ValueError(f"{spell(name)} does not apply to {algo} (only to {_others(demonstration_algorithms())})")
+        if name in ONLINE_ARGUMENTS and not entry.online:
+            raise ValueError(f"{spell(name)} does not apply to {algo} (only to {_others(online_algorithms())})")
+        option_owners = tuple(n for n in names() if name in ALGORITHMS[n].options)
+        if option_owners and name not in entry.options:
+            raise ValueError(f"{spell(name)} does not apply to {algo} (only to {_others(option_owners)})")
+
+
+_BUILTINS_DONE = False
+
+
+def _register_builtins() -> None:
+    """The built-in algorithms (imported on first use: each module brings in torch)."""
+    global _BUILTINS_DONE
+    if _BUILTINS_DONE:
+        return
+    _BUILTINS_DONE = True
+    from rilnav.agents import il, qtable, ril, rl
+    from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, TablePolicy
+
+    register(Algorithm("rl", "DQN (paper Alg. 1): Double-DQN from interaction", rl.DQNConfig, rl.train_rl,
+                       DQNPolicy, ("episodes", "iterations"), rl.with_budget, online=True))
+    register(Algorithm("il", "behaviour cloning (paper Alg. 2) from demonstrations", il.BCConfig, il.train_il,
+                       BCPolicy, ("iterations",), il.with_budget, demonstrations=True))
+    register(Algorithm("ril", "RIL (paper Alg. 4): DQN + BC + the learned gate", ril.RILConfig, ril.train_ril_request,
+                       RILPolicy, ("episodes", "iterations"), ril.with_budget, demonstrations=True, online=True,
+                       options=("variant",)))
+    register(Algorithm("qtable", "tabular Q-learning on a fixed map without movers (a reference)",
+                       qtable.QTableConfig, qtable.train_table, TablePolicy, ("episodes",), qtable.with_budget,
+                       check_world=qtable.check_world))

@@ -1,0 +1,124 @@
+"""The one batched rollout loop: a batch of seeded episodes of a world, one per seed, stepped together until
+each has ended. Evaluation, demonstration collection, DAgger's visited states, the gate's fitting and GIFs all
+play their episodes here; what differs is how actions are chosen (`choose`) and what is recorded (`Recorder`).
+
+Metrics (docs/environment.md, "Evaluation protocol"): success rate (share of episodes reaching the goal),
+collision rate (share with at least one collision), average reward (mean episode return), time to goal (mean
+steps of the successful episodes, and mean wall seconds the policy spent deciding them), timeout rate.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, fields
+from typing import Protocol
+
+import numpy as np
+
+from rilnav.env.config import GridNavConfig
+from rilnav.worlds import as_world
+from rilnav.worlds.base import EpisodeBatch, StepOutcome, World
+
+Choose = Callable[[EpisodeBatch, np.ndarray], np.ndarray]
+"""`choose(batch, rows)`: the actions of the envs still playing (`rows`), in that order."""
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Metrics over `episodes` test maps (one episode each)."""
+
+    success_rate: float
+    collision_rate: float
+    average_reward: float
+    time_to_goal_steps: float
+    """Mean steps of the successful episodes (NaN when none succeeded)."""
+    time_to_goal_seconds: float
+    """Mean wall seconds of the policy's decisions in the successful episodes (NaN when none succeeded)."""
+    timeout_rate: float
+    episodes: int
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        """JSON-ready (NaN becomes None)."""
+        return {key: (None if isinstance(v, float) and np.isnan(v) else v) for key, v in asdict(self).items()}
+
+
+METRIC_KEYS = tuple(field.name for field in fields(EvalResult))
+"""The metrics of an evaluation, in order: the JSON keys of `rilnav eval` and the results database's columns."""
+
+
+@dataclass(frozen=True)
+class EpisodeOutcomes:
+    """Per-episode results of one rollout, in seed order."""
+
+    returns: np.ndarray
+    steps: np.ndarray
+    success: np.ndarray
+    collided: np.ndarray
+    truncated: np.ndarray
+    decision_seconds: np.ndarray
+
+    def summary(self) -> EvalResult:
+        won = self.success
+        return EvalResult(
+            success_rate=float(won.mean()),
+            collision_rate=float(self.collided.mean()),
+            average_reward=float(self.returns.mean()),
+            time_to_goal_steps=float(self.steps[won].mean()) if won.any() else float("nan"),
+            time_to_goal_seconds=float(self.decision_seconds[won].mean()) if won.any() else float("nan"),
+            timeout_rate=float(self.truncated.mean()),
+            episodes=len(self.returns),
+        )
+
+
+class Recorder(Protocol):
+    """Sees each step of a rollout: before it (the envs' observations are still those the actions answer)
+    and after it (`ended`: the rows whose episode ended on this step)."""
+
+    def before_step(self, batch: EpisodeBatch, rows: np.ndarray, actions: np.ndarray) -> None: ...
+
+    def after_step(self, batch: EpisodeBatch, rows: np.ndarray, outcome: StepOutcome, ended: np.ndarray) -> None: ...
+
+
+def rollout(world: World | GridNavConfig, seeds: np.ndarray, choose: Choose, recorder: Recorder | None = None) -> EpisodeOutcomes:
+    """One episode per seed in `world`, all stepped together; `choose` picks the actions, `recorder` sees each
+    step. Episodes longer than the world's `max_steps` are cut there (a world whose env never truncates)."""
+    world = as_world(world)
+    batch = world.episodes(seeds)
+    size = batch.size
+    active = np.ones(size, dtype=np.bool_)
+    returns, seconds = np.zeros(size), np.zeros(size)
+    collided, success, truncated = (np.zeros(size, dtype=np.bool_) for _ in range(3))
+    steps = np.zeros(size, dtype=np.int64)
+    actions = np.zeros(size, dtype=np.int64)
+    limit = world.max_steps
+    while active.any():
+        rows = np.flatnonzero(active)
+        start = time.perf_counter()
+        chosen = choose(batch, rows)
+        seconds[rows] += (time.perf_counter() - start) / len(rows)
+        actions[:] = 0
+        actions[rows] = chosen
+        if recorder is not None:
+            recorder.before_step(batch, rows, actions)
+        outcome = batch.step(actions, active)
+        returns[rows] += outcome.reward[rows]
+        collided[rows] |= outcome.collision[rows]
+        steps[rows] += 1
+        cut = active & (steps >= limit) & ~(outcome.terminated | outcome.truncated)
+        ended = active & (outcome.terminated | outcome.truncated | cut)
+        success[ended] = outcome.success[ended]
+        truncated[ended] = outcome.truncated[ended] | cut[ended]
+        if recorder is not None:
+            recorder.after_step(batch, rows, outcome, np.flatnonzero(ended))
+        active &= ~ended
+    return EpisodeOutcomes(returns, steps, success, collided, truncated, seconds)
+
+
+def policy_choice(policy: object) -> Choose:
+    """`choose` for a policy: `act_state(batch.state)` for a state policy (an expert), otherwise
+    `act(observations)` on the whole batch (finished envs included, so a batch's forward pass and a random
+    policy's draws do not depend on how many episodes are still running)."""
+    if callable(getattr(policy, "act_state", None)):
+        return lambda batch, rows: np.asarray(policy.act_state(batch.state))[rows]
+    return lambda batch, rows: np.asarray(policy.act(batch.observations()))[rows]

@@ -1,0 +1,54 @@
+"""Worlds: the interface rilnav's learners see (`World`), GridNav's native world, and an adapter for any
+Gymnasium env (MiniGrid's Dynamic-Obstacles with an expert). `as_world` takes a `GridNavConfig`, a world or a
+registered env id; `from_dict` rebuilds a world from its `to_dict` (run directories, demonstration files)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rilnav.env.config import GridNavConfig, config_from_kwargs
+from rilnav.env.registration import ENV_ID
+from rilnav.worlds.base import EpisodeBatch, SeedRanges, StatePolicy, StepOutcome, World, WorldError
+from rilnav.worlds.gridnav import GridNavWorld
+from rilnav.worlds.gym_adapter import GymWorld, Reading
+
+__all__ = ["EpisodeBatch", "GridNavWorld", "GymWorld", "Reading", "SeedRanges", "StatePolicy", "StepOutcome",
+           "World", "WorldError", "as_world", "from_dict", "make"]
+
+
+def make(env_id: str, **kwargs: Any) -> World:
+    """The world of a Gymnasium id: rilnav's own (native), MiniGrid's (with its adapter), or any other."""
+    if not isinstance(env_id, str) or not env_id:
+        raise WorldError(f"env id must be a non-empty string, got {env_id!r}")
+    if env_id == ENV_ID:
+        return GridNavWorld(config_from_kwargs(kwargs.pop("config", None), kwargs))
+    if env_id.startswith("MiniGrid-"):
+        from rilnav.worlds.minigrid import MiniGridWorld, import_minigrid
+
+        import_minigrid()
+        return MiniGridWorld(env_id, kwargs)
+    return GymWorld(env_id, kwargs)
+
+
+def as_world(world: World | GridNavConfig | str) -> World:
+    """A world from what a user gives: a world, a `GridNavConfig`, or a registered env id."""
+    if isinstance(world, World):
+        return world
+    if isinstance(world, GridNavConfig):
+        return GridNavWorld(world)
+    if isinstance(world, str):
+        return make(world)
+    raise WorldError(f"must be a GridNavConfig, a World or a registered env id, got {type(world).__name__}")
+
+
+def from_dict(data: dict[str, Any]) -> World:
+    """Inverse of `World.to_dict` (a GridNav config's fields, or a Gymnasium id with its kwargs)."""
+    if not isinstance(data, dict):
+        raise WorldError(f"a world description must be a JSON object, got {type(data).__name__}")
+    kind = data.get("kind")
+    if kind is None:
+        return GridNavWorld(GridNavConfig.from_dict(data))
+    if kind in ("gymnasium", "minigrid") and isinstance(data.get("id"), str) and isinstance(data.get("kwargs"), dict):
+        return make(data["id"], **data["kwargs"])
+    raise WorldError(f"unknown world description {data!r}: expected GridNav fields, or kind gymnasium/minigrid "
+                     "with id and kwargs")

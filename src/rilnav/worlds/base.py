@@ -1,0 +1,181 @@
+"""The world interface: what a learner needs from a world, and nothing of any world's internals.
+
+A world gives observation and action spaces (`Discrete(n)` actions, any n), the train/validation/test seed
+ranges, batches of seeded episodes stepped together (`episodes`: the one rollout loop plays these), a Gymnasium
+vector env with NEXT_STEP autoreset for online learners (`vector_env`), and optionally an expert that labels
+the states of a running batch, snapshots of a batch's state, and symmetries of its observations. How the world
+reads success and collision from a step is its own business: every step reports both.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import VectorEnv
+
+from rilnav import seeds as seed_ranges
+from rilnav.env.symmetry import Symmetries
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """Per-env outcome of one step of a batch of episodes."""
+
+    reward: np.ndarray
+    """(B,) float64."""
+    terminated: np.ndarray
+    """(B,) bool."""
+    truncated: np.ndarray
+    """(B,) bool."""
+    success: np.ndarray
+    """(B,) bool: the episode reached its goal on this step."""
+    collision: np.ndarray
+    """(B,) bool: the step had a collision (what counts as one is the world's rule)."""
+
+
+@dataclass(frozen=True)
+class StateSnapshot:
+    """A copy of a batch's live state and its observations (what `World.snapshot` returns where it can)."""
+
+    state: Any
+    observations: np.ndarray
+
+
+class EpisodeBatch(Protocol):
+    """B seeded episodes stepped together, one per seed; finished episodes keep their last observation."""
+
+    size: int
+    state: Any
+    """What a state policy of this world (its expert) reads: GridNav's batched core state, a list of envs..."""
+
+    def observations(self) -> np.ndarray:
+        """(B, *observation shape): every env's current observation."""
+        ...
+
+    def step(self, actions: np.ndarray, active: np.ndarray) -> StepOutcome:
+        """Step the envs where `active` with `actions` (B,); the others' outcomes are meaningless."""
+        ...
+
+
+class StatePolicy(Protocol):
+    """A policy that reads a batch's `state` (a world's expert does; learners read observations)."""
+
+    def act_state(self, state: Any) -> np.ndarray: ...
+
+
+class SeedRanges:
+    """Disjoint seed ranges for training, validation and test maps (docs/environment.md, "Evaluation")."""
+
+    max_dataset_seed = seed_ranges.MAX_DATASET_SEED
+    range_size = seed_ranges.RANGE_SIZE
+    dataset_stride = seed_ranges.DATASET_STRIDE
+
+    def train(self, n: int, dataset_seed: int = 0) -> np.ndarray:
+        return seed_ranges.train_seeds(n, dataset_seed)
+
+    def validation(self, n: int, offset: int = 0) -> np.ndarray:
+        return seed_ranges.validation_seeds(n, offset)
+
+    def test(self, n: int = 500, offset: int = 0) -> np.ndarray:
+        return seed_ranges.test_seeds(n, offset)
+
+
+class WorldError(ValueError):
+    """A world that cannot be used as asked (unknown id, wrong spaces, no expert...); the message says why."""
+
+
+class World(ABC):
+    """The interface learners, evaluation and collection see. Subclasses: `GridNavWorld`, `GymWorld`."""
+
+    name: str = "world"
+    seeds: SeedRanges = SeedRanges()
+    collision_ends_episode: bool = True
+    """Whether a collision ends the episode (GridNav: its config says; other worlds: their reading)."""
+    encoder: str = "auto"
+    """A hint for the networks: "auto" (from the observation space) or a world's own ("recentred-planes")."""
+
+    @property
+    @abstractmethod
+    def observation_space(self) -> spaces.Box: ...
+
+    @property
+    @abstractmethod
+    def action_space(self) -> spaces.Discrete: ...
+
+    @property
+    @abstractmethod
+    def max_steps(self) -> int:
+        """The most steps an episode can take (its truncation)."""
+
+    @abstractmethod
+    def episodes(self, seeds: np.ndarray) -> EpisodeBatch:
+        """A batch that plays one episode on each seed's map."""
+
+    @abstractmethod
+    def vector_env(self, num_envs: int) -> VectorEnv:
+        """A vector env with NEXT_STEP autoreset whose `reset(seed=[...])` seeds env i with seed i and whose
+        step info has bool arrays `success` and `collision`."""
+
+    @abstractmethod
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description; `rilnav.worlds.from_dict` rebuilds the world from it."""
+
+    def expert(self) -> StatePolicy | None:
+        """A planner that labels the states of a running batch (demonstrations, DAgger); None if there is none."""
+        return None
+
+    def require_expert(self, purpose: str) -> StatePolicy:
+        """The expert, or a `WorldError` saying that `purpose` needs one."""
+        expert = self.expert()
+        if expert is None:
+            raise WorldError(f"world {self.name} has no expert: {purpose} needs one (give demonstrations from a file)")
+        return expert
+
+    def symmetries(self) -> Symmetries | None:
+        """Transforms of observations and actions under which the rules do not change (data augmentation)."""
+        return None
+
+    def snapshot(self, batch: EpisodeBatch) -> Any:
+        """A copy of `batch`'s state that `restore` puts back (counterfactual rollouts); None: not supported."""
+        return None
+
+    def restore(self, batch: EpisodeBatch, snapshot: Any) -> None:
+        raise WorldError(f"world {self.name} cannot restore a batch's state")
+
+    def frame(self, batch: EpisodeBatch, index: int) -> np.ndarray | None:
+        """An RGB picture of env `index` of a batch (for GIFs); None if the world cannot draw."""
+        return None
+
+    def check(self) -> None:
+        """Raise a `WorldError`/`ValueError` now if the world cannot make an episode."""
+        self.episodes(self.seeds.test(1))
+
+    @property
+    def n_actions(self) -> int:
+        return int(self.action_space.n)
+
+    @property
+    def observation_shape(self) -> tuple[int, ...]:
+        return tuple(self.observation_space.shape)
+
+    @property
+    def observation_dtype(self) -> np.dtype:
+        return np.dtype(self.observation_space.dtype)
+
+    def describe(self) -> str:
+        return self.name
+
+    @property
+    def observation_name(self) -> str:
+        """How messages name this world's observations."""
+        return "observations"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, World) and self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash(repr(sorted(self.to_dict().items())))

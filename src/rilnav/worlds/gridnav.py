@@ -1,0 +1,106 @@
+"""GridNav as a world: the native fast path on the batched core (bit for bit what the core computes)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces as gym_spaces
+
+from rilnav.env import core, spaces
+from rilnav.env.config import GridNavConfig
+from rilnav.env.symmetry import Symmetries, mirror_symmetries
+from rilnav.env.vector import GridNavVectorEnv
+from rilnav.worlds.base import StepOutcome, World
+
+
+class GridNavEpisodes:
+    """A batch of GridNav episodes on the core state; observations are computed once per step, when asked."""
+
+    def __init__(self, config: GridNavConfig, seeds: np.ndarray) -> None:
+        self.state = core.reset(config, seeds)
+        self.size = self.state.batch_size
+        self._obs = np.empty((self.size, *core.observation_shape(config)), dtype=core.observation_dtype(config))
+        self._fresh = False
+
+    def observations(self) -> np.ndarray:
+        if not self._fresh:
+            core.observe_into(self.state, self._obs)
+            self._fresh = True
+        return self._obs
+
+    def step(self, actions: np.ndarray, active: np.ndarray) -> StepOutcome:
+        result = core.step_inplace(self.state, np.asarray(actions, dtype=np.int64))
+        self._fresh = False
+        return StepOutcome(result.reward, result.terminated, result.truncated, result.success, result.collision)
+
+
+class GridNavWorld(World):
+    """rilnav's grid world (docs/environment.md) in the configuration `config`."""
+
+    def __init__(self, config: GridNavConfig) -> None:
+        if not isinstance(config, GridNavConfig):
+            raise ValueError(f"config must be a GridNavConfig, got {type(config).__name__}")
+        self.config = config
+        self.name = "gridnav" if config.layout is None else "gridnav (fixed map)"
+        self.encoder = "recentred-planes" if config.obs_mode == "grid" else "auto"
+        self.collision_ends_episode = config.collision_ends_episode
+
+    @property
+    def observation_space(self) -> gym_spaces.Box:
+        return spaces.observation_space(self.config)
+
+    @property
+    def action_space(self) -> gym_spaces.Discrete:
+        return spaces.action_space()
+
+    @property
+    def max_steps(self) -> int:
+        return self.config.max_steps
+
+    def episodes(self, seeds: np.ndarray) -> GridNavEpisodes:
+        return GridNavEpisodes(self.config, seeds)
+
+    def vector_env(self, num_envs: int) -> GridNavVectorEnv:
+        return GridNavVectorEnv(num_envs=num_envs, config=self.config)
+
+    def expert(self):
+        from rilnav.expert.planner import ExpertPolicy
+
+        return ExpertPolicy(self.config)
+
+    def symmetries(self) -> Symmetries:
+        return mirror_symmetries(self.config)
+
+    def snapshot(self, batch: GridNavEpisodes) -> core.EnvState:
+        return batch.state.copy()
+
+    def restore(self, batch: GridNavEpisodes, snapshot: core.EnvState) -> None:
+        for target, source in zip(batch.state.arrays(), snapshot.arrays(), strict=True):
+            target[...] = source
+        batch._fresh = False
+
+    def frame(self, batch: GridNavEpisodes, index: int) -> np.ndarray:
+        from rilnav.env.render import rgb_frame
+
+        return rgb_frame(batch.state, index)
+
+    def check(self) -> None:
+        core.reset(self.config, [0])  # a world that cannot make a map is refused here, before any output exists
+
+    @property
+    def observation_name(self) -> str:
+        return f"{self.config.obs_mode} observations"
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.config.to_dict()
+
+    def describe(self) -> str:
+        c = self.config
+        return f"GridNav {c.height}x{c.width}, {c.n_obstacles} obstacles, {c.n_agents} moving agents, {c.obs_mode}"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, GridNavWorld) and other.config == self.config
+
+    def __hash__(self) -> int:
+        return hash(self.config)

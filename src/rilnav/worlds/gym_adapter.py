@@ -1,0 +1,153 @@
+"""Any Gymnasium env as a world: a `Box` observation space and a `Discrete` action space, stepped one env at a
+time (the adapter's cost is the env's own). Success and collision are read from the step's `info["success"]` /
+`info["collision"]` when the env reports them, otherwise by the adapter's `Reading` (default: success is a
+termination with a positive reward; no collisions)."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+from rilnav.worlds.base import StateSnapshot, StepOutcome, World, WorldError
+
+DEFAULT_MAX_STEPS = 10_000
+"""Episode cap of an env that declares none (a rollout must end)."""
+
+
+@dataclass(frozen=True)
+class Reading:
+    """How a step's (reward, terminated, truncated, info) says success and collision, when info does not."""
+
+    success: Callable[[float, bool, bool, dict], bool] = lambda reward, terminated, truncated, info: \
+        bool(terminated and reward > 0)
+    collision: Callable[[float, bool, bool, dict], bool] = lambda reward, terminated, truncated, info: False
+
+    def read(self, reward: float, terminated: bool, truncated: bool, info: dict) -> tuple[bool, bool]:
+        success = info["success"] if "success" in info else self.success(reward, terminated, truncated, info)
+        collision = info["collision"] if "collision" in info else \
+            self.collision(reward, terminated, truncated, info)
+        return bool(success), bool(collision)
+
+
+class OutcomeInfo(gymnasium.Wrapper):
+    """Adds bool `success` and `collision` to every step's (and reset's) info, by the world's reading."""
+
+    def __init__(self, env: gymnasium.Env, reading: Reading) -> None:
+        super().__init__(env)
+        self.reading = reading
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        return obs, {**info, "success": False, "collision": False}
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        success, collision = self.reading.read(float(reward), bool(terminated), bool(truncated), info)
+        return obs, reward, terminated, truncated, {**info, "success": success, "collision": collision}
+
+
+class GymEpisodes:
+    """One env per seed, each reset with its seed and stepped while its episode lasts."""
+
+    def __init__(self, world: GymWorld, seeds: np.ndarray) -> None:
+        self.world = world
+        self.state = [world.make_env() for _ in range(len(seeds))]
+        self.size = len(self.state)
+        self._obs = np.empty((self.size, *world.observation_shape), dtype=world.observation_dtype)
+        for i, (env, seed) in enumerate(zip(self.state, seeds, strict=True)):
+            self._obs[i] = env.reset(seed=int(seed))[0]
+
+    def observations(self) -> np.ndarray:
+        return self._obs
+
+    def step(self, actions: np.ndarray, active: np.ndarray) -> StepOutcome:
+        n = self.size
+        reward, success, collision = np.zeros(n), np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
+        terminated, truncated = np.zeros(n, dtype=np.bool_), np.zeros(n, dtype=np.bool_)
+        for i in np.flatnonzero(active):
+            obs, r, term, trunc, info = self.state[i].step(int(actions[i]))
+            self._obs[i] = obs
+            reward[i], terminated[i], truncated[i] = float(r), bool(term), bool(trunc)
+            success[i], collision[i] = info["success"], info["collision"]
+        return StepOutcome(reward, terminated, truncated, success, collision)
+
+
+class GymWorld(World):
+    """A registered Gymnasium env id (with `kwargs`) as a world. `wrappers` adapt its observations (e.g. an
+    image-only, flattened view); the result must have a `Box` observation and a `Discrete` action space."""
+
+    def __init__(self, env_id: str, kwargs: dict[str, Any] | None = None, *, reading: Reading | None = None,
+                 wrappers: tuple[Callable[[gymnasium.Env], gymnasium.Env], ...] = (), name: str | None = None) -> None:
+        if env_id not in gymnasium.registry:
+            raise WorldError(f"env id {env_id!r} is not registered in Gymnasium (import the package that registers "
+                             "it, or check the spelling)")
+        self.env_id, self.kwargs = env_id, dict(kwargs or {})
+        self.reading = reading or Reading()
+        self.wrappers = wrappers
+        self.name = name or env_id
+        probe = self._make_raw()
+        try:
+            self._observation_space, self._action_space = probe.observation_space, probe.action_space
+            spec_steps = probe.spec.max_episode_steps if probe.spec is not None else None
+            self._max_steps = int(spec_steps or getattr(probe.unwrapped, "max_steps", None) or DEFAULT_MAX_STEPS)
+        finally:
+            probe.close()
+        if not isinstance(self._action_space, spaces.Discrete):
+            raise WorldError(f"{env_id} has a {type(self._action_space).__name__} action space: rilnav's learners "
+                             "need Discrete actions")
+        if int(self._action_space.start) != 0:
+            raise WorldError(f"{env_id}'s Discrete actions start at {self._action_space.start}: rilnav needs 0..n-1")
+        if not isinstance(self._observation_space, spaces.Box):
+            raise WorldError(f"{env_id} has a {type(self._observation_space).__name__} observation space: rilnav's "
+                             "learners need a Box (wrap the env to give one)")
+
+    def _make_raw(self) -> gymnasium.Env:
+        env = gymnasium.make(self.env_id, **self.kwargs)
+        for wrap in self.wrappers:
+            env = wrap(env)
+        return env
+
+    def make_env(self) -> gymnasium.Env:
+        """One env of this world, whose infos carry `success` and `collision`."""
+        return OutcomeInfo(self._make_raw(), self.reading)
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        return self._observation_space
+
+    @property
+    def action_space(self) -> spaces.Discrete:
+        return self._action_space
+
+    @property
+    def max_steps(self) -> int:
+        return self._max_steps
+
+    def episodes(self, seeds: np.ndarray) -> GymEpisodes:
+        return GymEpisodes(self, np.asarray(seeds))
+
+    def vector_env(self, num_envs: int) -> SyncVectorEnv:
+        return SyncVectorEnv([self.make_env for _ in range(num_envs)], autoreset_mode=AutoresetMode.NEXT_STEP)
+
+    def snapshot(self, batch: GymEpisodes) -> StateSnapshot:
+        return StateSnapshot(copy.deepcopy(batch.state), batch.observations().copy())
+
+    def restore(self, batch: GymEpisodes, snapshot: StateSnapshot) -> None:
+        batch.state = copy.deepcopy(snapshot.state)
+        batch._obs[...] = snapshot.observations
+
+    def frame(self, batch: GymEpisodes, index: int) -> np.ndarray | None:
+        return None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "gymnasium", "id": self.env_id, "kwargs": self.kwargs}
+
+    def describe(self) -> str:
+        return f"{self.env_id} (Gymnasium)"
