@@ -32,6 +32,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     info.add_argument("--json", action="store_true", help="print JSON instead of a table")
     info.set_defaults(run=run_info)
 
+    export = commands.add_parser("export", help="write a demonstrations file as a Minari dataset (Farama format)")
+    export.add_argument("file", help="demonstrations file (.npz)")
+    export.add_argument("--minari", required=True, metavar="DATASET_ID",
+                        help="Minari dataset id to create, e.g. rilnav/gridnav-expert-v0 (in MINARI_DATASETS_PATH)")
+    export.add_argument("--author", help="dataset author")
+    export.add_argument("--description", help="dataset description")
+    export.set_defaults(run=run_export)
+
+    import_ = commands.add_parser("import", help="read a Minari dataset of rilnav's env into a demonstrations file")
+    import_.add_argument("dataset", metavar="DATASET_ID", help="Minari dataset id (or the dataset's folder)")
+    import_.add_argument("--out", required=True, metavar="FILE", help="demonstrations file to write (.npz)")
+    import_.set_defaults(run=run_import)
+
 
 def run_collect(args: argparse.Namespace) -> int:
     if not 1 <= args.episodes <= DATASET_STRIDE:
@@ -40,6 +53,7 @@ def run_collect(args: argparse.Namespace) -> int:
     if not 0 <= args.seed <= MAX_DATASET_SEED:
         raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
     config = load_learning_world(args)
+    config.require_expert("collecting demonstrations")
     demos.check_writable(args.out)
     from tqdm import tqdm
 
@@ -72,8 +86,28 @@ def run_info(args: argparse.Namespace) -> int:
     for key in ("success_rate", "collision_rate", "mean_length"):
         print(f"{key:15s} {summary[key]:.4f}")
     print(f"obs_mode        {summary['obs_mode']}")
-    config = {key: value for key, value in summary["config"].items() if key != "layout"}
+    config = {key: value for key, value in summary["config"].items() if key != "layout"}  # (a world's fields)
     print("config          " + ", ".join(f"{key}={value}" for key, value in config.items()))
-    if summary["config"]["layout"]:
+    if summary["config"].get("layout"):
         print("layout\n" + summary["config"]["layout"].strip())
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from rilnav.demos_minari import export_minari
+
+    data = demos.load(args.file)
+    dataset = export_minari(data, args.minari, author=args.author, description=args.description)
+    print(f"wrote Minari dataset {args.minari} ({data.n_episodes} episodes, {data.n_transitions} steps) "
+          f"to {getattr(dataset.spec, 'data_path', 'the Minari datasets folder')}")
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    from rilnav.demos_minari import import_minari
+
+    demos.check_writable(args.out)
+    data = import_minari(args.dataset)
+    path = demos.save(data, args.out)
+    print(f"wrote {data.n_episodes} episodes, {data.n_transitions} transitions from {args.dataset} to {path}")
     return 0
