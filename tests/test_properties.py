@@ -1,4 +1,4 @@
-"""Property tests of the environment core over drawn configs and seeds (DESIGN.md, "Environment semantics").
+"""Property tests of the environment core over drawn configs and seeds (docs/environment.md, "One step").
 
 Every property is checked on random maps after reset and over random-action steps (with autoreset of the
 environments whose episode ended). Hypothesis runs derandomized and without an example database, so the

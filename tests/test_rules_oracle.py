@@ -1,11 +1,11 @@
-"""The batched Numba core against an independent pure-Python reading of DESIGN.md's step rules.
+"""The batched Numba core against an independent pure-Python reading of the step rules in docs/environment.md.
 
-`oracle_step` below is written from DESIGN.md ("Environment semantics"), not from `core.py`: one step of
+`oracle_step` below is written from docs/environment.md ("One step"), not from `core.py`: one step of
 one environment on plain Python tuples. The only thing it shares with the implementation is where the
 moving agents' random directions come from: `draw_below(seed, STREAM_MOVERS, episode, step_index,
 mover_index, 4)` (counter-based randomness, so the direction is part of the contract, not of the rules).
 
-Rules (DESIGN.md, made precise where it is terse):
+Rules (docs/environment.md, made precise where it is terse):
   * the agent moves first; off the grid it stays (a "wall" collision only with `wall_is_obstacle`); into
     an obstacle it collides and stays on its previous cell;
   * then every moving agent, in index order, takes a direction and stays if the target is off the grid,
@@ -63,7 +63,7 @@ def mover_direction(seed: int, episode: int, step_index: int, mover: int) -> int
 
 def oracle_step(cfg: GridNavConfig, obstacles: set, goal: tuple, agent: tuple, movers: list,
                 seed: int, episode: int, steps_before: int, action: int) -> Outcome:
-    """One step of one environment, from DESIGN.md's rules."""
+    """One step of one environment, from the rules of docs/environment.md."""
     height, width = cfg.height, cfg.width
 
     def on_grid(cell):

@@ -1,4 +1,4 @@
-"""Disjoint seed ranges for training, validation and test maps (DESIGN.md, "Evaluation protocol")."""
+"""Disjoint seed ranges for training, validation and test maps (docs/environment.md, "Evaluation protocol")."""
 
 from __future__ import annotations
 

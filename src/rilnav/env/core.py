@@ -5,7 +5,7 @@
 rules themselves live in the Numba kernels below (`_reset_env`, `_step_env`, `_observe_*_env`), applied
 to each environment of the batch in turn, so a batch of B is exactly B single environments.
 
-A step, for each environment (DESIGN.md, "Environment semantics"):
+A step, for each environment (docs/environment.md, "One step"):
   1. the agent moves; off the grid it stays put (a "wall" collision only with `wall_is_obstacle`);
      into an obstacle it collides and is put back;
   2. every moving agent, in index order, draws a direction and moves unless the target cell is off the

@@ -1,4 +1,5 @@
-"""Text maps: parse and emit the DESIGN.md format (`A` start, `G` goal, `X` obstacle, `o` mover, `.` free).
+"""Text maps: parse and emit the format of docs/environment.md, "Maps" (`A` start, `G` goal, `X` obstacle,
+`o` mover, `.` free).
 
 One row a line. Leading and trailing blank lines and surrounding spaces on a line are ignored, so a map
 can sit indented inside a TOML multi-line string; every error names the line and column it found.
