@@ -174,6 +174,14 @@ def test_bad_worlds_are_one_line_exit_2_and_nothing_written(tmp_path, monkeypatc
     assert not list(tmp_path.iterdir())
 
 
+def test_worlds_pickle_for_worker_processes():
+    import pickle
+
+    for world in (LineWorld(), as_world("MiniGrid-Dynamic-Obstacles-8x8-v0"), as_world(rilnav.GridNavConfig())):
+        again = pickle.loads(pickle.dumps(world))
+        assert again == world and type(again) is type(world)
+
+
 def test_worlds_round_trip_through_their_descriptions():
     for world in (GridNavWorld(rilnav.GridNavConfig(obs_mode="egocentric")), as_world("CartPole-v1"),
                   as_world("MiniGrid-Dynamic-Obstacles-6x6-v0")):

@@ -37,7 +37,7 @@ def train(algo: str, config: World | GridNavConfig | str, *, episodes: int | Non
           seed: int = 0, device: str = "cpu", algo_config: Any = None,
           callback: Callable[[TrainingLog], bool | None] | None = None,
           on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
-          on_phase: Callable[[str], None] | None = None) -> Any:
+          on_phase: Callable[[str], None] | None = None, parts: dict[str, Any] | None = None) -> Any:
     """Train a registered algorithm (`rilnav.agents.registry`: rl, il, ril, qtable, ...) in a world; returns a
     policy with `act`, `save`, `load`.
 
@@ -48,7 +48,8 @@ def train(algo: str, config: World | GridNavConfig | str, *, episodes: int | Non
     `ValueError` naming it. Online learners (rl, ril): `callback(log)` after every collected batch (False
     stops), `on_step(run)` sees the DQN run's state (`training_checkpoint.Checkpointer` writes checkpoints
     from it), `run` resumes a run restored by `training_checkpoint.load_checkpoint`; ril: `on_phase(name)` as
-    each of its phases starts.
+    each of its phases starts. `parts`: policies of the algorithms the entry `reuses` (RIL: "rl", "il"),
+    already trained with the same budgets, to start from.
     """
     entry = registry.get(algo) if isinstance(algo, str) else registry.get(repr(algo))
     world = _world(config)
@@ -58,6 +59,10 @@ def train(algo: str, config: World | GridNavConfig | str, *, episodes: int | Non
                                      "on_step": on_step is not None, "run": run is not None})
     if demos is not None and num_demos is not None:
         raise ValueError("give demos or num_demos, not both")
+    unknown = sorted(set(parts or {}) - set(entry.reuses))
+    if unknown:
+        raise ValueError(f"parts {', '.join(unknown)} do not apply to {algo} (it reuses "
+                         f"{', '.join(entry.reuses) or 'none'})")
     if entry.check_world is not None:
         entry.check_world(world)
     torch_device = resolve_device(device)
@@ -66,7 +71,8 @@ def train(algo: str, config: World | GridNavConfig | str, *, episodes: int | Non
     if entry.demonstrations:
         demos = demonstrations(world, demos, DEFAULT_NUM_DEMOS if num_demos is None else num_demos, seed)
     return entry.train(TrainRequest(world, settings, seed, torch_device, iterations=iterations, demos=demos,
-                                    callback=callback, on_step=on_step, run=run, on_phase=on_phase))
+                                    callback=callback, on_step=on_step, run=run, on_phase=on_phase,
+                                    parts=dict(parts or {})))
 
 
 def _world(config: object) -> World:

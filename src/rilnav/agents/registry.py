@@ -9,13 +9,15 @@ with `algo`, `act`, `save` and `from_run`) plus one `register(Algorithm(...))` l
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
-import torch
-
-from rilnav.demos import Demonstrations
 from rilnav.worlds import World
+
+if TYPE_CHECKING:
+    import torch
+
+    from rilnav.demos import Demonstrations
 
 BUDGETS = ("episodes", "iterations")
 DEMONSTRATION_ARGUMENTS = ("demos", "num_demos")
@@ -41,6 +43,8 @@ class TrainRequest:
     on_step: Callable | None = None
     run: Any = None
     on_phase: Callable[[str], None] | None = None
+    parts: dict[str, Any] = field(default_factory=dict)
+    """Policies of the algorithms in the entry's `reuses`, trained in the same run, to start from."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,8 @@ class Algorithm:
     """One registry entry."""
 
     name: str
+    label: str
+    """How tables and figures name it."""
     summary: str
     """One line for `--help` and the docs."""
     config_type: type
@@ -66,7 +72,11 @@ class Algorithm:
     options: tuple[str, ...] = ()
     """Algorithm-specific options of `rilnav train` (fields of its config), e.g. RIL's `variant`."""
     check_world: Callable[[World], None] | None = None
-    """Raises `ValueError` for a world the algorithm cannot learn in."""
+    """Raises `ValueError` for a world the algorithm cannot learn in; None: it learns in any world (and
+    `compare` runs it)."""
+    reuses: tuple[str, ...] = ()
+    """Algorithms whose policies, trained in the same comparison, this one starts from (RIL: its RL and IL
+    parts), so that its extra cost is its own work."""
 
 
 ALGORITHMS: dict[str, Algorithm] = {}
@@ -140,13 +150,13 @@ def _register_builtins() -> None:
     from rilnav.agents import il, qtable, ril, rl
     from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, TablePolicy
 
-    register(Algorithm("rl", "DQN (paper Alg. 1): Double-DQN from interaction", rl.DQNConfig, rl.train_rl,
+    register(Algorithm("rl", "RL (DQN)", "DQN (paper Alg. 1): Double-DQN from interaction", rl.DQNConfig, rl.train_rl,
                        DQNPolicy, ("episodes", "iterations"), rl.with_budget, online=True))
-    register(Algorithm("il", "behaviour cloning (paper Alg. 2) from demonstrations", il.BCConfig, il.train_il,
+    register(Algorithm("il", "IL (BC)", "behaviour cloning (paper Alg. 2) from demonstrations", il.BCConfig, il.train_il,
                        BCPolicy, ("iterations",), il.with_budget, demonstrations=True))
-    register(Algorithm("ril", "RIL (paper Alg. 4): DQN + BC + the learned gate", ril.RILConfig, ril.train_ril_request,
+    register(Algorithm("ril", "RIL", "RIL (paper Alg. 4): DQN + BC + the learned gate", ril.RILConfig, ril.train_ril_request,
                        RILPolicy, ("episodes", "iterations"), ril.with_budget, demonstrations=True, online=True,
-                       options=("variant",)))
-    register(Algorithm("qtable", "tabular Q-learning on a fixed map without movers (a reference)",
+                       options=("variant",), reuses=("rl", "il")))
+    register(Algorithm("qtable", "Q-table", "tabular Q-learning on a fixed map without movers (a reference)",
                        qtable.QTableConfig, qtable.train_table, TablePolicy, ("episodes",), qtable.with_budget,
                        check_world=qtable.check_world))

@@ -197,9 +197,11 @@ def with_budget(config: RILConfig, episodes: int | None, iterations: int | None)
 
 def train_ril_request(request):
     """The registry's train function: a `RILPolicy`."""
-    return train_ril_policy(request.world, request.algo_config, request.demos, request.seed, request.device,
-                            callback=request.callback, on_step=request.on_step, run=request.run,
-                            on_phase=request.on_phase)
+    config = request.algo_config
+    rl = request.parts.get("rl") if config.variant == "paper" else None  # the guided variant trains its own
+    return train_ril_policy(request.world, config, request.demos, request.seed, request.device,
+                            callback=request.callback, rl=rl, il=request.parts.get("il"), on_step=request.on_step,
+                            run=request.run, on_phase=request.on_phase)
 
 
 def train_ril_policy(world: World | GridNavConfig, ril: RILConfig, demos: Demonstrations, seed: int,

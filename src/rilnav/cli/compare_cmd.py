@@ -19,6 +19,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--num-demos", type=int, help="expert demonstrations for IL (default 2000; --quick: 300)")
     compare.add_argument("--test-maps", type=int, default=500, help="fixed test maps (default 500)")
     compare.add_argument("--variant", choices=("paper", "guided"), help="RIL variant (default: the better measured)")
+    compare.add_argument("--small-validation", action="store_true",
+                         help="RIL's validation-map work (fine-tuning, DAgger, gate) at --quick's sizes, for slow "
+                              "worlds (docs/cli.md)")
     compare.add_argument("--workers", type=int, default=0, help="processes for the seeds (default: one per core)")
     compare.add_argument("--out", default="out/compare", metavar="DIR", help="output folder (default out/compare)")
     compare.add_argument("--json", metavar="FILE", help="also write the JSON results here")
@@ -33,7 +36,8 @@ def run_compare_command(args: argparse.Namespace) -> int:
     for name, value in given.items():
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
-    extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers, **given}
+    extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers,
+             "small_validation": args.small_validation, **given}
     config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
     world = load_learning_world(args)
     out = Path(args.out)
@@ -51,7 +55,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
           f"demonstrations, {config.test_maps} test maps", file=sys.stderr)
 
     def progress(row: dict) -> None:
-        shown = ", ".join(f"{name} {row['metrics'][name]['success_rate']:.3f}" for name in ("rl", "il", "ril"))
+        shown = ", ".join(f"{name} {metrics['success_rate']:.3f}" for name, metrics in row["metrics"].items())
         print(f"  seed {row['seed']} done in {row['seconds']['total']:.0f} s: success {shown}", file=sys.stderr)
 
     document = run_compare(world, config, out, progress=progress)

@@ -23,8 +23,12 @@ from rilnav.experiments.backends import cores, run_tasks
 from rilnav.experiments.stats import summarise
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
-ALGOS = ("rl", "il", "ril")
-"""What compare trains (the registry's learners RL, IL and RIL; RIL reuses the seed's RL and IL parts)."""
+def algorithms() -> tuple[str, ...]:
+    """What compare trains: every registered learner that learns in any world (`registry.learners()`), in
+    registry order, so an algorithm comes after those it reuses."""
+    from rilnav.agents import registry
+
+    return registry.learners()
 ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
 """RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
 
@@ -47,6 +51,10 @@ class CompareConfig:
     """Processes for the seeds; 0: as many as there are cores (at most one per seed)."""
     quick: bool = False
     """Small budgets everywhere (a smoke run of the whole pipeline, about 30 s)."""
+    small_validation: bool = False
+    """RIL's validation-map work at `quick`'s sizes (RL fine-tuning 30 episodes, 1 DAgger round of 200 maps, 3
+    CEM rounds of 8 gates on 100 maps, selection on 200), the training budgets unchanged: for worlds whose
+    episodes are slow to play (a Gymnasium env stepped in Python), where the full gate fit takes hours."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("episodes",))
@@ -54,7 +62,7 @@ class CompareConfig:
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("num_demos",), low=2)
         require_ints(self, ("workers",), low=0)
-        require_bools(self, ("quick",))
+        require_bools(self, ("quick", "small_validation"))
         from rilnav.agents.ril import VARIANTS
 
         if self.variant is not None and self.variant not in VARIANTS:
@@ -72,51 +80,49 @@ def _ril_config(config: CompareConfig):
     from rilnav.agents.rl import DQNConfig
 
     ril = RILConfig(variant=config.variant or DEFAULT_VARIANT, dqn=DQNConfig(episodes=config.episodes))
-    if config.quick:
+    if config.quick or config.small_validation:
         ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
                       gate=GateConfig(generations=3, population=8, elites=2, train_maps=100, selection_maps=200))
     return ril
 
 
 def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
-    """Train RL, IL and RIL with one seed and evaluate them on the test maps (runs in a worker process)."""
+    """Train every learner of the registry with one seed and evaluate them on the test maps (runs in a worker
+    process)."""
     import torch
 
+    from rilnav.agents import registry
     from rilnav.agents.api import train
-    from rilnav.agents.ril import train_ril_policy
     from rilnav.agents.gate import IntegratedPolicy
-    from rilnav.evaluate import evaluate
     from rilnav.collect import collect_demonstrations
+    from rilnav.evaluate import evaluate
 
     torch.set_num_threads(1)
     start, seconds = time.perf_counter(), {}
     ril_config = _ril_config(config)
+    configs = {"ril": ril_config, "rl": ril_config.dqn, "il": ril_config.bc}  # RIL's parts = the baselines
     demos = collect_demonstrations(world, config.num_demos, seed=seed)
-
-    clock = time.perf_counter()
-    il = train("il", world, demos=demos, seed=seed, algo_config=ril_config.bc)
-    seconds["il"] = time.perf_counter() - clock
-
-    clock = time.perf_counter()
-    rl = train("rl", world, seed=seed, algo_config=ril_config.dqn)
-    seconds["rl"] = time.perf_counter() - clock
-
-    # RIL starts from the same IL (and, in the paper variant, the same RL) as the baselines: its extra cost is
-    # fine-tuning on validation maps and the gate, which the report lists.
-    clock = time.perf_counter()
-    reuse_rl = rl if ril_config.variant == "paper" else None
-    ril = train_ril_policy(world, ril_config, demos, seed, torch.device("cpu"), rl=reuse_rl, il=il)
-    seconds["ril"] = time.perf_counter() - clock
+    # An algorithm that reuses others (RIL: the seed's IL and, in the paper variant, RL) starts from them: its
+    # extra cost is its own work (fine-tuning on validation maps and the gate), which the report lists.
+    policies: dict[str, object] = {}
+    for name in algorithms():
+        entry = registry.get(name)
+        clock = time.perf_counter()
+        policies[name] = train(name, world, seed=seed, algo_config=configs.get(name),
+                               demos=demos if entry.demonstrations else None,
+                               parts={part: policies[part] for part in entry.reuses})
+        seconds[name] = time.perf_counter() - clock
+    ril = policies["ril"]
 
     maps = world.seeds.test(config.test_maps)
-    metrics = {name: evaluate(policy, world, maps).to_dict() for name, policy in (("rl", rl), ("il", il), ("ril", ril))}
+    metrics = {name: evaluate(policy, world, maps).to_dict() for name, policy in policies.items()}
     # Where RIL's gain comes from: its fine-tuned parts alone, and its mixture with the gate fixed at w = 0.5.
     even = IntegratedPolicy(ril.rl, ril.il, ril.gate, ril.temperature, fixed_weight=0.5)
     ablations = {name: evaluate(policy, world, maps).to_dict()
                  for name, policy in (("ril_rl_part", ril.rl), ("ril_il_part", ril.il), ("ril_fixed_0.5", even))}
     if runs_dir is not None:
         (Path(runs_dir) / f"seed{seed}").mkdir(parents=True, exist_ok=True)
-        for name, policy in (("rl", rl), ("il", il), ("ril", ril)):
+        for name, policy in policies.items():
             policy.save(Path(runs_dir) / f"seed{seed}" / name)
     seconds["total"] = time.perf_counter() - start
     return {"seed": seed, "metrics": metrics, "ablations": ablations, "seconds": seconds,
@@ -151,7 +157,7 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
     per_seed.sort(key=lambda row: row["seed"])
 
     maps = world.seeds.test(config.test_maps)
-    by_algo = {name: [row["metrics"][name] for row in per_seed] for name in ALGOS}
+    by_algo = {name: [row["metrics"][name] for row in per_seed] for name in algorithms()}
     expert = world.expert()
     if expert is not None:
         by_algo["expert"] = [evaluate(expert, world, maps).to_dict()]

@@ -15,10 +15,16 @@ from rilnav.experiments.stats import CONFIDENCE, Summary, intervals_disjoint
 Results = Mapping[str, Mapping[str, Summary]]
 """Algorithm name -> metric name -> summary (as made by `stats.summarise`)."""
 
-LABELS = {"rl": "RL (DQN)", "il": "IL (BC)", "ril": "RIL", "expert": "expert", "random": "random",
-          "ril_rl_part": "RIL's RL part (fine-tuned)", "ril_il_part": "RIL's IL part (after DAgger)",
-          "ril_fixed_0.5": "RIL with w fixed at 0.5"}
-"""Display labels of the known algorithms, in display order."""
+REFERENCE_LABELS = {"expert": "expert", "random": "random", "ril_rl_part": "RIL's RL part (fine-tuned)",
+                    "ril_il_part": "RIL's IL part (after DAgger)", "ril_fixed_0.5": "RIL with w fixed at 0.5"}
+"""Display labels of the reference policies and RIL's ablations (the algorithms' own come from the registry)."""
+
+
+def labels() -> dict[str, str]:
+    """Display labels of the registered algorithms (registry order), then the references, in display order."""
+    from rilnav.agents import registry
+
+    return {**{name: registry.get(name).label for name in registry.names()}, **REFERENCE_LABELS}
 METRICS = (
     "success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "time_to_goal_seconds", "timeout_rate"
 )
@@ -32,12 +38,13 @@ HIGHER_IS_BETTER = {
 
 def label(name: str) -> str:
     """The display label of an algorithm (its own name when unknown)."""
-    return LABELS.get(name, name)
+    return labels().get(name, name)
 
 
 def ordered(results: Results) -> list[str]:
     """The algorithms present: known ones in display order, then unknown ones in their given order."""
-    return [n for n in LABELS if n in results] + [n for n in results if n not in LABELS]
+    known = labels()
+    return [n for n in known if n in results] + [n for n in results if n not in known]
 
 
 def _number(value: float, metric: str) -> str:

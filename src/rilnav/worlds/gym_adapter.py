@@ -6,6 +6,7 @@ termination with a positive reward; no collisions)."""
 from __future__ import annotations
 
 import copy
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -21,13 +22,27 @@ DEFAULT_MAX_STEPS = 10_000
 """Episode cap of an env that declares none (a rollout must end)."""
 
 
+def terminated_with_reward(reward: float, terminated: bool, truncated: bool, info: dict) -> bool:
+    """Success by default: the episode terminated with a positive reward."""
+    return bool(terminated and reward > 0)
+
+
+def terminated_with_penalty(reward: float, terminated: bool, truncated: bool, info: dict) -> bool:
+    """A collision in worlds that end an episode with a negative reward on one (MiniGrid's)."""
+    return bool(terminated and reward < 0)
+
+
+def never(reward: float, terminated: bool, truncated: bool, info: dict) -> bool:
+    return False
+
+
 @dataclass(frozen=True)
 class Reading:
-    """How a step's (reward, terminated, truncated, info) says success and collision, when info does not."""
+    """How a step's (reward, terminated, truncated, info) says success and collision, when info does not.
+    Module-level functions keep a world picklable (worker processes receive it)."""
 
-    success: Callable[[float, bool, bool, dict], bool] = lambda reward, terminated, truncated, info: \
-        bool(terminated and reward > 0)
-    collision: Callable[[float, bool, bool, dict], bool] = lambda reward, terminated, truncated, info: False
+    success: Callable[[float, bool, bool, dict], bool] = terminated_with_reward
+    collision: Callable[[float, bool, bool, dict], bool] = never
 
     def read(self, reward: float, terminated: bool, truncated: bool, info: dict) -> tuple[bool, bool]:
         success = info["success"] if "success" in info else self.success(reward, terminated, truncated, info)
@@ -89,6 +104,9 @@ class GymWorld(World):
             raise WorldError(f"env id {env_id!r} is not registered in Gymnasium (import the package that registers "
                              "it, or check the spelling)")
         self.env_id, self.kwargs = env_id, dict(kwargs or {})
+        entry = gymnasium.registry[env_id].entry_point
+        self._package = entry.split(":")[0].split(".")[0] if isinstance(entry, str) else None
+        """The package whose import registers the id (a worker process that unpickles the world imports it)."""
         self.reading = reading or Reading()
         self.wrappers = wrappers
         self.name = name or env_id
@@ -109,6 +127,8 @@ class GymWorld(World):
                              "learners need a Box (wrap the env to give one)")
 
     def _make_raw(self) -> gymnasium.Env:
+        if self.env_id not in gymnasium.registry and self._package is not None:
+            importlib.import_module(self._package)
         env = gymnasium.make(self.env_id, **self.kwargs)
         for wrap in self.wrappers:
             env = wrap(env)

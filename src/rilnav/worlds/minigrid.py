@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rilnav.worlds.base import WorldError
-from rilnav.worlds.gym_adapter import GymWorld, Reading
+from rilnav.worlds.gym_adapter import GymWorld, Reading, terminated_with_penalty, terminated_with_reward
 
 DYNAMIC_OBSTACLES = tuple(f"MiniGrid-Dynamic-Obstacles-{size}-v0" for size in ("5x5", "6x6", "8x8", "16x16"))
 IMAGE_SCALE = 10.0
@@ -35,14 +35,15 @@ def flat_image(env: gymnasium.Env) -> gymnasium.Env:
     image = ImgObsWrapper(env)
     size = int(np.prod(image.observation_space.shape))
     box = spaces.Box(0.0, 1.0, shape=(size,), dtype=np.float32)
-    return gymnasium.wrappers.TransformObservation(
-        image, lambda obs: (obs.reshape(-1) / IMAGE_SCALE).astype(np.float32), box)
+    return gymnasium.wrappers.TransformObservation(image, scaled_flat, box)
 
 
-MINIGRID_READING = Reading(
-    success=lambda reward, terminated, truncated, info: bool(terminated and reward > 0),
-    collision=lambda reward, terminated, truncated, info: bool(terminated and reward < 0),
-)
+def scaled_flat(image: np.ndarray) -> np.ndarray:
+    """MiniGrid's (7, 7, 3) image encoding as 147 float32 values in [0, 1]."""
+    return (image.reshape(-1) / IMAGE_SCALE).astype(np.float32)
+
+
+MINIGRID_READING = Reading(success=terminated_with_reward, collision=terminated_with_penalty)
 
 
 class MiniGridExpert:
