@@ -176,7 +176,7 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["train", "rl", "--out", "r", "--config", "bad.toml"], "n_obstacles=500"),
         (["train", "rl", "--out", "r", "--seed", "-1"], "--seed -1 is out of range: allowed 0..65535"),
         (["train", "rl", "--out", "r", "--seed", str(2**64)], "is out of range: allowed 0..65535"),
-        (["train", "ppo", "--out", "r"], "invalid choice"),
+        (["train", "ppo", "--out", "r"], "algo='ppo' is unknown: allowed rl, il, ril, qtable"),
         (["train", "il", "--out", "r", "--variant", "paper"], "--variant does not apply to il (only to ril)"),
         (["train", "ril", "--out", "r", "--variant", "both"], "invalid choice"),
         (["train", "ril", "--out", "r", "--num-demos", "0"], "--num-demos 0"),

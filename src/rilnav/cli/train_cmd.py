@@ -15,15 +15,13 @@ from rilnav.cli.world import add_world_options, load_learning_world
 from rilnav.rollout import METRIC_KEYS
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
-ALGORITHMS = ("rl", "il", "ril", "qtable")
-"""The registry's names (`rilnav.agents.registry.names()`; a test checks they agree), listed here so that
-`rilnav --help` does not import torch."""
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser("train", help="train a registered algorithm: rl (DQN), il (behaviour cloning), "
-                                                "ril, qtable")
-    train.add_argument("algo", choices=ALGORITHMS)
+                                                "ril, qtable, ...")
+    train.add_argument("algo", metavar="ALGO", help="a registered algorithm (rilnav.agents.registry): rl, il, ril, "
+                                                    "qtable, ...; an unknown name is refused listing them")
     train.add_argument("--out", metavar="RUN_DIR", help="run directory to write (required unless --resume)")
     add_world_options(train)
     train.add_argument("--episodes", type=int, help="training episodes (rl, ril, qtable)")
@@ -63,6 +61,7 @@ def _flag(name: str) -> str:
 def _check_counts(args: argparse.Namespace) -> None:
     from rilnav.agents import registry
 
+    registry.get(args.algo)  # an unknown name: one line listing the registered ones
     for name in ("episodes", "iterations", "num_demos"):
         value = getattr(args, name)
         if value is not None and value < 1:
