@@ -141,7 +141,7 @@ def test_networks_expose_features_and_act_on_a_batch_of_500_in_one_pass(obs_mode
 
 
 @pytest.mark.parametrize("algo, kwargs, message", [
-    ("rl", {"config": {}}, "config must be a GridNavConfig, a World or a registered env id, got dict"),
+    ("rl", {"config": {}}, "world must be a GridNavConfig, a World or a registered env id, got dict"),
     ("rl", {"episodes": 0}, "episodes=0 must be an integer >= 1"),
     ("rl", {"iterations": "5"}, "iterations='5' must be an integer >= 1"),
     ("rl", {"seed": 1.5}, "seed=1.5 is out of range"),

@@ -188,3 +188,28 @@ def test_worlds_round_trip_through_their_descriptions():
         assert isinstance(world, World) and from_dict(json.loads(json.dumps(world.to_dict()))) == world
     with pytest.raises(WorldError, match="unknown world description"):
         from_dict({"kind": "elsewhere"})
+
+
+def test_a_minigrid_dqn_run_checkpoints_and_resumes_with_its_learner_state(tmp_path):
+    from rilnav.agents.rl import train_dqn
+    from rilnav.agents.training_checkpoint import Checkpointer, load_checkpoint
+
+    world = as_world("MiniGrid-Dynamic-Obstacles-5x5-v0")
+    config = DQNConfig(episodes=30, learning_starts=100, batch_size=32, num_envs=4)
+    saver = Checkpointer(tmp_path / "checkpoint.safetensors", world, config, 1)
+    interrupted, _ = train_dqn(world, config, seed=1, on_step=saver, callback=lambda log: log.episodes < 12)
+    saver.save()
+    restored_world, restored_config, seed, run = load_checkpoint(tmp_path / "checkpoint.safetensors")
+    assert (restored_world, restored_config, seed) == (world, config, 1)
+    assert all(torch_equal(a, b) for a, b in zip(run.q_net.state_dict().values(),
+                                                 interrupted.state_dict().values(), strict=True))
+    assert not run.resetting.any() and run.obs.shape == (4, 147)  # the envs restart on fresh training maps
+    before = (run.log.episodes, run.log.updates)
+    _, log = train_dqn(restored_world, restored_config, seed=seed, run=run)
+    assert 12 <= before[0] < 30 <= log.episodes and log.updates > before[1]
+
+
+def torch_equal(a, b) -> bool:
+    import torch
+
+    return bool(torch.equal(a, b))

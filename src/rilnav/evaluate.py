@@ -34,7 +34,7 @@ def evaluate(policy: Policy | StatePolicy, world: World | GridNavConfig | str,
     if not callable(getattr(policy, "act_state", None)) and not callable(getattr(policy, "act", None)):
         raise ValueError(f"policy must have act(observations) or act_state(state), got {type(policy).__name__}")
     if not isinstance(world, (World, GridNavConfig, str)):
-        raise ValueError(f"config must be a GridNavConfig, a World or an env id, got {type(world).__name__}")
+        raise ValueError(f"world must be a GridNavConfig, a World or a registered env id, got {type(world).__name__}")
     world = as_world(world)
     trained_in = getattr(policy, "world", None)  # rilnav's learners know the world they were trained in
     if isinstance(trained_in, World) and not callable(getattr(policy, "act_state", None)) \

@@ -32,7 +32,7 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def train(algo: str, config: World | GridNavConfig | str, *, episodes: int | None = None,
+def train(algo: str, world: World | GridNavConfig | str, *, episodes: int | None = None,
           iterations: int | None = None, demos: Demonstrations | None = None, num_demos: int | None = None,
           seed: int = 0, device: str = "cpu", algo_config: Any = None,
           callback: Callable[[TrainingLog], bool | None] | None = None,
@@ -52,7 +52,7 @@ def train(algo: str, config: World | GridNavConfig | str, *, episodes: int | Non
     already trained with the same budgets, to start from.
     """
     entry = registry.get(algo) if isinstance(algo, str) else registry.get(repr(algo))
-    world = _world(config)
+    world = _world(world)
     _check_values(entry, episodes, iterations, demos, num_demos, seed, algo_config)
     registry.check_applicable(algo, {"episodes": episodes is not None, "iterations": iterations is not None,
                                      "demos": demos is not None, "num_demos": num_demos is not None,
@@ -75,11 +75,11 @@ def train(algo: str, config: World | GridNavConfig | str, *, episodes: int | Non
                                     parts=dict(parts or {})))
 
 
-def _world(config: object) -> World:
+def _world(world: object) -> World:
     try:
-        return as_world(config)
+        return as_world(world)
     except WorldError as error:
-        raise ValueError(f"config {error}") from None
+        raise ValueError(f"world {error}") from None
 
 
 def _check_values(entry: registry.Algorithm, episodes: int | None, iterations: int | None,
