@@ -213,3 +213,20 @@ def torch_equal(a, b) -> bool:
     import torch
 
     return bool(torch.equal(a, b))
+
+
+@pytest.mark.parametrize("world", [as_world(rilnav.GridNavConfig(obs_mode="egocentric")),
+                                   as_world("MiniGrid-Dynamic-Obstacles-8x8-v0")], ids=["gridnav", "minigrid"])
+def test_the_expert_labels_the_states_of_a_running_vector_env(world):
+    envs = world.vector_env(4)
+    envs.reset(seed=[int(s) for s in world.seeds.train(4)])
+    expert = world.expert()
+    wins = 0
+    for _ in range(world.max_steps):
+        actions = np.asarray(expert.act_state(world.vector_state(envs)))
+        assert actions.shape == (4,) and 0 <= actions.min() and actions.max() < world.n_actions
+        _, _, terminated, _, info = envs.step(actions)
+        wins += int(np.asarray(info.get("success", np.zeros(4, dtype=bool))).sum())
+        if wins >= 4:
+            break
+    assert wins >= 3

@@ -128,6 +128,10 @@ class World(ABC):
         """A planner that labels the states of a running batch (demonstrations, DAgger); None if there is none."""
         return None
 
+    def vector_state(self, envs: VectorEnv) -> Any:
+        """What the expert reads of a running `vector_env` (so it can label the states a learner is in)."""
+        return list(getattr(envs, "envs"))
+
     def require_expert(self, purpose: str) -> StatePolicy:
         """The expert, or a `WorldError` saying that `purpose` needs one."""
         expert = self.expert()

@@ -64,6 +64,9 @@ class GridNavWorld(World):
     def vector_env(self, num_envs: int) -> GridNavVectorEnv:
         return GridNavVectorEnv(num_envs=num_envs, config=self.config)
 
+    def vector_state(self, envs: GridNavVectorEnv) -> core.EnvState:
+        return envs.state
+
     def expert(self):
         from rilnav.expert.planner import ExpertPolicy
 
