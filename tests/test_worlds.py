@@ -230,3 +230,16 @@ def test_the_expert_labels_the_states_of_a_running_vector_env(world):
         if wins >= 4:
             break
     assert wins >= 3
+
+
+@pytest.mark.slow
+def test_rilnav_compare_runs_in_minigrid(tmp_path, capsys):
+    out = tmp_path / "compare"
+    assert main(["compare", "--env", "MiniGrid-Dynamic-Obstacles-5x5-v0", "--quick", "--episodes", "20",
+                 "--num-demos", "30", "--test-maps", "20", "--workers", "1", "--out", str(out)]) == 0
+    document = json.loads((out / "compare.json").read_text())
+    assert set(document["results"]) == {"rl", "il", "ril", "expert", "random"}
+    assert document["results"]["expert"]["success_rate"]["mean"] >= 0.95
+    assert document["config"]["world"] == {"kind": "minigrid", "id": "MiniGrid-Dynamic-Obstacles-5x5-v0",
+                                           "kwargs": {}}
+    assert (out / "compare.md").is_file() and not (out / "ril.gif").exists()  # MiniGrid frames are not drawn
