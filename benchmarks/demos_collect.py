@@ -11,7 +11,7 @@ import statistics
 import time
 
 from rilnav import GridNavConfig
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 
 
 def main() -> None:

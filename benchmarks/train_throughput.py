@@ -52,7 +52,7 @@ from rilnav.agents.rl import DQNConfig, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations, to_trajectories
 from rilnav.env.config import GridNavConfig
 from rilnav.env.core import observation_shape
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 
 WORLD = GridNavConfig(obs_mode="egocentric")
 DQN_BATCH = 128

@@ -15,7 +15,7 @@ from rilnav.agents.replay import NStepReturns, ReplayBuffer
 from rilnav.agents.rl import DQNConfig, epsilon_at, train_dqn
 from rilnav.env import core
 from rilnav.evaluate import evaluate
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 from rilnav.policy import RandomPolicy
 
 torch.set_num_threads(1)

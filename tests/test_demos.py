@@ -14,7 +14,7 @@ import pytest
 from rilnav.demos import Demonstrations, DemosError, concatenate, load, save
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 from rilnav.expert.planner import ShortestPathPolicy
 from rilnav.policy import RandomPolicy
 

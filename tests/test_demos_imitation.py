@@ -9,7 +9,7 @@ import torch
 from rilnav.demos import DemosError, from_trajectories, to_trajectories
 from rilnav.env import spaces
 from rilnav.env.config import GridNavConfig
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 from rilnav.expert.planner import ShortestPathPolicy
 
 imitation_types = pytest.importorskip("imitation.data.types")

@@ -14,7 +14,7 @@ from rilnav.env import spaces  # noqa: E402
 from rilnav.env.config import GridNavConfig  # noqa: E402
 
 try:
-    from rilnav.collect import collect_demonstrations
+    from rilnav.expert.collect import collect_demonstrations
 except ImportError:  # before the move out of rilnav.expert
     from rilnav.expert.collect import collect_demonstrations
 

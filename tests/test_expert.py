@@ -7,7 +7,7 @@ from rilnav import GridNavConfig
 from rilnav.env import core
 from rilnav.evaluate import evaluate, run_episodes
 from rilnav.expert import ExpertPolicy, ShortestPathPolicy
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 
 # The short way along the top row is the moving agent's only corridor; the safe way is the long detour.
 DETOUR = "A..o..G\n.XXXXX.\n......."
@@ -106,7 +106,7 @@ def test_success_on_200_default_maps():
 
 
 def test_collection_gives_up_when_the_demonstrator_can_never_succeed():
-    from rilnav.collect import HOPELESS_ATTEMPTS
+    from rilnav.expert.collect import HOPELESS_ATTEMPTS
 
     world = GridNavConfig(height=3, width=3, n_obstacles=0, n_agents=0, max_steps=1, min_goal_distance=2)
     with pytest.raises(ValueError, match=f"reached the goal in none of {HOPELESS_ATTEMPTS + 240} attempts"):

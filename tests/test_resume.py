@@ -219,7 +219,7 @@ def test_a_resumed_ril_equals_the_uninterrupted_one(tmp_path):
     from rilnav.agents.api import train_ril_policy
     from rilnav.agents.gate_training import GateConfig
     from rilnav.agents.ril import RILConfig
-    from rilnav.collect import collect_demonstrations
+    from rilnav.expert.collect import collect_demonstrations
 
     ril = RILConfig(variant="guided", dqn=DQNConfig(episodes=70, learning_starts=100, batch_size=32),
                     fine_tune_episodes=10, dagger_rounds=1, dagger_maps=30,

@@ -18,7 +18,7 @@ from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, load
 from rilnav.agents.ril import RILConfig
 from rilnav.agents.rl import DQNConfig, Guidance, train_dqn
 from rilnav.env import core
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 from rilnav.seeds import validation_seeds
 
 torch.set_num_threads(1)

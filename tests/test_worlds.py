@@ -16,7 +16,7 @@ from rilnav.agents.policies import load
 from rilnav.agents.ril import RILConfig
 from rilnav.agents.rl import DQNConfig
 from rilnav.cli.main import main
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 from rilnav.evaluate import evaluate
 from rilnav.policy import RandomPolicy
 from rilnav.worlds import GridNavWorld, GymWorld, World, WorldError, as_world, from_dict

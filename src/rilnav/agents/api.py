@@ -101,7 +101,7 @@ def _check_values(entry: registry.Algorithm, episodes: int | None, iterations: i
 def demonstrations(world: World, demos: Demonstrations | None, num_demos: int, seed: int) -> Demonstrations:
     """The given demonstrations (checked to be of `world`), or `num_demos` collected from its expert."""
     if demos is None:
-        from rilnav.collect import collect_demonstrations
+        from rilnav.expert.collect import collect_demonstrations
 
         world.require_expert("collecting demonstrations")
         return collect_demonstrations(world, num_demos, seed=seed)

@@ -9,7 +9,7 @@ import sys
 
 from rilnav import demos
 from rilnav.cli.world import add_world_options, load_learning_world
-from rilnav.collect import collect_demonstrations
+from rilnav.expert.collect import collect_demonstrations
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED
 
 

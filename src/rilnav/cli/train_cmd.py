@@ -190,7 +190,7 @@ def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict
     """RIL's demonstrations and how to get them again on resume (the file and its SHA-256, or a collection)."""
     from rilnav.agents.api import DEFAULT_NUM_DEMOS
     from rilnav.demos import load as load_demos
-    from rilnav.collect import collect_demonstrations
+    from rilnav.expert.collect import collect_demonstrations
 
     if args.demos:
         path = Path(args.demos).resolve()
@@ -203,7 +203,7 @@ def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict
 
 def _demos_again(job: dict, world, seed: int):
     from rilnav.demos import load as load_demos
-    from rilnav.collect import collect_demonstrations
+    from rilnav.expert.collect import collect_demonstrations
 
     if "demos_file" not in job:
         return collect_demonstrations(world, int(job["num_demos"]), seed=seed)

@@ -94,7 +94,7 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
     from rilnav.agents import registry
     from rilnav.agents.api import train
     from rilnav.agents.gate import IntegratedPolicy
-    from rilnav.collect import collect_demonstrations
+    from rilnav.expert.collect import collect_demonstrations
     from rilnav.evaluate import evaluate
 
     torch.set_num_threads(1)

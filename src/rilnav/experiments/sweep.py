@@ -258,7 +258,7 @@ def _part(work: _Cells, algo: str, x: int) -> tuple[Any, float | None, dict]:
 
 def _demos_at(work: _Cells, x: int):
     """The demonstrations of a cell: a prefix of one collection per seed."""
-    from rilnav.collect import collect_demonstrations
+    from rilnav.expert.collect import collect_demonstrations
 
     config = work.config
     total = max(config.xs) if config.sweep in ("episodes", "demos") else config.num_demos
