@@ -100,8 +100,9 @@ def test_the_same_seeds_give_the_same_episodes_in_any_batch():
     assert np.isclose(np.mean(expert), rilnav.evaluate(AlwaysRight(), world, seeds).average_reward)
 
 
-def test_snapshot_and_restore_replay_a_batch_exactly():
-    world = as_world("MiniGrid-Dynamic-Obstacles-8x8-v0")
+@pytest.mark.parametrize("name", ["MiniGrid-Dynamic-Obstacles-8x8-v0", "rilnav/GridNav-v0"])
+def test_snapshot_and_restore_replay_a_batch_exactly(name):
+    world = as_world(name)
     batch = world.episodes(world.seeds.test(3))
     saved = world.snapshot(batch)
     actions, active = np.array([2, 0, 2]), np.ones(3, dtype=np.bool_)

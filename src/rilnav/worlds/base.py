@@ -19,6 +19,7 @@ from gymnasium.vector import VectorEnv
 
 from rilnav import seeds as seed_ranges
 from rilnav.env.symmetry import Symmetries
+from rilnav.policy import StatePolicy
 
 
 @dataclass(frozen=True)
@@ -59,12 +60,6 @@ class EpisodeBatch(Protocol):
     def step(self, actions: np.ndarray, active: np.ndarray) -> StepOutcome:
         """Step the envs where `active` with `actions` (B,); the others' outcomes are meaningless."""
         ...
-
-
-class StatePolicy(Protocol):
-    """A policy that reads a batch's `state` (a world's expert does; learners read observations)."""
-
-    def act_state(self, state: Any) -> np.ndarray: ...
 
 
 class SeedRanges:

@@ -34,6 +34,12 @@ class GridNavEpisodes:
         self._fresh = False
         return StepOutcome(result.reward, result.terminated, result.truncated, result.success, result.collision)
 
+    def restore(self, snapshot: core.EnvState) -> None:
+        """Put back a copy of the state taken earlier (`GridNavWorld.snapshot`)."""
+        for target, source in zip(self.state.arrays(), snapshot.arrays(), strict=True):
+            target[...] = source
+        self._fresh = False
+
 
 class GridNavWorld(World):
     """rilnav's grid world (docs/environment.md) in the configuration `config`."""
@@ -79,9 +85,7 @@ class GridNavWorld(World):
         return batch.state.copy()
 
     def restore(self, batch: GridNavEpisodes, snapshot: core.EnvState) -> None:
-        for target, source in zip(batch.state.arrays(), snapshot.arrays(), strict=True):
-            target[...] = source
-        batch._fresh = False
+        batch.restore(snapshot)
 
     def frame(self, batch: GridNavEpisodes, index: int) -> np.ndarray:
         from rilnav.env.render import rgb_frame

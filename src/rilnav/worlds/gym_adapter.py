@@ -163,9 +163,6 @@ class GymWorld(World):
         batch.state = copy.deepcopy(snapshot.state)
         batch._obs[...] = snapshot.observations
 
-    def frame(self, batch: GymEpisodes, index: int) -> np.ndarray | None:
-        return None
-
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "gymnasium", "id": self.env_id, "kwargs": self.kwargs}
 
