@@ -272,8 +272,13 @@ def test_compare_quick_writes_every_output(tmp_path, capsys):
     results = document["results"]
     assert results["expert"]["success_rate"]["mean"] > results["random"]["success_rate"]["mean"] + 0.5
     assert results["ril"]["success_rate"]["mean"] > results["random"]["success_rate"]["mean"]
+    assert [(pair["subject"], pair["other"]) for pair in document["paired"]] == [
+        ("ril", "rl"), ("ril", "il"), ("ril", "ril_fixed_0.5")]
+    assert document["paired"][0]["differences"]["success_rate"]["verdict"] == "one seed"
+    assert "RIL vs RL (DQN) on success rate:" in printed and "on one seed, so not tested" in printed
+    assert len(document["per_seed"][0]["outcomes"]["ril"]["success"]) == 500  # the per-map record of each policy
     markdown = (out / "compare.md").read_text()
-    assert "## Significance" in markdown and "compare.png" in markdown and "ril.gif" in markdown
+    assert "## Paired comparisons" in markdown and "compare.png" in markdown and "ril.gif" in markdown
     assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
     with Image.open(out / "ril.gif") as gif:
         assert gif.format == "GIF" and gif.n_frames >= 2

@@ -1,4 +1,4 @@
-"""Bootstrap intervals, summaries and comparison reports: correct numbers, honest sentences, atomic files."""
+"""Intervals, summaries and comparison reports: correct numbers, honest sentences, atomic files."""
 
 import json
 import math
@@ -12,10 +12,13 @@ from rilnav.experiments.compare_report import (
     bar_chart,
     format_table,
     markdown_table,
-    significance_lines,
+    paired_lines,
+    paired_table,
     write_markdown,
 )
-from rilnav.experiments.stats import bootstrap_ci, intervals_disjoint, summarise
+from rilnav.experiments.paired import compare_pair
+from rilnav.experiments.stats import bootstrap_ci, summarise
+from rilnav.rollout import EpisodeOutcomes
 
 
 def _summary(mean, low, high, n=5):
@@ -73,13 +76,6 @@ def test_summarise_is_json_ready_and_keeps_per_seed_order():
     assert empty["mean"] is None and empty["ci_low"] is None and empty["per_seed"] == [None, None]
 
 
-def test_intervals_disjoint():
-    assert intervals_disjoint(_summary(0.9, 0.85, 0.95), _summary(0.5, 0.4, 0.6))
-    assert intervals_disjoint(_summary(0.5, 0.4, 0.6), _summary(0.9, 0.85, 0.95))
-    assert not intervals_disjoint(_summary(0.9, 0.55, 0.95), _summary(0.5, 0.4, 0.6))
-    assert not intervals_disjoint(_summary(0.9, None, None), _summary(0.5, 0.4, 0.6))
-
-
 def test_format_table_lists_every_algorithm_in_order_and_handles_missing():
     table = format_table(_results())
     lines = table.splitlines()
@@ -93,26 +89,48 @@ def test_format_table_lists_every_algorithm_in_order_and_handles_missing():
     assert markdown.startswith("| algorithm | success_rate") and markdown.count("\n") == 6
 
 
-def test_significance_better_worse_and_not_significant():
-    lines = significance_lines(_results())
-    assert lines[0] == (
-        "RIL vs RL (DQN) on success rate: RIL better, 95% intervals do not overlap "
-        "(0.981 [0.975, 0.986] vs 0.886 [0.870, 0.899])."
-    )
-    assert "not significant: the 95% intervals overlap" in lines[1]  # collision 0.010 vs 0.012 overlaps
-    assert lines[2].startswith("RIL vs IL (BC) on success rate: RIL worse, 95% intervals do not overlap")
-    assert lines[3].startswith("RIL vs IL (BC) on collision rate: RIL better")  # lower is better
-    assert significance_lines(_results(), others=("expert",)) == []
+def _outcomes(success):
+    success = np.asarray(success, dtype=bool)
+    return EpisodeOutcomes(returns=np.where(success, 1.0, -1.0), steps=np.where(success, 8, 20),
+                           success=success, collided=~success, truncated=np.zeros(len(success), dtype=bool),
+                           decision_seconds=np.zeros(len(success)))
+
+
+def _pairs():
+    """RIL solves every map; RL fails maps 0-9 of 40 on every seed; IL fails map 0 on seed 0 only."""
+    seeds = range(4)
+    ril = [_outcomes(np.ones(40)) for _ in seeds]
+    rl = [_outcomes(np.arange(40) >= 10) for _ in seeds]
+    il = [_outcomes(~((np.arange(40) == 0) & (seed == 0))) for seed in seeds]
+    return [compare_pair("ril", "rl", ril, rl).to_dict(), compare_pair("ril", "il", ril, il).to_dict()]
+
+
+def test_paired_sentences_give_the_verdict_from_the_paired_interval():
+    lines = paired_lines(_pairs())
+    assert lines[0].startswith("RIL vs RL (DQN) on success rate: better, +0.250 [")
+    assert lines[0].endswith("(4 seeds x 40 maps, paired).")
+    assert lines[1].startswith("RIL vs RL (DQN) on collision rate: better, -0.250 [")  # lower is better
+    assert lines[2].startswith("RIL vs IL (BC) on success rate: not distinguishable, +0.006 [")
+    one_seed = compare_pair("ril", "rl", [_outcomes(np.ones(40))], [_outcomes(np.arange(40) >= 10)]).to_dict()
+    assert paired_lines([one_seed])[0] == "RIL vs RL (DQN) on success rate: +0.250 on one seed, so not tested."
+
+
+def test_paired_table_has_a_row_per_pair_with_improvement_and_detectable_difference():
+    table = paired_table(_pairs())
+    lines = table.splitlines()
+    assert len(lines) == 4 and lines[2].startswith("| RIL vs RL (DQN) | +0.250 [")
+    assert "P(better), on return" in lines[0] and "detectable success difference (5 / 10 seeds)" in lines[0]
+    assert " 0.625 [" in lines[2]  # ties count one half: 10 of 40 maps won, 30 tied
 
 
 def test_write_markdown_writes_a_complete_report(tmp_path):
     path = write_markdown(
         tmp_path / "report.md", _results(), title="Comparison", config={"seeds": 5, "maps": [1, 2]},
-        notes=["a note"], chart="chart.png", gif="episode.gif",
+        notes=["a note"], chart="chart.png", gif="episode.gif", paired=_pairs(),
     )
     text = path.read_text()
-    assert text.startswith("# Comparison") and "over 5 seeds" in text and "percentile bootstrap" in text
-    assert "## Significance" in text and "- RIL vs RL (DQN)" in text and "- a note" in text
+    assert text.startswith("# Comparison") and "over 5 seeds" in text and "Student-t intervals" in text
+    assert "## Paired comparisons" in text and "- RIL vs RL (DQN)" in text and "- a note" in text
     assert "(chart.png)" in text and "(episode.gif)" in text
     config_block = text.split("```json\n")[1].split("\n```")[0]
     assert json.loads(config_block) == {"seeds": 5, "maps": [1, 2]}

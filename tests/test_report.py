@@ -130,9 +130,9 @@ def test_significance_claims_and_skipped_sweeps_on_a_constructed_case(constructe
     paths = build_report(path, tmp_path / "out")
     assert {p.name for p in paths} == {f"iterations_{m}.png" for m in CHART_METRICS} | {"REPORT.md"}
     text = (tmp_path / "out" / "REPORT.md").read_text()
-    assert "RIL vs RL (DQN) on success rate: better at x = 1000; worse at —; not significant at 2000" in text
-    assert "RIL vs RL (DQN) on collision rate: better at x = —; worse at 1000; not significant at 2000" in text
-    assert "RIL vs RL (DQN) on average reward: better at x = —; worse at —; not significant at 1000, 2000" in text
+    assert "RIL vs RL (DQN) on success rate: better at x = 1000; worse at —; not distinguishable at 2000" in text
+    assert "RIL vs RL (DQN) on collision rate: better at x = —; worse at 1000; not distinguishable at 2000" in text
+    assert "RIL vs RL (DQN) on average reward: better at x = —; worse at —; not distinguishable at 1000, 2000" in text
     assert ("success rate: RIL's mean is the best (ties count) at 2 of 2 points; significantly better than every "
             "other algorithm at 1 of 2.") in text
     assert "collision rate: RIL's mean is the best (ties count) at 1 of 2 points" in text
@@ -201,3 +201,26 @@ def test_a_failing_build_leaves_no_report(constructed, tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match="disk full"):
         build_report(constructed[0], tmp_path / "out")
     assert [p.name for p in (tmp_path / "out").iterdir()] == ["iterations_success_rate.png"]
+
+
+def test_report_pairs_cells_on_their_per_map_outcomes(tmp_path):
+    from rilnav.rollout import EpisodeOutcomes
+
+    def outcomes(success):
+        success = np.asarray(success, dtype=bool)
+        return EpisodeOutcomes(np.where(success, 0.9, -1.0), np.where(success, 8, 3), success, ~success,
+                               np.zeros(len(success), dtype=bool), np.zeros(len(success)))
+
+    rows = []
+    for seed in SEEDS:  # RIL solves all 40 maps; RL fails maps 0-11 on every seed; their seed means are equal
+        for algo, success in (("ril", np.ones(40)), ("rl", np.arange(40) >= 12)):
+            record = outcomes(success)
+            rows.append({**_row("episodes", algo, 100, seed, **record.summary().to_dict()),
+                         "outcomes": record.to_dict()})
+    path = tmp_path / "results.db"
+    _store(path, ("episodes",)).add(rows)
+    build_report(path, tmp_path / "out")
+    text = (tmp_path / "out" / "REPORT.md").read_text()
+    paired = text.split("### Paired differences")[1].split("###")[0]
+    assert "| 100 | +0.300 [" in paired and "] better | 0.650 [" in paired  # 12 of 40 won, 28 tied
+    assert "RIL vs RL (DQN) on success rate: better at x = 100;" in text

@@ -45,6 +45,11 @@ class EvalResult:
 
 METRIC_KEYS = tuple(field.name for field in fields(EvalResult))
 """The metrics of an evaluation, in order: the JSON keys of `rilnav eval` and the results database's columns."""
+HIGHER_IS_BETTER = {
+    "success_rate": True, "collision_rate": False, "average_reward": True,
+    "time_to_goal_steps": False, "time_to_goal_seconds": False, "timeout_rate": False,
+}
+"""Which way each metric improves (`episodes` is a count, not a score)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,29 @@ class EpisodeOutcomes:
             timeout_rate=float(self.truncated.mean()),
             episodes=len(self.returns),
         )
+
+    def to_dict(self) -> dict[str, str | list]:
+        """JSON-ready per-map record (what paired comparisons on shared test maps need): the three flags as
+        strings of 0 and 1, returns rounded to 6 decimals, steps; the wall-clock seconds are left out."""
+        flags = {name: "".join("1" if v else "0" for v in getattr(self, name))
+                 for name in ("success", "collided", "truncated")}
+        return {**flags, "returns": [round(float(v), 6) for v in self.returns],
+                "steps": [int(v) for v in self.steps]}
+
+    @classmethod
+    def from_dict(cls, record: dict) -> EpisodeOutcomes:
+        """The inverse of `to_dict` (decision seconds are zero); a malformed record raises `ValueError`."""
+        try:
+            flags = {name: np.array([c == "1" for c in record[name]], dtype=np.bool_)
+                     for name in ("success", "collided", "truncated")}
+            returns = np.asarray(record["returns"], dtype=np.float64)
+            steps = np.asarray(record["steps"], dtype=np.int64)
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"episode record is malformed: {error}") from None
+        lengths = {len(returns), len(steps), *(len(v) for v in flags.values())}
+        if len(lengths) != 1 or returns.ndim != 1 or steps.ndim != 1:
+            raise ValueError(f"episode record is malformed: its arrays have lengths {sorted(lengths)}")
+        return cls(returns, steps, flags["success"], flags["collided"], flags["truncated"], np.zeros(len(returns)))
 
 
 class Recorder(Protocol):

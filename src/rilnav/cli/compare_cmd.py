@@ -48,7 +48,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
 
     import torch
 
-    from rilnav.experiments.compare_report import format_table
+    from rilnav.experiments.compare_report import format_table, paired_lines
 
     torch.set_num_threads(1)
     print(f"rilnav compare: {config.seeds} seed(s), RL {config.episodes} episodes, IL {config.num_demos} "
@@ -61,5 +61,6 @@ def run_compare_command(args: argparse.Namespace) -> int:
     document = run_compare(world, config, out, progress=progress)
     paths = write_outputs(document, out, args.json)
     print(format_table(document["results"]))
+    print("\n".join(paired_lines(document["paired"])))
     print(f"wrote {', '.join(str(p) for p in paths.values())} in {document['seconds']:.0f} s")
     return 0

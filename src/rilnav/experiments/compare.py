@@ -1,6 +1,7 @@
 """`rilnav compare`, the main job: RL, IL and RIL trained on the same world with the same budgets, over several
-seeds, evaluated with the expert and a random policy on the same fixed test maps; mean and 95% bootstrap
-interval over seeds per metric; a JSON file, a markdown report, a bar chart and a GIF of RIL.
+seeds, evaluated with the expert and a random policy on the same fixed test maps; mean and 95% t-interval over
+seeds per metric, paired comparisons of RIL with each baseline on the shared maps (`paired`); a JSON file, a
+markdown report, a bar chart and a GIF of RIL.
 
 Seeds run in a process pool (one torch thread each), so on a machine with more cores they spread out.
 """
@@ -20,6 +21,7 @@ from rilnav.checks import require_bools, require_ints
 from rilnav.worlds import World, as_world
 from rilnav.experiments import compare_report
 from rilnav.experiments.backends import cores, run_tasks
+from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import summarise
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
@@ -31,6 +33,11 @@ def algorithms() -> tuple[str, ...]:
     return registry.learners()
 ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
 """RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
+
+
+def compared_pairs() -> list[tuple[str, str]]:
+    """The paired comparisons of the report: RIL against every other learner, and its gate against w = 0.5."""
+    return [("ril", name) for name in algorithms() if name != "ril"] + [("ril", "ril_fixed_0.5")]
 
 
 @dataclass(frozen=True)
@@ -95,7 +102,7 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
     from rilnav.agents.api import train
     from rilnav.agents.gate import IntegratedPolicy
     from rilnav.expert.collect import collect_demonstrations
-    from rilnav.evaluate import evaluate
+    from rilnav.evaluate import run_episodes
 
     torch.set_num_threads(1)
     start, seconds = time.perf_counter(), {}
@@ -115,11 +122,13 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
     ril = policies["ril"]
 
     maps = world.seeds.test(config.test_maps)
-    metrics = {name: evaluate(policy, world, maps).to_dict() for name, policy in policies.items()}
     # Where RIL's gain comes from: its fine-tuned parts alone, and its mixture with the gate fixed at w = 0.5.
     even = IntegratedPolicy(ril.rl, ril.il, ril.gate, ril.temperature, fixed_weight=0.5)
-    ablations = {name: evaluate(policy, world, maps).to_dict()
-                 for name, policy in (("ril_rl_part", ril.rl), ("ril_il_part", ril.il), ("ril_fixed_0.5", even))}
+    extra = {"ril_rl_part": ril.rl, "ril_il_part": ril.il, "ril_fixed_0.5": even}
+    # Every policy's per-map outcomes are kept: the report's paired comparisons use them (the maps are shared).
+    episodes = {name: run_episodes(policy, world, maps) for name, policy in {**policies, **extra}.items()}
+    metrics = {name: episodes[name].summary().to_dict() for name in policies}
+    ablations = {name: episodes[name].summary().to_dict() for name in extra}
     if runs_dir is not None:
         (Path(runs_dir) / f"seed{seed}").mkdir(parents=True, exist_ok=True)
         for name, policy in policies.items():
@@ -129,7 +138,8 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
             "validation": ril.metrics["validation_after"], "validation_before": ril.metrics["validation_before"],
             "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
             "dagger_transitions": ril.metrics["dagger_transitions"],
-            "gate_kept": ril.metrics["gate_training"]["kept"]}
+            "gate_kept": ril.metrics["gate_training"]["kept"],
+            "outcomes": {name: outcomes.to_dict() for name, outcomes in episodes.items()}}
 
 
 def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
@@ -157,25 +167,34 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
     per_seed.sort(key=lambda row: row["seed"])
 
     maps = world.seeds.test(config.test_maps)
-    by_algo = {name: [row["metrics"][name] for row in per_seed] for name in algorithms()}
+    references = {}
     expert = world.expert()
     if expert is not None:
-        by_algo["expert"] = [evaluate(expert, world, maps).to_dict()]
-    by_algo["random"] = [evaluate(RandomPolicy(seed, world.n_actions), world, maps).to_dict()
-                         for seed in range(config.seeds)]
-    results = {name: {key: summarise([m[key] for m in rows]) for key in compare_report.METRICS}
-               for name, rows in by_algo.items()}
-    ablations = {name: {key: summarise([row["ablations"][name][key] for row in per_seed])
-                        for key in compare_report.METRICS}
-                 for name in ABLATIONS}
+        references["expert"] = [evaluate(expert, world, maps).to_dict()]
+    references["random"] = [evaluate(RandomPolicy(seed, world.n_actions), world, maps).to_dict()
+                            for seed in range(config.seeds)]
     ril_config = _ril_config(config)
     return {
-        "results": results,
-        "ablations": ablations,
+        **statistics(per_seed, references),
         "config": {"world": world.to_dict(), "compare": asdict(config), "ril": ril_config.to_dict(),
                    "workers": workers, "rilnav": __version__},
         "per_seed": per_seed,
         "seconds": time.perf_counter() - start,
+    }
+
+
+def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
+    """`results` (every learner and reference: mean and t-interval over seeds per metric), `ablations` (the
+    same for RIL's parts) and `paired` (the comparisons of `compared_pairs` on the per-map outcomes)."""
+    by_algo = {**{name: [row["metrics"][name] for row in per_seed] for name in algorithms()}, **references}
+    return {
+        "results": {name: {key: summarise([m[key] for m in rows]) for key in compare_report.METRICS}
+                    for name, rows in by_algo.items()},
+        "ablations": {name: {key: summarise([row["ablations"][name][key] for row in per_seed])
+                             for key in compare_report.METRICS} for name in ABLATIONS},
+        "paired": [compare_pair(subject, other, [row["outcomes"][subject] for row in per_seed],
+                                [row["outcomes"][other] for row in per_seed]).to_dict()
+                   for subject, other in compared_pairs()],
     }
 
 
@@ -194,7 +213,7 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
     compare_report.write_markdown(paths["markdown"], document["results"], title="rilnav compare: RL vs IL vs RIL",
                                   config=document["config"], notes=report_notes(document),
                                   chart=paths["chart"].name, gif=paths["gif"].name if "gif" in paths else None,
-                                  ablations=document.get("ablations"))
+                                  ablations=document.get("ablations"), paired=document.get("paired"))
     return paths
 
 

@@ -10,7 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from rilnav.atomic import atomic_write, check_writable
-from rilnav.experiments.stats import CONFIDENCE, Summary, intervals_disjoint
+from rilnav.experiments.paired import ONE_SEED, PAIRED_METRICS, PairComparison, PairedDifference
+from rilnav.experiments.stats import CONFIDENCE, Summary
+from rilnav.rollout import HIGHER_IS_BETTER
 
 Results = Mapping[str, Mapping[str, Summary]]
 """Algorithm name -> metric name -> summary (as made by `stats.summarise`)."""
@@ -30,10 +32,6 @@ METRICS = (
 )
 CHART_METRICS = ("success_rate", "collision_rate", "average_reward", "time_to_goal_steps")
 """The paper's four metrics, one chart panel each."""
-HIGHER_IS_BETTER = {
-    "success_rate": True, "collision_rate": False, "average_reward": True,
-    "time_to_goal_steps": False, "time_to_goal_seconds": False, "timeout_rate": False,
-}
 
 
 def label(name: str) -> str:
@@ -87,43 +85,70 @@ def markdown_rows(header: Sequence[str], body: Iterable[Sequence[str]]) -> str:
     return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in body])
 
 
-def verdict(subject: Summary | None, other: Summary | None, metric: str) -> str | None:
-    """"better", "worse", "not significant" or "one seed" for subject vs other on `metric` (significant: the 95%
-    intervals are disjoint); None when either has no value."""
-    if subject is None or other is None or subject.get("mean") is None or other.get("mean") is None:
-        return None
-    if min(seed_count(subject), seed_count(other)) < 2:
-        return "one seed"
-    if not intervals_disjoint(subject, other):
-        return "not significant"
-    return "better" if (subject["mean"] > other["mean"]) == HIGHER_IS_BETTER[metric] else "worse"
+def _signed(value: float | None, metric: str) -> str:
+    if value is None:
+        return "-"
+    return f"{value:+.1e}" if metric == "time_to_goal_seconds" else f"{value:+.3f}"
 
 
-def significance_lines(
-    results: Results,
-    subject: str = "ril",
-    others: Sequence[str] = ("rl", "il"),
-    metrics: Sequence[str] = ("success_rate", "collision_rate"),
-) -> list[str]:
-    """One sentence per (other, metric): better, worse or not significant, by disjointness of the intervals."""
-    level = f"{CONFIDENCE:.0%}"
+def difference_text(difference: PairedDifference) -> str:
+    """"+0.045 [+0.030, +0.060]": the paired difference and its interval (just the difference without one)."""
+    value = _signed(difference.difference, difference.metric)
+    if difference.ci_low is None or difference.ci_high is None:
+        return value
+    return f"{value} [{_signed(difference.ci_low, difference.metric)}, {_signed(difference.ci_high, difference.metric)}]"
+
+
+def difference_cell(difference: PairedDifference) -> str:
+    """"+0.045 [+0.030, +0.060] better": the difference, its interval and the verdict."""
+    if difference.ci_low is None or difference.ci_high is None:
+        return f"{difference_text(difference)} ({difference.verdict})"
+    return f"{difference_text(difference)} {difference.verdict}"
+
+
+def improvement_cell(improvement: Sequence[float]) -> str:
+    p, low, high = improvement
+    return f"{p:.3f} [{low:.3f}, {high:.3f}]"
+
+
+def paired_table(paired: Sequence[Mapping[str, Any]]) -> str:
+    """One row per pair: the paired difference per metric with its verdict, P(subject better) on the episode
+    return, and the smallest success difference 5 and 10 seeds would detect."""
+    comparisons = [PairComparison.from_dict(record) for record in paired]
+    header = ["pair", *(m.replace("_", " ") for m in PAIRED_METRICS), "P(better), on return",
+              "detectable success difference (5 / 10 seeds)"]
+    body = []
+    for pair in comparisons:
+        detectable = " / ".join(f"{pair.detectable[n]:.3f}" for n in sorted(pair.detectable)) or "-"
+        body.append([f"{label(pair.subject)} vs {label(pair.other)}",
+                     *(difference_cell(pair.differences[m]) for m in PAIRED_METRICS),
+                     improvement_cell(pair.improvement), detectable])
+    return markdown_rows(header, body)
+
+
+def paired_lines(paired: Sequence[Mapping[str, Any]], metrics: Sequence[str] = ("success_rate", "collision_rate")
+                 ) -> list[str]:
+    """One sentence per (pair, metric): better, worse or not distinguishable, from the paired interval."""
     lines = []
-    for other in others:
+    for pair in (PairComparison.from_dict(record) for record in paired):
         for metric in metrics:
-            a, b = results.get(subject, {}).get(metric), results.get(other, {}).get(metric)
-            found = verdict(a, b, metric)
-            if found is None:
-                continue
-            head = f"{label(subject)} vs {label(other)} on {metric.replace('_', ' ')}"
-            values = f"({format_cell(a, metric)} vs {format_cell(b, metric)})"
-            if found == "one seed":
-                order = "higher" if a["mean"] > b["mean"] else "lower" if a["mean"] < b["mean"] else "equal"
-                lines.append(f"{head}: {order} {values}; one seed only, so no interval and no significance test.")
-            elif found == "not significant":
-                lines.append(f"{head}: not significant: the {level} intervals overlap {values}.")
+            found = pair.differences[metric]
+            head = f"{label(pair.subject)} vs {label(pair.other)} on {metric.replace('_', ' ')}"
+            if found.verdict == ONE_SEED:
+                lines.append(f"{head}: {_signed(found.difference, metric)} on one seed, so not tested.")
             else:
-                lines.append(f"{head}: {label(subject)} {found}, {level} intervals do not overlap {values}.")
+                lines.append(f"{head}: {found.verdict}, {difference_text(found)} "
+                             f"({found.seeds} seeds x {found.maps} maps, paired).")
     return lines
+
+
+PAIRED_TEXT = (
+    f"Each pair played the same test maps on the same seeds. A cell is the mean of the per-map difference (first "
+    f"minus second) with its {CONFIDENCE:.0%} interval from a seeds x maps random-effects model, and the verdict "
+    "that interval gives: better, worse or not distinguishable. Time to goal compares the maps both solved. "
+    "P(better) is the probability that the first policy's return on a map beats the second's, for a random pair "
+    "of their seeds (ties count one half; rliable's probability of improvement). The last column is the smallest "
+    "success difference that 5 or 10 seeds would detect with 80% power at this spread (docs/statistics.md).")
 
 
 def seed_count(summary: Summary | None) -> int:
@@ -148,18 +173,21 @@ def write_markdown(
     chart: str | None = None,
     gif: str | None = None,
     ablations: Results | None = None,
+    paired: Sequence[Mapping[str, Any]] | None = None,
 ) -> Path:
-    """Write the markdown report (table, significance, notes, images, config), atomically."""
+    """Write the markdown report (table, paired comparisons, notes, images, config), atomically."""
     path = check_writable(path)
-    significance = significance_lines(results)
     parts = [
         f"# {title}",
-        f"Results over {_seed_total(results)} seeds. Intervals are {CONFIDENCE:.0%} percentile bootstrap intervals"
-        + " of the mean over seeds.",
+        f"Results over {_seed_total(results)} seeds. Intervals are {CONFIDENCE:.0%} Student-t intervals of the "
+        "mean over seeds (docs/statistics.md).",
         markdown_table(results),
-        "## Significance",
-        "\n".join(f"- {line}" for line in significance) or "No pairs to compare.",
+        "## Paired comparisons",
     ]
+    if paired:
+        parts += [PAIRED_TEXT, paired_table(paired), "\n".join(f"- {line}" for line in paired_lines(paired))]
+    else:
+        parts.append("No pairs to compare.")
     if ablations:
         parts += ["## Where RIL's gain comes from",
                   "RIL's parts on the same test maps: its RL and IL policies alone after their validation-map "

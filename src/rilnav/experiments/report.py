@@ -1,10 +1,13 @@
 """The report of the paper's sweeps, built from a results database: per sweep and metric a figure of each
 algorithm's curve over x with its 95% bootstrap band and the expert and random reference lines, markdown
-tables of every point, which differences are significant, interquartile means over the whole sweep, RIL's gate
-weights, and how far the paper's claim (RIL best on every metric at every point) holds.
+tables of every point, RIL's paired differences from every other algorithm at each point (`paired`), interquartile
+means over the whole sweep, RIL's gate weights, and how far the paper's claim (RIL best on every metric at every
+point) holds.
 
-Every number of a point is the mean over seeds with a percentile-bootstrap interval (`stats`); two results
-differ significantly when their intervals are disjoint. Figures are written first and REPORT.md last, each
+Every number of a point is the mean over seeds with a Student-t interval (`stats`). RIL and another algorithm
+differ at a point when the interval of their paired difference on the same seeds and test maps excludes zero
+(from the per-map outcomes the database keeps; a database without them falls back to the per-seed values, paired
+by seed). Figures are written first and REPORT.md last, each
 atomically, so a failed build never leaves a report that looks complete. matplotlib is imported only inside
 the plotting functions; nothing here needs torch.
 """
@@ -15,7 +18,7 @@ import json
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +35,17 @@ from rilnav.experiments.compare_report import (
     ordered,
     save_figure,
     seed_count,
-    verdict,
+)
+from rilnav.experiments.paired import (
+    BETTER,
+    IMPROVEMENT_METRIC,
+    ONE_SEED,
+    UNCLEAR,
+    WORSE,
+    PairComparison,
+    PairedDifference,
+    compare_pair,
+    seed_paired_difference,
 )
 from rilnav.experiments.stats import (  # noqa: F401  (interquartile_mean: part of this module's API)
     CONFIDENCE,
@@ -69,6 +82,16 @@ class SweepData:
     xs: list[int]
     curves: dict[str, dict[str, Curve]]
     """algo -> metric -> curve."""
+    outcomes: dict[tuple[str, int, int], dict] = field(default_factory=dict)
+    """(algo, x, seed) -> the cell's per-map record, where the database kept it."""
+    _pairs: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def pair(self, other: str, x: int) -> PairComparison | None:
+        """RIL against `other` at x, on the seeds both have; computed once. None when either has no cell there."""
+        key = (other, x)
+        if key not in self._pairs:
+            self._pairs[key] = _pair_at(self, other, x)
+        return self._pairs[key]
 
 
 @dataclass(frozen=True)
@@ -142,7 +165,10 @@ def load_report_data(db_path: str | Path) -> ReportData:
     names = _sweep_order(name for name in by_sweep if name != REFERENCE)
     if not names:
         raise ValueError(f"results database {store.path} holds no sweep results")
-    sweeps = [sweep_data(name, configs.get(name) or {}, by_sweep[name]) for name in names]
+    outcomes: dict[str, dict] = defaultdict(dict)
+    for (sweep, algo, x, seed), record in store.episodes().items():
+        outcomes[sweep][(algo, x, seed)] = record
+    sweeps = [sweep_data(name, configs.get(name) or {}, by_sweep[name], outcomes.get(name, {})) for name in names]
     registered_only = [name for name in _sweep_order(configs) if name not in by_sweep and name != REFERENCE]
     return ReportData(db_path=store.path, sweeps=sweeps, references=reference_means(by_sweep.get(REFERENCE, [])),
                       gate=gate_rows(store.gate_weights()), registered_only=registered_only)
@@ -159,12 +185,28 @@ def _algo_order(names: Iterable[str]) -> list[str]:
     return ordered({name: {} for name in sorted(set(names))})
 
 
-def sweep_data(name: str, config: dict[str, Any], rows: list[Row]) -> SweepData:
-    """Group one sweep's rows into a curve per algorithm and metric."""
+def sweep_data(name: str, config: dict[str, Any], rows: list[Row],
+               outcomes: Mapping[tuple[str, int, int], dict] | None = None) -> SweepData:
+    """Group one sweep's rows into a curve per algorithm and metric (with the cells' per-map records)."""
     algos = _algo_order(row["algo"] for row in rows)
     curves = {algo: {metric: curve(rows, algo, metric) for metric in METRICS} for algo in algos}
     return SweepData(name=name, config=config, rows=rows, algos=algos,
-                     xs=sorted({int(row["x"]) for row in rows}), curves=curves)
+                     xs=sorted({int(row["x"]) for row in rows}), curves=curves, outcomes=dict(outcomes or {}))
+
+
+def _pair_at(sweep: SweepData, other: str, x: int) -> PairComparison | None:
+    """RIL against `other` at x: from the per-map records when every shared seed has them, otherwise paired by
+    seed on the per-seed values (no probability of improvement then: it needs the maps)."""
+    cells = {(r["algo"], int(r["seed"])): r for r in sweep.rows if int(r["x"]) == x}
+    seeds = sorted(seed for algo, seed in cells if algo == SUBJECT and (other, seed) in cells)
+    if not seeds:
+        return None
+    records = [(sweep.outcomes.get((SUBJECT, x, s)), sweep.outcomes.get((other, x, s))) for s in seeds]
+    if all(a is not None and b is not None for a, b in records):
+        return compare_pair(SUBJECT, other, [a for a, _ in records], [b for _, b in records])
+    differences = {m: seed_paired_difference([cells[(SUBJECT, s)].get(m) for s in seeds],
+                                             [cells[(other, s)].get(m) for s in seeds], m) for m in CHART_METRICS}
+    return PairComparison(SUBJECT, other, differences, (math.nan, math.nan, math.nan), {})
 
 
 def curve(rows: Sequence[Row], algo: str, metric: str) -> Curve:
@@ -258,8 +300,18 @@ def compact_points(points: Sequence[int], xs: Sequence[int]) -> str:
     return ", ".join(parts) or NONE
 
 
+def point_verdict(sweep: SweepData, other: str, x: int, metric: str) -> str | None:
+    """RIL against `other` at x on `metric`: better, worse, not distinguishable or one seed (None: no pair)."""
+    pair = sweep.pair(other, x)
+    if pair is None or metric not in pair.differences:
+        return None
+    found = pair.differences[metric]
+    return None if found.seeds == 0 else found.verdict
+
+
 def significance_lines(sweep: SweepData) -> list[str]:
-    """Per other algorithm and chart metric, the x values where RIL is better, worse or not distinguishable."""
+    """Per other algorithm and chart metric, the x values where RIL is better, worse or not distinguishable
+    (paired intervals)."""
     if SUBJECT not in sweep.curves:
         return [f"{label(SUBJECT)} has no results in this sweep."]
     lines = []
@@ -267,18 +319,47 @@ def significance_lines(sweep: SweepData) -> list[str]:
         for metric in CHART_METRICS:
             found: dict[str, list[int]] = defaultdict(list)
             for x in sweep.xs:
-                result = verdict(sweep.curves[SUBJECT][metric].get(x), sweep.curves[other][metric].get(x), metric)
+                result = point_verdict(sweep, other, x, metric)
                 if result is not None:
                     found[result].append(x)
             if not found:
                 continue
             line = (f"{label(SUBJECT)} vs {label(other)} on {_name(metric)}: better at x = "
-                    f"{compact_points(found['better'], sweep.xs)}; worse at {compact_points(found['worse'], sweep.xs)}"
-                    f"; not significant at {compact_points(found['not significant'], sweep.xs)}")
-            if found["one seed"]:
-                line += f"; not tested (one seed) at {compact_points(found['one seed'], sweep.xs)}"
+                    f"{compact_points(found[BETTER], sweep.xs)}; worse at {compact_points(found[WORSE], sweep.xs)}"
+                    f"; not distinguishable at {compact_points(found[UNCLEAR], sweep.xs)}")
+            if found[ONE_SEED]:
+                line += f"; not tested (one seed) at {compact_points(found[ONE_SEED], sweep.xs)}"
             lines.append(line)
     return lines or ["No other algorithm to compare with."]
+
+
+def _paired_table(sweep: SweepData) -> str | None:
+    """Rows = x; per other algorithm, RIL's paired success difference with its verdict, and P(RIL better)."""
+    others = _others(sweep) if SUBJECT in sweep.curves else []
+    if not others:
+        return None
+    header = ["x"]
+    for other in others:
+        header += [f"success: RIL - {label(other)}", f"P(RIL better than {label(other)})"]
+    body = []
+    for x in sweep.xs:
+        cells = [str(x)]
+        for other in others:
+            pair = sweep.pair(other, x)
+            if pair is None:
+                cells += [NONE, NONE]
+                continue
+            p = pair.improvement
+            cells += [_difference_cell(pair.differences["success_rate"]),
+                      NONE if math.isnan(p[0]) else f"{p[0]:.3f} [{p[1]:.3f}, {p[2]:.3f}]"]
+        body.append(cells)
+    return markdown_rows(header, body)
+
+
+def _difference_cell(difference: PairedDifference) -> str:
+    from rilnav.experiments.compare_report import difference_cell
+
+    return difference_cell(difference)
 
 
 def _seed_counts(sweeps: Sequence[SweepData]) -> list[int]:
@@ -294,9 +375,12 @@ def _intro(data: ReportData) -> list[str]:
     parts = [
         "# Sweeps: RIL against its baselines",
         (f"From `{data.db_path}`. Each point is the mean over {seeds} seeds at that x; intervals are "
-        f"{CONFIDENCE:.0%} percentile bootstrap intervals of that mean over seeds ({RESAMPLES:,} resamples). Two "
-        "results differ significantly when their intervals are disjoint; a point with one seed is not tested. "
-        "Missing values (time to goal when no episode succeeded) are left out of the means."),
+        f"{CONFIDENCE:.0%} Student-t intervals of that mean over seeds. RIL and another algorithm differ at a point "
+        "when the interval of their paired difference (the same seeds and test maps; a seeds x maps random-effects "
+        "model, docs/statistics.md) excludes zero; a point with one seed is not tested. P(RIL better) is the "
+        f"probability that RIL's {_name(IMPROVEMENT_METRIC).replace('average ', 'episode ')} on a map beats the other's "
+        "for a random pair of their seeds (rliable's probability of improvement). Missing values (time to goal "
+        "when no episode succeeded) are left out of the means."),
     ]
     if data.references:
         names = list(data.references)
@@ -325,6 +409,9 @@ def _sweep_section(sweep: SweepData) -> list[str]:
     for metric in METRICS:
         parts += [f"### {_name(metric)} ({_direction(metric)} is better)", _metricmarkdown_rows(sweep, metric)]
     parts.append(" ".join(f"![{_name(m)} vs {axis}]({figure_name(sweep.name, m)})" for m in CHART_METRICS))
+    table = _paired_table(sweep)
+    if table is not None:
+        parts += ["### Paired differences", table]
     parts += ["### Significance", "\n".join(f"- {line}" for line in significance_lines(sweep))]
     parts += ["### Config", "```json\n" + json.dumps(sweep.config, indent=2, sort_keys=True, default=str) + "\n```"]
     return parts
@@ -389,8 +476,7 @@ def claim_lines(sweep: SweepData) -> list[str]:
         points = _compared_points(sweep, metric)
         best = [x for x in points if _is_best(sweep, x, metric)]
         significant = [x for x in points if all(
-            verdict(sweep.curves[SUBJECT][metric][x], sweep.curves[a][metric].get(x), metric) in ("better", None)
-            for a in _others(sweep))]
+            point_verdict(sweep, a, x, metric) in (BETTER, None) for a in _others(sweep))]
         held += bool(points) and len(significant) == len(points)
         lines.append(f"{_name(metric)}: {label(SUBJECT)}'s mean is the best (ties count) at {len(best)} of "
                      f"{len(points)} points; significantly better than every other algorithm at {len(significant)} "
@@ -403,8 +489,8 @@ def _claims_section(sweeps: Sequence[SweepData]) -> list[str]:
     """Per sweep, how far the paper's claim (RIL best on every metric at every point) holds."""
     parts = ["## Claims",
              ("The paper claims RIL is best on every metric at every point of every sweep. Per sweep and metric: at "
-             "how many x points RIL's mean is the best of the sweep's algorithms, and at how many its interval is "
-             "disjoint from, and better than, every other algorithm's there.")]
+             "how many x points RIL's mean is the best of the sweep's algorithms, and at how many its paired "
+             "difference from every other algorithm there is better (its interval excludes zero).")]
     for sweep in sweeps:
         parts += [f"### `{sweep.name}`", "\n".join(f"- {line}" for line in claim_lines(sweep))]
     return parts

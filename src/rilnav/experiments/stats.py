@@ -1,5 +1,10 @@
-"""Percentile-bootstrap intervals of the mean over seeds, so every comparison states its uncertainty, and the
-interquartile mean (IQM, as rliable computes it) with an interval from resampling whole seeds."""
+"""Intervals of a mean over few seeds, and the interquartile mean (IQM, as rliable computes it).
+
+A mean over seeds gets a Student-t interval: on 2,000 simulated 5-seed samples it covers the true mean 95% of
+the time for normal data (93% for skewed, beta-distributed rates), where the percentile bootstrap covers 83%
+(`benchmarks/interval_coverage.py`, docs/statistics.md). The percentile bootstrap stays for the IQM over a whole
+sweep, resampling whole seeds (rliable's stratified bootstrap), where no t-interval applies.
+"""
 
 from __future__ import annotations
 
@@ -28,7 +33,8 @@ def _json_number(value: float | None) -> float | None:
 def bootstrap_ci(
     values: Iterable[float | None], confidence: float = CONFIDENCE, resamples: int = RESAMPLES, seed: int = 0
 ) -> tuple[float, float, float]:
-    """(mean, ci_low, ci_high) of the mean of `values` (None and NaN dropped), by a seeded percentile bootstrap."""
+    """(mean, ci_low, ci_high) of the mean of `values` (None and NaN dropped), by a seeded percentile bootstrap.
+    Too narrow for a few seeds (it covers 83% at 5): kept to show that, and for the IQM."""
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence={confidence} must lie strictly between 0 and 1")
     if resamples < 1:
@@ -46,24 +52,37 @@ def bootstrap_ci(
     return mean, float(low), float(high)
 
 
+def t_interval(values: Iterable[float | None], confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+    """(mean, ci_low, ci_high) of the mean of `values` (None and NaN dropped): mean +- t(n-1) * sd / sqrt(n).
+    One value, or all equal, gives a zero-width interval (there is no spread to estimate)."""
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence={confidence} must lie strictly between 0 and 1")
+    data = np.asarray([float(v) for v in values if _present(v)], dtype=np.float64)
+    if data.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(data.mean())
+    if data.size == 1 or np.ptp(data) == 0.0:
+        return mean, mean, mean
+    half = t_quantile(confidence, data.size - 1) * float(data.std(ddof=1)) / math.sqrt(data.size)
+    return mean, mean - half, mean + half
+
+
+def t_quantile(confidence: float, degrees_of_freedom: float) -> float:
+    """The two-sided critical value of Student's t: P(|T| <= value) = confidence."""
+    from scipy.stats import t
+
+    return float(t.ppf(0.5 + confidence / 2.0, degrees_of_freedom))
+
+
 def summarise(per_seed: Sequence[float | None]) -> Summary:
-    """Mean, 95% bootstrap interval and the per-seed values (order kept), with NaN as None for JSON."""
-    mean, low, high = bootstrap_ci(per_seed)
+    """Mean, 95% t-interval and the per-seed values (order kept), with NaN as None for JSON."""
+    mean, low, high = t_interval(per_seed)
     return {
         "mean": _json_number(mean),
         "ci_low": _json_number(low),
         "ci_high": _json_number(high),
         "per_seed": [_json_number(v) for v in per_seed],
     }
-
-
-def intervals_disjoint(a: Summary, b: Summary) -> bool:
-    """True when both summaries have finite intervals and those intervals do not overlap."""
-    bounds = [a.get("ci_low"), a.get("ci_high"), b.get("ci_low"), b.get("ci_high")]
-    if not all(v is not None and math.isfinite(v) for v in bounds):
-        return False
-    a_low, a_high, b_low, b_high = bounds
-    return a_high < b_low or b_high < a_low
 
 
 def _trimmed_means(batch: np.ndarray) -> np.ndarray:

@@ -7,6 +7,9 @@ Tables:
 - `sweeps`: each sweep's configuration (JSON) and its hash; a sweep resumed with another configuration is
   refused, so rows of two configurations never mix.
 - `gate_weights`: RIL's mean gate weight w on the RL policy by the number of moving agents near the agent.
+- `episodes`: per (sweep, algo, x, seed), the outcome of every test map (JSON of `EpisodeOutcomes.to_dict`),
+  which the report's paired comparisons need: every cell plays the same maps. (Added in schema version 2; a
+  version-1 database is upgraded when opened for writing, its old cells simply have no episodes.)
 The expert and the random policy are rows of the pseudo-sweep "reference" (x = 0).
 """
 
@@ -30,7 +33,9 @@ KEY = ("sweep", "algo", "x", "seed")
 COLUMNS = (*KEY, *METRICS, "config_hash", "version", "duration_seconds", "started_at", "finished_at", "details")
 REFERENCE = "reference"
 """The pseudo-sweep holding the expert's and the random policy's rows."""
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+"""Schema versions this rilnav opens; version 1 lacks the `episodes` table."""
 
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -47,6 +52,9 @@ CREATE TABLE IF NOT EXISTS gate_weights (
     sweep TEXT NOT NULL, x INTEGER NOT NULL, seed INTEGER NOT NULL, near_agents INTEGER NOT NULL,
     steps INTEGER NOT NULL, mean_weight REAL NOT NULL,
     PRIMARY KEY (sweep, x, seed, near_agents));
+CREATE TABLE IF NOT EXISTS episodes (
+    sweep TEXT NOT NULL, algo TEXT NOT NULL, x INTEGER NOT NULL, seed INTEGER NOT NULL, outcomes TEXT NOT NULL,
+    PRIMARY KEY (sweep, algo, x, seed));
 INSERT OR IGNORE INTO meta VALUES ('schema_version', '{SCHEMA_VERSION}');
 """
 
@@ -84,9 +92,11 @@ def _connect(path: Path, create: bool) -> Iterator[sqlite3.Connection]:
                 connection.execute("PRAGMA journal_mode=WAL")
                 connection.executescript(_SCHEMA)
             version = connection.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-            if version is None or int(version[0]) != SCHEMA_VERSION:
+            if version is None or int(version[0]) not in READABLE_VERSIONS:
                 raise StoreError(f"results database {path} has schema version {version and version[0]}, "
-                                 f"this rilnav reads {SCHEMA_VERSION}")
+                                 f"this rilnav reads {' and '.join(map(str, READABLE_VERSIONS))}")
+            if create and int(version[0]) < SCHEMA_VERSION:  # the script above added the new tables
+                connection.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),))
             yield connection
     except sqlite3.DatabaseError as error:  # not a database, truncated, locked for too long, ...
         raise StoreError(f"cannot use results database {path}: {error}") from None
@@ -137,10 +147,12 @@ class ResultsStore:
             return {(row[0], int(row[1]), int(row[2])) for row in rows}
 
     def add(self, rows: Sequence[Mapping[str, Any]], gate_weights: Sequence[GateWeight] = ()) -> int:
-        """Insert rows (and gate weights) in one transaction; a cell already stored is left as it is.
-        Returns the number of rows inserted."""
+        """Insert rows (and gate weights, and a row's per-map `outcomes` record when it has one) in one
+        transaction; a cell already stored is left as it is. Returns the number of rows inserted."""
         placeholders = ", ".join("?" for _ in COLUMNS)
         values = [tuple(_column(row, name) for name in COLUMNS) for row in rows]
+        episodes = [(*(row[key] for key in KEY), json.dumps(row["outcomes"], allow_nan=False))
+                    for row in rows if row.get("outcomes") is not None]
         with self._transaction() as connection:
             before = connection.total_changes
             connection.executemany(f"INSERT OR IGNORE INTO results ({', '.join(COLUMNS)}) VALUES ({placeholders})",
@@ -149,6 +161,7 @@ class ResultsStore:
             connection.executemany("INSERT OR IGNORE INTO gate_weights VALUES (?, ?, ?, ?, ?, ?)",
                                    [(g.sweep, g.x, g.seed, g.near_agents, g.steps, g.mean_weight)
                                     for g in gate_weights])
+            connection.executemany("INSERT OR IGNORE INTO episodes VALUES (?, ?, ?, ?, ?)", episodes)
         return inserted
 
     def rows(self, sweep: str | None = None) -> list[dict[str, Any]]:
@@ -159,6 +172,18 @@ class ResultsStore:
         with _connect(self.path, False) as connection:
             found = connection.execute(query + " ORDER BY sweep, algo, x, seed", args).fetchall()
         return [{**dict(row), "details": json.loads(row["details"])} for row in found]
+
+    def episodes(self, sweep: str | None = None) -> dict[tuple[str, str, int, int], dict]:
+        """(sweep, algo, x, seed) -> the cell's per-map record (`EpisodeOutcomes.to_dict`); cells stored
+        without one (a version-1 database) are absent."""
+        query, args = "SELECT * FROM episodes", ()
+        if sweep is not None:
+            query, args = query + " WHERE sweep = ?", (sweep,)
+        with _connect(self.path, False) as connection:
+            tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            found = connection.execute(query, args).fetchall() if "episodes" in tables else []
+        return {(row["sweep"], row["algo"], int(row["x"]), int(row["seed"])): json.loads(row["outcomes"])
+                for row in found}
 
     def gate_weights(self, sweep: str | None = None) -> list[GateWeight]:
         query, args = "SELECT * FROM gate_weights", ()

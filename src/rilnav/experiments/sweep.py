@@ -205,14 +205,14 @@ class _Cells:
 
     def record(self, algo: str, x: int, policy: Any, started: str, seconds: float, details: dict) -> None:
         from rilnav._version import __version__
-        from rilnav.evaluate import evaluate
+        from rilnav.evaluate import run_episodes
 
         clock = time.perf_counter()
-        metrics = evaluate(policy, self.world, self.maps).to_dict()
-        self.rows.append({"sweep": self.config.sweep, "algo": algo, "x": x, "seed": self.seed, **metrics,
-                          "config_hash": self.config_hash, "version": __version__,
+        outcomes = run_episodes(policy, self.world, self.maps)
+        self.rows.append({"sweep": self.config.sweep, "algo": algo, "x": x, "seed": self.seed,
+                          **outcomes.summary().to_dict(), "config_hash": self.config_hash, "version": __version__,
                           "duration_seconds": seconds + time.perf_counter() - clock, "started_at": started,
-                          "finished_at": _now(), "details": details})
+                          "finished_at": _now(), "details": details, "outcomes": outcomes.to_dict()})
 
 
 def run_cells(world: World, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
