@@ -11,7 +11,7 @@ from rilnav.experiments.report import (
     compact_points,
     interquartile_mean,
 )
-from rilnav.experiments.stats import summarise
+from rilnav.experiments.stats import metric_bounds, summarise
 from rilnav.experiments.store import METRICS, GateWeight, ResultsStore
 
 NOW = "2024-01-01T00:00:00+00:00"
@@ -85,7 +85,7 @@ def test_writes_twelve_figures_the_gate_figure_and_report_last(full):
 def test_tables_hold_each_points_mean_and_interval_over_seeds(full):
     rows, text = full["rows"], full["text"]
     for metric in ("success_rate", "time_to_goal_steps", "time_to_goal_seconds"):
-        cells = [format_cell(summarise(_values(rows, "episodes", algo, 200, metric)), metric)
+        cells = [format_cell(summarise(_values(rows, "episodes", algo, 200, metric), metric_bounds(metric)), metric)
                  for algo in ("rl", "il", "ril")]
         assert "| 200 | " + " | ".join(cells) + " |" in text
     values = _values(rows, "episodes", "ril", 300, "success_rate")
@@ -103,7 +103,7 @@ def test_gate_section_uses_each_sweeps_largest_x_and_counts_kept_gates(full):
     text = full["text"]
     weights = [g.mean_weight for g in sorted(full["gates"], key=lambda g: g.seed)
                if (g.sweep, g.x, g.near_agents) == ("episodes", 300, 1)]
-    assert f"| `episodes` | 300 | 1 | 3 | 33 | {format_cell(summarise(weights), 'x')} |" in text
+    assert f"| `episodes` | 300 | 1 | 3 | 33 | {format_cell(summarise(weights, (0.0, 1.0)), 'x')} |" in text
     assert "| `episodes` | 200 |" not in text and "| `demos` | 1000 | 2 |" in text
     assert "`episodes`: 8 of 9 RIL cells kept a fitted gate; 1 left it untrained" in text
 

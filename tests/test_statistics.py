@@ -54,6 +54,15 @@ def test_t_interval_is_mean_plus_minus_t_times_standard_error():
     assert all(math.isnan(v) for v in t_interval([None, math.nan]))
 
 
+def test_a_rates_interval_is_clipped_to_0_1_and_other_metrics_are_not():
+    from rilnav.experiments.stats import metric_bounds, summarise
+
+    values = [1.0, 1.0, 0.6]
+    assert summarise(values, metric_bounds("success_rate"))["ci_high"] == 1.0
+    assert summarise(values, metric_bounds("average_reward"))["ci_high"] > 1.0
+    assert summarise(values, metric_bounds("success_rate"))["ci_low"] == pytest.approx(t_interval(values)[1])
+
+
 def _crossed_samples(rng, seeds=5, maps=40, mu=0.03, seed_sd=0.02, map_sd=0.05, noise_sd=0.1):
     seed_effect = rng.normal(0, seed_sd, size=(REPETITIONS, seeds, 1))
     map_effect = rng.normal(0, map_sd, size=(REPETITIONS, 1, maps))

@@ -50,6 +50,8 @@ HIGHER_IS_BETTER = {
     "time_to_goal_steps": False, "time_to_goal_seconds": False, "timeout_rate": False,
 }
 """Which way each metric improves (`episodes` is a count, not a score)."""
+RATE_METRICS = ("success_rate", "collision_rate", "timeout_rate")
+"""The metrics that are shares of episodes: their intervals are clipped to [0, 1]."""
 
 
 @dataclass(frozen=True)

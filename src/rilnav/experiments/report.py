@@ -53,6 +53,7 @@ from rilnav.experiments.stats import (  # noqa: F401  (interquartile_mean: part 
     Summary,
     bootstrap_iqm,
     interquartile_mean,
+    metric_bounds,
     summarise,
 )
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
@@ -215,7 +216,7 @@ def curve(rows: Sequence[Row], algo: str, metric: str) -> Curve:
     for row in sorted(rows, key=lambda r: (r["x"], r["seed"])):
         if row["algo"] == algo:
             per_x[int(row["x"])].append(row.get(metric))
-    return {x: summarise(values) for x, values in sorted(per_x.items())}
+    return {x: summarise(values, metric_bounds(metric)) for x, values in sorted(per_x.items())}
 
 
 def _mean(values: Iterable[float | None]) -> float | None:
@@ -240,7 +241,7 @@ def gate_rows(weights: Sequence[GateWeight]) -> list[GateRow]:
         for near in sorted({w.near_agents for w in chosen}):
             cells = sorted((w for w in chosen if w.near_agents == near), key=lambda w: w.seed)
             table.append(GateRow(sweep=sweep, x=largest, near_agents=near, steps=sum(w.steps for w in cells),
-                                 summary=summarise([w.mean_weight for w in cells])))
+                                 summary=summarise([w.mean_weight for w in cells], (0.0, 1.0))))
     return table
 
 

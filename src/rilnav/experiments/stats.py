@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from rilnav.rollout import RATE_METRICS
+
 CONFIDENCE = 0.95
 """The confidence level of every interval in a summary (reports quote it)."""
 RESAMPLES = 10_000
@@ -74,15 +76,23 @@ def t_quantile(confidence: float, degrees_of_freedom: float) -> float:
     return float(t.ppf(0.5 + confidence / 2.0, degrees_of_freedom))
 
 
-def summarise(per_seed: Sequence[float | None]) -> Summary:
-    """Mean, 95% t-interval and the per-seed values (order kept), with NaN as None for JSON."""
+def summarise(per_seed: Sequence[float | None], bounds: tuple[float, float] | None = None) -> Summary:
+    """Mean, 95% t-interval and the per-seed values (order kept), with NaN as None for JSON. `bounds`: the
+    range the quantity can take (a rate's [0, 1]); the interval is clipped to it, which loses no coverage."""
     mean, low, high = t_interval(per_seed)
+    if bounds is not None and not math.isnan(mean):
+        low, high = max(low, bounds[0]), min(high, bounds[1])
     return {
         "mean": _json_number(mean),
         "ci_low": _json_number(low),
         "ci_high": _json_number(high),
         "per_seed": [_json_number(v) for v in per_seed],
     }
+
+
+def metric_bounds(metric: str) -> tuple[float, float] | None:
+    """[0, 1] for a rate (a share of episodes), None for any other metric."""
+    return (0.0, 1.0) if metric in RATE_METRICS else None
 
 
 def _trimmed_means(batch: np.ndarray) -> np.ndarray:
