@@ -32,21 +32,32 @@ def _json_number(value: float | None) -> float | None:
     return float(value) if _present(value) else None
 
 
+def _sample(values: Iterable[float | None], confidence: float
+            ) -> tuple[np.ndarray, tuple[float, float, float] | None]:
+    """The present values, and the interval itself where there is no spread to estimate it from: NaNs when
+    empty, a zero-width interval at the value for one value or all equal."""
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence={confidence} must lie strictly between 0 and 1")
+    data = np.asarray([float(v) for v in values if _present(v)], dtype=np.float64)
+    if data.size == 0:
+        return data, (math.nan, math.nan, math.nan)
+    if data.size == 1 or np.ptp(data) == 0.0:
+        mean = float(data.mean())
+        return data, (mean, mean, mean)
+    return data, None
+
+
 def bootstrap_ci(
     values: Iterable[float | None], confidence: float = CONFIDENCE, resamples: int = RESAMPLES, seed: int = 0
 ) -> tuple[float, float, float]:
     """(mean, ci_low, ci_high) of the mean of `values` (None and NaN dropped), by a seeded percentile bootstrap.
     Too narrow for a few seeds (it covers 83% at 5): kept to show that, and for the IQM."""
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence={confidence} must lie strictly between 0 and 1")
     if resamples < 1:
         raise ValueError(f"resamples={resamples} must be at least 1")
-    data = np.asarray([float(v) for v in values if _present(v)], dtype=np.float64)
-    if data.size == 0:
-        return math.nan, math.nan, math.nan
+    data, degenerate = _sample(values, confidence)
+    if degenerate is not None:
+        return degenerate
     mean = float(data.mean())
-    if data.size == 1 or np.ptp(data) == 0.0:
-        return mean, mean, mean
     rng = np.random.default_rng(seed)
     means = data[rng.integers(0, data.size, size=(resamples, data.size))].mean(axis=1)
     tail = (1.0 - confidence) / 2.0
@@ -57,14 +68,10 @@ def bootstrap_ci(
 def t_interval(values: Iterable[float | None], confidence: float = CONFIDENCE) -> tuple[float, float, float]:
     """(mean, ci_low, ci_high) of the mean of `values` (None and NaN dropped): mean +- t(n-1) * sd / sqrt(n).
     One value, or all equal, gives a zero-width interval (there is no spread to estimate)."""
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence={confidence} must lie strictly between 0 and 1")
-    data = np.asarray([float(v) for v in values if _present(v)], dtype=np.float64)
-    if data.size == 0:
-        return math.nan, math.nan, math.nan
+    data, degenerate = _sample(values, confidence)
+    if degenerate is not None:
+        return degenerate
     mean = float(data.mean())
-    if data.size == 1 or np.ptp(data) == 0.0:
-        return mean, mean, mean
     half = t_quantile(confidence, data.size - 1) * float(data.std(ddof=1)) / math.sqrt(data.size)
     return mean, mean - half, mean + half
 
