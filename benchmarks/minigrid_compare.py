@@ -22,7 +22,7 @@ import numpy as np
 from rilnav.experiments.backends import run_tasks
 from rilnav.experiments.compare import CompareConfig, run_compare, write_outputs
 from rilnav.experiments.compare_report import METRICS, markdown_table
-from rilnav.experiments.stats import summarise
+from rilnav.experiments.stats import metric_bounds, summarise
 from rilnav.worlds import as_world
 
 
@@ -86,7 +86,8 @@ def main() -> None:
                   rows.append, "process", args.workers)
         rows.sort(key=lambda row: row["seed"])
         results = dict(document["results"])
-        results["sb3_dqn"] = {key: summarise([row["metrics"][key] for row in rows]) for key in METRICS}
+        results["sb3_dqn"] = {key: summarise([row["metrics"][key] for row in rows], metric_bounds(key))
+                              for key in METRICS}
         rl_seconds = [row["seconds"]["rl"] for row in document["per_seed"]]
         summary = {"env": env_id, "compare": vars(args), "steps": steps, "sb3": rows, "results": results,
                    "rl_train_seconds": rl_seconds, "compare_seconds": compare_seconds}

@@ -1,5 +1,6 @@
-"""Rendering of a comparison (algorithm -> metric -> summary): tables, significance sentences, a markdown
-report and a bar chart, kept apart from running the comparison (matplotlib only inside `bar_chart`)."""
+"""Rendering of a comparison (algorithm -> metric -> summary): tables, the paired comparisons' table and
+sentences, a markdown report and a bar chart, kept apart from running the comparison (matplotlib only inside
+`bar_chart`)."""
 
 from __future__ import annotations
 

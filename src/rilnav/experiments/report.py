@@ -1,5 +1,5 @@
 """The report of the paper's sweeps, built from a results database: per sweep and metric a figure of each
-algorithm's curve over x with its 95% bootstrap band and the expert and random reference lines, markdown
+algorithm's curve over x with its 95% t-interval band and the expert and random reference lines, markdown
 tables of every point, RIL's paired differences from every other algorithm at each point (`paired`), interquartile
 means over the whole sweep, RIL's gate weights, and how far the paper's claim (RIL best on every metric at every
 point) holds.
@@ -211,7 +211,8 @@ def _pair_at(sweep: SweepData, other: str, x: int) -> PairComparison | None:
 
 
 def curve(rows: Sequence[Row], algo: str, metric: str) -> Curve:
-    """x -> summary (mean and bootstrap interval over seeds) of `metric` for `algo`; missing values dropped."""
+    """x -> summary (mean and t-interval over seeds, a rate's clipped to [0, 1]) of `metric` for `algo`; missing
+    values dropped."""
     per_x: dict[int, list[float | None]] = defaultdict(list)
     for row in sorted(rows, key=lambda r: (r["x"], r["seed"])):
         if row["algo"] == algo:
