@@ -5,7 +5,8 @@
 2. A paired difference on shared maps, from a seeds x maps model with seed effects, map effects and noise:
    rilnav's crossed random-effects interval, a t-interval over the seeds' mean differences (maps treated as
    fixed), and a t-interval over all cells as if independent.
-3. The probability of improvement's percentile bootstrap (seeds and maps resampled), against its true value.
+3. The probability of improvement: rilnav's U-statistic t-interval, and rliable's percentile bootstrap (each
+   policy's seeds and the maps resampled), against its true value.
 
     .venv/bin/python benchmarks/interval_coverage.py [--repetitions 2000]
 """
@@ -18,7 +19,7 @@ import math
 import numpy as np
 from scipy import stats as scipy_stats
 
-from rilnav.experiments.paired import crossed_interval, probability_of_improvement
+from rilnav.experiments.paired import crossed_interval, improvement_wins, probability_of_improvement
 from rilnav.experiments.stats import bootstrap_ci, t_interval
 
 
@@ -71,21 +72,37 @@ def paired_differences(repetitions: int) -> None:
         print(f"{f'{seeds} x {maps}':<16}{cells}")
 
 
+def percentile_improvement(x: np.ndarray, y: np.ndarray, rng: np.random.Generator, resamples: int = 1000
+                           ) -> tuple[float, float, float]:
+    """rliable's interval of P(x > y): a percentile bootstrap over each policy's seeds and the maps."""
+    wins = improvement_wins(x, y)
+    n_x, n_y, maps = wins.shape
+    counts_x = rng.multinomial(n_x, np.full(n_x, 1.0 / n_x), size=resamples)
+    counts_y = rng.multinomial(n_y, np.full(n_y, 1.0 / n_y), size=resamples)
+    counts_maps = rng.multinomial(maps, np.full(maps, 1.0 / maps), size=resamples)
+    by_pair = (counts_maps @ wins.reshape(n_x * n_y, maps).T).reshape(resamples, n_x, n_y)
+    draws = np.einsum("ri,rij,rj->r", counts_x, by_pair, counts_y) / (n_x * n_y * maps)
+    low, high = np.quantile(draws, [0.025, 0.975])
+    return float(wins.mean()), float(low), float(high)
+
+
 def improvement(repetitions: int) -> None:
     print("\n3. probability of improvement: x = 0.1 + seed + map + noise, y = seed + map + noise (sds 0.1, 0.3, 0.2)")
     rng = np.random.default_rng(2)
     truth = float(scipy_stats.norm.cdf(0.1 / math.sqrt(2 * 0.1 ** 2 + 2 * 0.2 ** 2)))
     print(f"true P(x > y) = {truth:.4f}")
-    print(f"{'seeds x maps':<16}{'percentile bootstrap':>24}")
-    for seeds, maps in ((5, 100), (10, 100)):
-        draws = []
-        for i in range(repetitions // 4):
+    print(f"{'seeds x maps':<16}{'U-statistic t (rilnav)':>26}{'percentile bootstrap (rliable)':>32}")
+    for seeds, maps in ((5, 100), (10, 100), (5, 500)):
+        ours, theirs = [], []
+        for _ in range(repetitions // 2):
             shared = rng.normal(0, 0.3, size=(1, maps))
             x = 0.1 + rng.normal(0, 0.1, size=(seeds, 1)) + shared + rng.normal(0, 0.2, size=(seeds, maps))
             y = rng.normal(0, 0.1, size=(seeds, 1)) + shared + rng.normal(0, 0.2, size=(seeds, maps))
-            draws.append(probability_of_improvement(x, y, resamples=1000, seed=i))
-        found, width = coverage(draws, truth)
-        print(f"{f'{seeds} x {maps}':<16}{f'{found:.3f} ({width:.4f})':>24}   ({len(draws)} repetitions)")
+            ours.append(probability_of_improvement(x, y))
+            theirs.append(percentile_improvement(x, y, rng))
+        cells = [coverage(ours, truth), coverage(theirs, truth)]
+        print(f"{f'{seeds} x {maps}':<16}" + f"{f'{cells[0][0]:.3f} ({cells[0][1]:.4f})':>26}"
+              f"{f'{cells[1][0]:.3f} ({cells[1][1]:.4f})':>32}   ({repetitions // 2} repetitions)")
 
 
 def main() -> None:

@@ -156,6 +156,18 @@ def test_probability_of_improvement_on_hand_made_cases():
     assert p == pytest.approx(0.5, abs=0.05) and low < 0.5 < high
 
 
+def test_probability_of_improvement_interval_covers():
+    rng = np.random.default_rng(6)
+    truth = scipy_stats.norm.cdf(0.1 / math.sqrt(2 * 0.1 ** 2 + 2 * 0.2 ** 2))  # P(x > y) on every map
+    hits = []
+    for _ in range(400):
+        shared = rng.normal(0, 0.3, size=(1, 50))
+        x = 0.1 + rng.normal(0, 0.1, size=(5, 1)) + shared + rng.normal(0, 0.2, size=(5, 50))
+        y = rng.normal(0, 0.1, size=(5, 1)) + shared + rng.normal(0, 0.2, size=(5, 50))
+        hits.append(_covers(probability_of_improvement(x, y), truth))
+    assert 0.93 <= np.mean(hits) <= 0.97
+
+
 def test_detectable_difference_is_found_with_80_percent_power():
     rng = np.random.default_rng(5)
     components = VarianceComponents(seed=0.02 ** 2, map=0.05 ** 2, residual=0.1 ** 2)

@@ -187,30 +187,43 @@ def paired_difference(subject: np.ndarray, other: np.ndarray, metric: str,
 
 
 def probability_of_improvement(subject: np.ndarray, other: np.ndarray, higher_is_better: bool = True,
-                               confidence: float = CONFIDENCE, resamples: int = 2000, seed: int = 0
-                               ) -> tuple[float, float, float]:
+                               confidence: float = CONFIDENCE) -> tuple[float, float, float]:
     """(P, ci_low, ci_high): P(subject > other) as rliable defines it, with maps as its tasks. On each map, the
     share of (subject seed, other seed) pairs where the subject's score is better, ties counting one half; then
-    the mean over maps. The interval is a percentile bootstrap that resamples each policy's seeds and the maps."""
+    the mean over maps. P is a U-statistic over subject seeds, other seeds and maps; its interval is Student's t
+    with the first-order variance of each (DeLong's for an AUC, plus the maps' term) and Satterthwaite's
+    degrees of freedom. It covers 93-96% in simulation where rliable's percentile bootstrap covers 89% at 5 seeds
+    (benchmarks/interval_coverage.py)."""
     subject, other = np.asarray(subject, dtype=np.float64), np.asarray(other, dtype=np.float64)
     if subject.ndim != 2 or other.ndim != 2 or subject.shape[1] != other.shape[1]:
         raise ValueError(f"need two seeds x maps tables over the same maps, got {subject.shape} and {other.shape}")
     if np.isnan(subject).any() or np.isnan(other).any():
         raise ValueError("probability of improvement needs a score on every map")
-    sign = 1.0 if higher_is_better else -1.0
-    gap = sign * (subject[:, None, :] - other[None, :, :])  # subject seed x other seed x map
-    wins = (gap > 0).astype(np.float64) + 0.5 * (gap == 0)
+    return _u_statistic_interval(improvement_wins(subject, other, higher_is_better), confidence)
+
+
+def improvement_wins(subject: np.ndarray, other: np.ndarray, higher_is_better: bool = True) -> np.ndarray:
+    """subject seed x other seed x map: 1 where the subject's score is better, 1/2 on a tie, 0 where worse."""
+    gap = (1.0 if higher_is_better else -1.0) * (subject[:, None, :] - other[None, :, :])
+    return (gap > 0).astype(np.float64) + 0.5 * (gap == 0)
+
+
+def _u_statistic_interval(wins: np.ndarray, confidence: float) -> tuple[float, float, float]:
+    """The mean of a subject seeds x other seeds x maps array with a t-interval from its three first-order
+    variance terms (each sample's spread of its own means, over its size)."""
     estimate = float(wins.mean())
-    n_subject, n_other, maps = wins.shape
-    rng = np.random.default_rng(seed)
-    subject_counts = rng.multinomial(n_subject, np.full(n_subject, 1.0 / n_subject), size=resamples)
-    other_counts = rng.multinomial(n_other, np.full(n_other, 1.0 / n_other), size=resamples)
-    map_counts = rng.multinomial(maps, np.full(maps, 1.0 / maps), size=resamples)
-    by_pair = (map_counts @ wins.reshape(n_subject * n_other, maps).T).reshape(resamples, n_subject, n_other)
-    draws = np.einsum("ri,rij,rj->r", subject_counts, by_pair, other_counts) / (n_subject * n_other * maps)
-    tail = (1.0 - confidence) / 2.0
-    low, high = np.quantile(draws, [tail, 1.0 - tail])
-    return estimate, float(low), float(high)
+    terms, sizes = [], []
+    for axis, size in enumerate(wins.shape):
+        if size >= 2:
+            means = wins.mean(axis=tuple(a for a in range(3) if a != axis))
+            terms.append(float(means.var(ddof=1)) / size)
+            sizes.append(size)
+    variance = sum(terms)
+    if variance <= 0.0:
+        return estimate, estimate, estimate
+    df = variance ** 2 / sum(t ** 2 / (n - 1) for t, n in zip(terms, sizes) if t > 0)
+    half = t_quantile(confidence, df) * math.sqrt(variance)
+    return estimate, max(estimate - half, 0.0), min(estimate + half, 1.0)
 
 
 def detectable_difference(components: VarianceComponents, seeds: int, maps: int,
