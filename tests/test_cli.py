@@ -273,7 +273,9 @@ def test_compare_quick_writes_every_output(tmp_path, capsys):
     assert results["expert"]["success_rate"]["mean"] > results["random"]["success_rate"]["mean"] + 0.5
     assert results["ril"]["success_rate"]["mean"] > results["random"]["success_rate"]["mean"]
     assert [(pair["subject"], pair["other"]) for pair in document["paired"]] == [
-        ("ril", "rl"), ("ril", "il"), ("ril", "ril_fixed_0.5")]
+        ("ril", "rl"), ("ril", "il"), ("ril", "ril_fixed_0.5"), ("ril_il_part", "il"),
+        ("ril_fixed_0.5", "ril_il_part"), ("ril_rl_part", "rl")]
+    assert "RIL's IL part (after DAgger) vs" not in printed  # the terminal shows RIL's own pairs
     assert document["paired"][0]["differences"]["success_rate"]["verdict"] == "one seed"
     assert "RIL vs RL (DQN) on success rate:" in printed and "on one seed, so not tested" in printed
     assert len(document["per_seed"][0]["outcomes"]["ril"]["success"]) == 500  # the per-map record of each policy

@@ -61,6 +61,6 @@ def run_compare_command(args: argparse.Namespace) -> int:
     document = run_compare(world, config, out, progress=progress)
     paths = write_outputs(document, out, args.json)
     print(format_table(document["results"]))
-    print("\n".join(paired_lines(document["paired"])))
+    print("\n".join(paired_lines([pair for pair in document["paired"] if pair["subject"] == "ril"])))
     print(f"wrote {', '.join(str(p) for p in paths.values())} in {document['seconds']:.0f} s")
     return 0

@@ -35,9 +35,15 @@ ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
 """RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
 
 
+ABLATION_PAIRS = (("ril_il_part", "il"), ("ril_fixed_0.5", "ril_il_part"), ("ril_rl_part", "rl"))
+"""Each step of RIL's gain, paired: DAgger (its IL part against BC), the even mixture (against the IL part),
+RL fine-tuning (its RL part against DQN)."""
+
+
 def compared_pairs() -> list[tuple[str, str]]:
-    """The paired comparisons of the report: RIL against every other learner, and its gate against w = 0.5."""
-    return [("ril", name) for name in algorithms() if name != "ril"] + [("ril", "ril_fixed_0.5")]
+    """The paired comparisons of the report: RIL against every other learner, its gate against w = 0.5, then
+    the steps of `ABLATION_PAIRS`."""
+    return [("ril", name) for name in algorithms() if name != "ril"] + [("ril", "ril_fixed_0.5"), *ABLATION_PAIRS]
 
 
 @dataclass(frozen=True)
