@@ -135,6 +135,8 @@ def test_time_to_goal_is_compared_on_the_maps_both_solved():
     found = paired_difference(subject, other, "time_to_goal_steps")
     assert found.difference == pytest.approx(np.mean([-1.0, np.mean([-1.0, -2.0])]))
     assert found.maps == 1 and found.seeds == 2
+    never = paired_difference(np.full((2, 3), np.nan), other, "time_to_goal_steps")  # no map solved by both
+    assert never.difference is None and never.verdict == UNCLEAR and json.dumps(never.to_dict(), allow_nan=False)
 
 
 def test_one_seed_is_not_tested_and_mismatched_tables_are_refused():

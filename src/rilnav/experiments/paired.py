@@ -145,7 +145,8 @@ class PairedDifference:
     """Subject minus other on one metric, over the same seeds and maps."""
 
     metric: str
-    difference: float
+    difference: float | None
+    """None where nothing can be compared (time to goal when no map was solved by both)."""
     ci_low: float | None
     ci_high: float | None
     degrees_of_freedom: float | None
@@ -171,7 +172,7 @@ def paired_difference(subject: np.ndarray, other: np.ndarray, metric: str,
         per_seed = [float(np.mean(subject[s, both[s]] - other[s, both[s]])) for s in kept]
         solved = min((int(both[s].sum()) for s in kept), default=0)
         if not per_seed:
-            return PairedDifference(metric, math.nan, None, None, None, 0, 0, UNCLEAR)
+            return PairedDifference(metric, None, None, None, None, 0, 0, UNCLEAR)
         mean, low, high = t_interval(per_seed, confidence)
         if len(per_seed) < 2:
             return PairedDifference(metric, mean, None, None, None, len(per_seed), solved, ONE_SEED)
@@ -296,7 +297,7 @@ def seed_paired_difference(subject: Sequence[float | None], other: Sequence[floa
     pairs = [(float(a), float(b)) for a, b in zip(subject, other)
              if a is not None and b is not None and not math.isnan(float(a)) and not math.isnan(float(b))]
     if not pairs:
-        return PairedDifference(metric, math.nan, None, None, None, 0, 0, UNCLEAR)
+        return PairedDifference(metric, None, None, None, None, 0, 0, UNCLEAR)
     mean, low, high = t_interval([a - b for a, b in pairs], confidence)
     if len(pairs) < 2:
         return PairedDifference(metric, mean, None, None, None, 1, 0, ONE_SEED)
