@@ -58,7 +58,8 @@ def seed_means(repetitions: int) -> None:
 
 
 def paired_differences(repetitions: int) -> None:
-    print("\n2. a paired difference on shared maps (d = 0.03 + seed effect sd 0.02 + map effect sd 0.05 + noise sd 0.1)")
+    print("\n2. a paired difference on shared maps "
+          "(d = 0.03 + seed effect sd 0.02 + map effect sd 0.05 + noise sd 0.1)")
     print(f"{'seeds x maps':<16}{'crossed (rilnav)':>22}{'t over seed means':>22}{'cells as independent':>24}")
     rng = np.random.default_rng(1)
     for seeds, maps in ((5, 40), (10, 40), (5, 200)):

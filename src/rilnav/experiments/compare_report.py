@@ -97,7 +97,8 @@ def difference_text(difference: PairedDifference) -> str:
     value = _signed(difference.difference, difference.metric)
     if difference.ci_low is None or difference.ci_high is None:
         return value
-    return f"{value} [{_signed(difference.ci_low, difference.metric)}, {_signed(difference.ci_high, difference.metric)}]"
+    low, high = _signed(difference.ci_low, difference.metric), _signed(difference.ci_high, difference.metric)
+    return f"{value} [{low}, {high}]"
 
 
 def difference_cell(difference: PairedDifference) -> str:

@@ -193,7 +193,7 @@ def probability_of_improvement(subject: np.ndarray, other: np.ndarray, higher_is
     share of (subject seed, other seed) pairs where the subject's score is better, ties counting one half; then
     the mean over maps. P is a U-statistic over subject seeds, other seeds and maps; its interval is Student's t
     with the first-order variance of each (DeLong's for an AUC, plus the maps' term) and Satterthwaite's
-    degrees of freedom. It covers 93-96% in simulation where rliable's percentile bootstrap covers 89% at 5 seeds
+    degrees of freedom. It covered 95-96% in simulation where rliable's percentile bootstrap covered 90-91% at 5 seeds
     (benchmarks/interval_coverage.py)."""
     subject, other = np.asarray(subject, dtype=np.float64), np.asarray(other, dtype=np.float64)
     if subject.ndim != 2 or other.ndim != 2 or subject.shape[1] != other.shape[1]:

@@ -38,7 +38,6 @@ from rilnav.experiments.compare_report import (
 )
 from rilnav.experiments.paired import (
     BETTER,
-    IMPROVEMENT_METRIC,
     ONE_SEED,
     UNCLEAR,
     WORSE,
@@ -380,7 +379,7 @@ def _intro(data: ReportData) -> list[str]:
         f"{CONFIDENCE:.0%} Student-t intervals of that mean over seeds. RIL and another algorithm differ at a point "
         "when the interval of their paired difference (the same seeds and test maps; a seeds x maps random-effects "
         "model, docs/statistics.md) excludes zero; a point with one seed is not tested. P(RIL better) is the "
-        f"probability that RIL's {_name(IMPROVEMENT_METRIC).replace('average ', 'episode ')} on a map beats the other's "
+        "probability that RIL's episode return on a map beats the other's "
         "for a random pair of their seeds (rliable's probability of improvement). Missing values (time to goal "
         "when no episode succeeded) are left out of the means."),
     ]
