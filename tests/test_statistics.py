@@ -196,6 +196,8 @@ def test_episode_outcomes_round_trip_through_json():
         EpisodeOutcomes.from_dict({**record, "steps": [1]})
     with pytest.raises(ValueError, match="malformed"):
         EpisodeOutcomes.from_dict({"success": "1"})
+    with pytest.raises(ValueError, match="malformed"):
+        EpisodeOutcomes.from_dict({**record, "returns": 0.5})
 
 
 def _row(algo, seed, outcomes):

@@ -95,8 +95,10 @@ class EpisodeOutcomes:
             steps = np.asarray(record["steps"], dtype=np.int64)
         except (KeyError, TypeError, ValueError) as error:
             raise ValueError(f"episode record is malformed: {error}") from None
+        if returns.ndim != 1 or steps.ndim != 1:
+            raise ValueError("episode record is malformed: returns and steps must be lists")
         lengths = {len(returns), len(steps), *(len(v) for v in flags.values())}
-        if len(lengths) != 1 or returns.ndim != 1 or steps.ndim != 1:
+        if len(lengths) != 1:
             raise ValueError(f"episode record is malformed: its arrays have lengths {sorted(lengths)}")
         return cls(returns, steps, flags["success"], flags["collided"], flags["truncated"], np.zeros(len(returns)))
 

@@ -22,7 +22,7 @@ from rilnav.worlds import World, as_world
 from rilnav.experiments import compare_report
 from rilnav.experiments.backends import cores, run_tasks
 from rilnav.experiments.paired import compare_pair
-from rilnav.experiments.stats import metric_bounds as bounds, summarise
+from rilnav.experiments.stats import metric_bounds, summarise
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 def algorithms() -> tuple[str, ...]:
@@ -194,9 +194,10 @@ def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
     same for RIL's parts) and `paired` (the comparisons of `compared_pairs` on the per-map outcomes)."""
     by_algo = {**{name: [row["metrics"][name] for row in per_seed] for name in algorithms()}, **references}
     return {
-        "results": {name: {key: summarise([m[key] for m in rows], bounds(key)) for key in compare_report.METRICS}
+        "results": {name: {key: summarise([m[key] for m in rows], metric_bounds(key)) for key in compare_report.METRICS}
                     for name, rows in by_algo.items()},
-        "ablations": {name: {key: summarise([row["ablations"][name][key] for row in per_seed], bounds(key))
+        "ablations": {name: {key: summarise([row["ablations"][name][key] for row in per_seed],
+                                           metric_bounds(key))
                              for key in compare_report.METRICS} for name in ABLATIONS},
         "paired": [compare_pair(subject, other, [row["outcomes"][subject] for row in per_seed],
                                 [row["outcomes"][other] for row in per_seed]).to_dict()

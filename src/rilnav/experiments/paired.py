@@ -49,8 +49,7 @@ def per_map_scores(outcomes: EpisodeOutcomes, metric: str) -> np.ndarray:
 
 def score_table(records: Sequence[EpisodeOutcomes | dict], metric: str) -> np.ndarray:
     """Seeds x maps scores from one record per seed (an `EpisodeOutcomes` or its `to_dict`)."""
-    rows = [per_map_scores(r if isinstance(r, EpisodeOutcomes) else EpisodeOutcomes.from_dict(r), metric)
-            for r in records]
+    rows = [per_map_scores(record, metric) for record in _parsed(records)]
     if len({len(row) for row in rows}) > 1:
         raise ValueError(f"the seeds played different numbers of maps: {sorted({len(row) for row in rows})}")
     return np.asarray(rows, dtype=np.float64).reshape(len(rows), -1)
@@ -272,12 +271,18 @@ class PairComparison:
                    tuple(record["improvement"]), {int(k): v for k, v in record["detectable"].items()})
 
 
+def _parsed(records: Sequence[EpisodeOutcomes | dict]) -> list[EpisodeOutcomes]:
+    """Records as `EpisodeOutcomes`, each JSON record parsed once."""
+    return [r if isinstance(r, EpisodeOutcomes) else EpisodeOutcomes.from_dict(r) for r in records]
+
+
 def compare_pair(subject: str, other: str, subject_records: Sequence[EpisodeOutcomes | dict],
                  other_records: Sequence[EpisodeOutcomes | dict]) -> PairComparison:
     """Compare two policies from their per-seed records (the same seeds in the same order, the same maps)."""
     if len(subject_records) != len(other_records):
         raise ValueError(f"{subject} has {len(subject_records)} seeds and {other} {len(other_records)}: a paired "
                          "comparison needs the same seeds")
+    subject_records, other_records = _parsed(subject_records), _parsed(other_records)
     tables = {m: (score_table(subject_records, m), score_table(other_records, m)) for m in PAIRED_METRICS}
     differences = {m: paired_difference(a, b, m) for m, (a, b) in tables.items()}
     a, b = tables[IMPROVEMENT_METRIC]

@@ -29,7 +29,9 @@ from rilnav.experiments.compare_report import (
     CHART_METRICS,
     HIGHER_IS_BETTER,
     METRICS,
+    difference_cell,
     format_cell,
+    improvement_cell,
     label,
     markdown_rows,
     ordered,
@@ -42,7 +44,6 @@ from rilnav.experiments.paired import (
     UNCLEAR,
     WORSE,
     PairComparison,
-    PairedDifference,
     compare_pair,
     seed_paired_difference,
 )
@@ -350,17 +351,10 @@ def _paired_table(sweep: SweepData) -> str | None:
             if pair is None:
                 cells += [NONE, NONE]
                 continue
-            p = pair.improvement
-            cells += [_difference_cell(pair.differences["success_rate"]),
-                      NONE if math.isnan(p[0]) else f"{p[0]:.3f} [{p[1]:.3f}, {p[2]:.3f}]"]
+            cells += [difference_cell(pair.differences["success_rate"]),
+                      NONE if math.isnan(pair.improvement[0]) else improvement_cell(pair.improvement)]
         body.append(cells)
     return markdown_rows(header, body)
-
-
-def _difference_cell(difference: PairedDifference) -> str:
-    from rilnav.experiments.compare_report import difference_cell
-
-    return difference_cell(difference)
 
 
 def _seed_counts(sweeps: Sequence[SweepData]) -> list[int]:
