@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from rilnav.env.config import GridNavConfig
+from rilnav.memory import require_memory
 from rilnav.policy import Policy, StatePolicy
-from rilnav.rollout import METRIC_KEYS, EpisodeOutcomes, EvalResult, policy_choice, rollout
+from rilnav.rollout import METRIC_KEYS, EpisodeOutcomes, EvalResult, batch_need, policy_choice, rollout
 from rilnav.worlds import World, as_world
 
 __all__ = ["METRIC_KEYS", "EpisodeOutcomes", "EvalResult", "evaluate", "run_episodes"]
@@ -44,6 +45,7 @@ def evaluate(policy: Policy | StatePolicy, world: World | GridNavConfig | str,
     if test_seeds is None:
         if isinstance(n_maps, bool) or not isinstance(n_maps, int) or n_maps < 1:
             raise ValueError(f"n_maps={n_maps!r} must be an integer >= 1")
+        require_memory([batch_need(world, n_maps, "n_maps")], f"evaluating on {n_maps} test maps")
         seeds = world.seeds.test(n_maps)
     else:
         seeds = world_seeds(test_seeds)

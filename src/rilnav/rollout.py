@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from rilnav.env.config import GridNavConfig
+from rilnav.memory import Need, require_memory
 from rilnav.worlds import as_world
 from rilnav.worlds.base import EpisodeBatch, StepOutcome, World
 
@@ -112,10 +113,22 @@ class Recorder(Protocol):
     def after_step(self, batch: EpisodeBatch, rows: np.ndarray, outcome: StepOutcome, ended: np.ndarray) -> None: ...
 
 
+_OUTCOME_BYTES = 56
+"""Per episode: its seed, return, decision seconds, steps, action and four flags."""
+
+
+def batch_need(world: World, episodes: int, fields: str = "episodes played at once") -> Need:
+    """The memory of a batch of `episodes` episodes played together (the envs' state, observations and
+    outcomes; a policy's forward pass is its learner's to add)."""
+    return Need(f"{episodes} episodes at once", episodes * (world.episode_bytes + _OUTCOME_BYTES), fields)
+
+
 def rollout(world: World | GridNavConfig, seeds: np.ndarray, choose: Choose, recorder: Recorder | None = None) -> EpisodeOutcomes:
     """One episode per seed in `world`, all stepped together; `choose` picks the actions, `recorder` sees each
-    step. Episodes longer than the world's `max_steps` are cut there (a world whose env never truncates)."""
+    step. Episodes longer than the world's `max_steps` are cut there (a world whose env never truncates).
+    A batch too large for this machine is refused in one line (`ValueError`) before it is made."""
     world = as_world(world)
+    require_memory([batch_need(world, len(seeds))], "a rollout")
     batch = world.episodes(seeds)
     size = batch.size
     active = np.ones(size, dtype=np.bool_)

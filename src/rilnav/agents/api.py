@@ -9,6 +9,7 @@ from typing import Any
 import torch
 
 from rilnav.agents import registry
+from rilnav.agents.limits import check_training
 from rilnav.agents.registry import TrainRequest
 from rilnav.agents.ril import train_ril_policy
 from rilnav.agents.rl import DQNRun, TrainingLog, dqn_metrics, with_budget
@@ -68,6 +69,8 @@ def train(algo: str, world: World | GridNavConfig | str, *, episodes: int | None
     torch_device = resolve_device(device)
     settings = entry.with_budgets(algo_config if algo_config is not None else entry.config_type(), episodes,
                                   iterations)
+    if run is None:  # (a resumed run holds its memory already)
+        check_training(entry, world, settings, demos, num_demos)
     if entry.demonstrations:
         demos = demonstrations(world, demos, DEFAULT_NUM_DEMOS if num_demos is None else num_demos, seed)
     return entry.train(TrainRequest(world, settings, seed, torch_device, iterations=iterations, demos=demos,

@@ -77,6 +77,9 @@ class Algorithm:
     reuses: tuple[str, ...] = ()
     """Algorithms whose policies, trained in the same comparison, this one starts from (RIL: its RL and IL
     parts), so that its extra cost is its own work."""
+    memory: Callable[[World, Any, int], list] | None = None
+    """(world, config with budgets, demonstration transitions) -> the `rilnav.memory.Need`s of a training run,
+    checked before it starts (`rilnav.agents.limits`); None: not estimated."""
 
 
 ALGORITHMS: dict[str, Algorithm] = {}
@@ -147,16 +150,18 @@ def _register_builtins() -> None:
     if _BUILTINS_DONE:
         return
     _BUILTINS_DONE = True
-    from rilnav.agents import il, qtable, ril, rl
+    from rilnav.agents import il, limits, qtable, ril, rl
     from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, TablePolicy
 
     register(Algorithm("rl", "RL (DQN)", "DQN (paper Alg. 1): Double-DQN from interaction", rl.DQNConfig, rl.train_rl,
-                       DQNPolicy, ("episodes", "iterations"), rl.with_budget, online=True))
+                       DQNPolicy, ("episodes", "iterations"), rl.with_budget, online=True,
+                       memory=limits.dqn_needs))
     register(Algorithm("il", "IL (BC)", "behaviour cloning (paper Alg. 2) from demonstrations", il.BCConfig, il.train_il,
-                       BCPolicy, ("iterations",), il.with_budget, demonstrations=True))
+                       BCPolicy, ("iterations",), il.with_budget, demonstrations=True,
+                       memory=limits.bc_needs))
     register(Algorithm("ril", "RIL", "RIL (paper Alg. 4): DQN + BC + the learned gate", ril.RILConfig, ril.train_ril_request,
                        RILPolicy, ("episodes", "iterations"), ril.with_budget, demonstrations=True, online=True,
-                       options=("variant",), reuses=("rl", "il")))
+                       options=("variant",), reuses=("rl", "il"), memory=limits.ril_needs))
     register(Algorithm("qtable", "Q-table", "tabular Q-learning on a fixed map without movers (a reference)",
                        qtable.QTableConfig, qtable.train_table, TablePolicy, ("episodes",), qtable.with_budget,
-                       check_world=qtable.check_world))
+                       check_world=qtable.check_world, memory=limits.qtable_needs))

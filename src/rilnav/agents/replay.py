@@ -10,17 +10,33 @@ import numpy as np
 
 class ReplayBuffer:
     """Fixed-capacity ring buffer of (obs, action, return, next_obs, discount) transitions, where the target
-    is `return + discount * max Q(next_obs)` and discount is 0 after termination (truncation bootstraps)."""
+    is `return + discount * max Q(next_obs)` and discount is 0 after termination (truncation bootstraps).
+    Its arrays grow with the transitions stored (doubling, up to `capacity`), so memory follows the episodes
+    actually played, not the capacity asked for; rows and sampling are those of a buffer made full size."""
+
+    _FIRST_ROWS = 1024
 
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype) -> None:
         self.capacity = capacity
-        self.obs = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
-        self.next_obs = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
-        self.actions = np.zeros(capacity, dtype=np.int64)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.discounts = np.zeros(capacity, dtype=np.float32)
+        self.obs = np.zeros((0, *obs_shape), dtype=obs_dtype)
+        self.next_obs = np.zeros((0, *obs_shape), dtype=obs_dtype)
+        self.actions = np.zeros(0, dtype=np.int64)
+        self.rewards = np.zeros(0, dtype=np.float32)
+        self.discounts = np.zeros(0, dtype=np.float32)
         self.size = 0
         self._next = 0
+
+    def reserve(self, rows: int) -> None:
+        """Make room for `rows` transitions (at most `capacity`), keeping the stored ones in their rows."""
+        held = len(self.actions)
+        if rows <= held or held == self.capacity:
+            return
+        grown = min(self.capacity, max(rows, 2 * held, self._FIRST_ROWS))
+        for name in ("obs", "next_obs", "actions", "rewards", "discounts"):
+            old = getattr(self, name)
+            new = np.zeros((grown, *old.shape[1:]), dtype=old.dtype)
+            new[:held] = old
+            setattr(self, name, new)
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
             discounts: np.ndarray) -> None:
@@ -28,6 +44,7 @@ class ReplayBuffer:
         n = len(actions)
         if n == 0:
             return
+        self.reserve(self.size + n)
         rows = (self._next + np.arange(n)) % self.capacity
         self.obs[rows], self.next_obs[rows] = obs, next_obs
         self.actions[rows], self.rewards[rows], self.discounts[rows] = actions, rewards, discounts

@@ -24,6 +24,7 @@ import torch
 from rilnav.agents.gate import Gate, IntegratedPolicy
 from rilnav.agents.gate_training import GateConfig, train_gate
 from rilnav.agents.il import BCConfig, fit_bc, train_bc
+from rilnav.agents.limits import check_ril
 from rilnav.agents.networks import HIDDEN
 from rilnav.agents.rl import DQNConfig, DQNRun, Guidance, TrainingLog, train_dqn
 from rilnav.checks import require_ints, require_numbers
@@ -71,6 +72,7 @@ class RILConfig:
         require_ints(self, ("dagger_maps", "guide_decay_steps"))
         require_numbers(self, ("fine_tune_learning_rate",), 0, 1, low_open=True)
         require_numbers(self, ("fine_tune_epsilon", "guide_start"), 0, 1)
+        check_ril(self)
 
     def to_dict(self) -> dict:
         return asdict(self)

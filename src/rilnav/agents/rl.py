@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from rilnav.agents.limits import check_dqn
 from rilnav.agents.networks import QNetwork
 from rilnav.agents.replay import NStepReturns, ReplayBuffer
 from rilnav.checks import require_bools, require_ints, require_numbers
@@ -87,6 +88,7 @@ class DQNConfig:
         require_numbers(self, ("learning_rate",), 0, 1, low_open=True)
         require_numbers(self, ("max_grad_norm",), 0, 1e6, low_open=True)
         require_numbers(self, ("gamma", "epsilon_start", "epsilon_end"), 0, 1)
+        check_dqn(self)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -161,6 +161,7 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
         if not 0 <= size <= config.buffer_size or not 0 <= int(replay["next"]) < max(config.buffer_size, 1):
             raise ValueError(f"replay size {size} / position {replay['next']} do not fit buffer_size "
                              f"{config.buffer_size}")
+        buffer.reserve(size)
         for name in ("obs", "next_obs", "actions", "rewards", "discounts"):
             stored = arrays[f"replay.{name}"]
             target = getattr(buffer, name)

@@ -29,7 +29,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_compare_command(args: argparse.Namespace) -> int:
-    from rilnav.experiments.compare import CompareConfig, run_compare, write_outputs
+    from rilnav.experiments.compare import CompareConfig, check_memory, run_compare, write_outputs
 
     given = {name: getattr(args, name) for name in ("seeds", "episodes", "num_demos")
              if getattr(args, name) is not None}
@@ -40,6 +40,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
              "small_validation": args.small_validation, **given}
     config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
     world = load_learning_world(args)
+    check_memory(world, config)
     out = Path(args.out)
     if args.json:
         check_writable(args.json)

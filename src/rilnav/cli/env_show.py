@@ -9,7 +9,9 @@ import numpy as np
 from rilnav.atomic import check_writable
 from rilnav.cli.world import add_world_options, load_world
 from rilnav.env import core, render
+from rilnav.env.config import GridNavConfig
 from rilnav.env.gym_env import GridNavEnv
+from rilnav.memory import Need, require_memory
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -20,12 +22,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+def _check_gif_memory(config: GridNavConfig) -> None:
+    """A GIF keeps every frame of the episode (up to max_steps + 1) as RGB and as an image: refuse, in one line,
+    one that cannot fit before the episode is played."""
+    frame = 3 * (render.CELL_PIXELS * config.height) * (render.CELL_PIXELS * config.width)
+    require_memory([Need("GIF frames", 2 * frame * (config.max_steps + 1), "max_steps, height, width")],
+                   "--gif")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed {args.seed} must be >= 0")
     config = load_world(args)
     if args.gif:
         check_writable(args.gif)
+        _check_gif_memory(config)
     env = GridNavEnv(config=config, render_mode="ansi")
     policy = np.random.default_rng(args.seed)
     env.reset(seed=args.seed)

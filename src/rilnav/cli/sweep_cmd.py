@@ -81,6 +81,16 @@ def _checked_world(args: argparse.Namespace) -> GridNavConfig:
     return world
 
 
+def _check_memory(args: argparse.Namespace, configs: list, world: GridNavConfig) -> None:
+    """The sweeps' memory, with as many tasks at once as there will be workers here, before any file is made."""
+    from rilnav.experiments.backends import cores
+    from rilnav.experiments.sweep import check_memory
+
+    tasks = sum(config.seeds for config in configs)
+    local = args.backend == "process" or args.address is None  # (a Ray cluster's workers have their own memory)
+    check_memory(world, configs, min(tasks, args.workers or cores()) if local else 1)
+
+
 def _run(args: argparse.Namespace, configs: list, db: Path, world: GridNavConfig) -> int:
     from tqdm import tqdm
 
@@ -122,7 +132,9 @@ def run_sweep_command(args: argparse.Namespace) -> int:
 
     xs = parse_range(args.range) if args.range is not None else ()
     configs = _configs(args, (args.sweep,), xs)
-    return _run(args, configs, Path(args.db), _checked_world(args))
+    world = _checked_world(args)
+    _check_memory(args, configs, world)
+    return _run(args, configs, Path(args.db), world)
 
 
 def run_export_command(args: argparse.Namespace) -> int:
@@ -155,6 +167,7 @@ def run_reproduce_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {out} is a file, not a folder")
     configs = _configs(args, SWEEPS)
     world = _checked_world(args)
+    _check_memory(args, configs, world)
     make_folder(out, "--out")
     _run(args, configs, out / "results.db", world)
     paths = build_report(out / "results.db", out)

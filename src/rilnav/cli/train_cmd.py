@@ -220,7 +220,9 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
 
     import torch
 
+    from rilnav.agents import registry
     from rilnav.agents.api import resolve_device, train, with_budget
+    from rilnav.agents.limits import check_training
     from rilnav.agents.ril import RILConfig
     from rilnav.agents.rl import DQNConfig
     from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, checkpoint_job, load_checkpoint
@@ -250,11 +252,14 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         if args.algo == "ril":
             ril = RILConfig(**({"variant": args.variant} if args.variant else {}))
             ril = replace(ril, dqn=with_budget(ril.dqn, args.episodes, args.iterations))
+            if not args.demos:  # an estimate before collecting, the exact need once the demonstrations exist
+                check_training(registry.get("ril"), world, ril, num_demos=args.num_demos)
             demos, source = _demos_job(args, world, seed)
             job.update(ril=ril.to_dict(), **source)
             dqn = ril.dqn
         else:
             dqn = with_budget(DQNConfig(), args.episodes, args.iterations)
+        check_training(registry.get(args.algo), world, ril or dqn, demos)
     writer = _tensorboard(args.tensorboard)
     make_folder(out, "--out")
     checkpointer = Checkpointer(out / CHECKPOINT_FILE, world, dqn, seed, args.checkpoint_every,
@@ -305,11 +310,15 @@ def run_eval(args: argparse.Namespace) -> int:
         check_writable(args.json)
     import torch
 
+    from rilnav.agents.limits import evaluation_needs
     from rilnav.agents.policies import load
     from rilnav.evaluate import evaluate
+    from rilnav.memory import require_memory
 
     torch.set_num_threads(1)
     policy = load(args.run_dir)
+    require_memory(evaluation_needs(policy, policy.world, args.test_maps, "--test-maps"),
+                   f"evaluating on {args.test_maps} test maps")
     result = evaluate(policy, policy.world, n_maps=args.test_maps).to_dict()
     print(f"{policy.algo} run {args.run_dir} on {args.test_maps} test maps")
     for key in METRIC_KEYS:

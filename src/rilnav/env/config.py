@@ -12,6 +12,11 @@ from rilnav.env.layouts import Layout, LayoutError, parse_layout
 
 OBS_MODES = ("grid", "egocentric")
 MAX_SIDE = 512
+MAX_STEPS = 2**31 - 1
+"""The core counts an episode's steps in int32: a larger `max_steps` could never be reached."""
+SMALL_VIEW = 7
+"""Egocentric windows up to this side are allowed on any grid (149 values), so one config suits small layouts
+too; a larger window may reach at most 2 * max(height, width) - 1, which sees the whole grid from any cell."""
 MAX_OBSTACLE_FRACTION = 0.4
 """Random maps may cover at most this share of the cells with obstacles, so that a map whose goal is
 reachable is found in a few attempts (past about 40% the free cells stop forming one connected region)."""
@@ -102,14 +107,15 @@ class GridNavConfig:
                 "min_goal_distance", self.min_goal_distance, 1, height + width - 2,
                 f" (Manhattan distance on a {height}x{width} grid)",
             )
-        _require_int("max_steps", self.max_steps, 1)
+        _require_int("max_steps", self.max_steps, 1, MAX_STEPS, " (the core counts steps in int32)")
         for name in ("reward_goal", "reward_collision", "reward_step"):
             set_(self, name, _require_float(name, getattr(self, name)))
         _require_bool("collision_ends_episode", self.collision_ends_episode)
         _require_bool("wall_is_obstacle", self.wall_is_obstacle)
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode={self.obs_mode!r} is unknown: allowed {' or '.join(map(repr, OBS_MODES))}")
-        _require_int("view_size", self.view_size, 1, 2 * MAX_SIDE + 1)
+        _require_int("view_size", self.view_size, 1, max_view_size(height, width),
+                     f" (a wider window sees only cells outside a {height}x{width} grid, which read as obstacles)")
         if self.view_size % 2 == 0:
             raise ValueError(f"view_size={self.view_size} must be odd, so the window is centred on the agent")
 
@@ -171,6 +177,12 @@ class GridNavConfig:
             return cls.from_dict(data)
         except ValueError as error:
             raise ValueError(f"config file {path}: {error}") from None
+
+
+def max_view_size(height: int, width: int) -> int:
+    """The widest useful egocentric window: 2 * max(height, width) - 1 sees every cell from any cell (or
+    `SMALL_VIEW`, allowed everywhere)."""
+    return max(2 * max(height, width) - 1, SMALL_VIEW)
 
 
 def config_from_kwargs(config: GridNavConfig | None, overrides: dict[str, Any]) -> GridNavConfig:

@@ -396,6 +396,14 @@ def observation_dtype(config: GridNavConfig) -> np.dtype:
     return np.dtype(np.uint8 if config.obs_mode == "grid" else np.float32)
 
 
+def episode_bytes(config: GridNavConfig) -> int:
+    """Bytes one env of a batch holds: its state (the obstacle map, the movers), its observation, its step
+    results, and the expert planner's distance field; for memory estimates of batches (`rilnav.memory`)."""
+    obs = int(np.prod(observation_shape(config))) * observation_dtype(config).itemsize
+    cells = config.height * config.width
+    return obs + 5 * cells + 8 * config.n_agents + 64
+
+
 def as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
     """Seeds as a (B,) uint64 array; each must be an integer in [0, 2**64)."""
     if isinstance(seeds, np.ndarray):

@@ -11,6 +11,7 @@ from gymnasium.vector.utils import batch_space
 from rilnav.env import core, render, spaces
 from rilnav.env.config import GridNavConfig, config_from_kwargs
 from rilnav.env.gym_env import _seed_from, check_render_mode
+from rilnav.memory import Need, require_memory
 
 STATE_ARRAYS = ("seed", "episode", "steps", "agent", "goal", "others", "obstacles", "autoreset")
 """The arrays of `GridNavVectorEnv.snapshot`: the core state's, then the pending-autoreset flags."""
@@ -52,6 +53,7 @@ class GridNavVectorEnv(VectorEnv):
         self.render_mode = check_render_mode(render_mode, VECTOR_RENDER_MODES)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.params = core.make_params(self.config)
+        self._check_memory()
         self.single_observation_space = spaces.observation_space(self.config)
         self.single_action_space = spaces.action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -62,6 +64,13 @@ class GridNavVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._every_env = np.ones(self.num_envs, dtype=np.bool_)
         self._every_env.flags.writeable = False
+
+    def _check_memory(self) -> None:
+        """Refuse, in one line, a batch too large for this machine before its arrays are made: each env holds
+        its state and observation, the returned copy and the batched space's low and high bounds."""
+        obs = int(np.prod(core.observation_shape(self.config))) * core.observation_dtype(self.config).itemsize
+        each = core.episode_bytes(self.config) + 3 * obs
+        require_memory([Need("the envs", self.num_envs * each, "num_envs")], f"{self.num_envs} GridNav envs")
 
     @property
     def state(self) -> core.EnvState:

@@ -23,7 +23,7 @@ from rilnav.experiments import compare_report
 from rilnav.experiments.backends import cores, run_tasks
 from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import metric_bounds, summarise
-from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
+from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
 
 def algorithms() -> tuple[str, ...]:
     """What compare trains: every registered learner that learns in any world (`registry.learners()`), in
@@ -73,7 +73,7 @@ class CompareConfig:
         require_ints(self, ("episodes",))
         require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)  # dataset seeds 0 .. seeds - 1
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
-        require_ints(self, ("num_demos",), low=2)
+        require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)  # one dataset's training maps
         require_ints(self, ("workers",), low=0)
         require_bools(self, ("quick", "small_validation"))
         from rilnav.agents.ril import VARIANTS
@@ -97,6 +97,21 @@ def _ril_config(config: CompareConfig):
         ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
                       gate=GateConfig(generations=3, population=8, elites=2, train_maps=100, selection_maps=200))
     return ril
+
+
+def check_memory(world: World, config: CompareConfig) -> None:
+    """Refuse, in one line, a comparison whose largest learner and the test maps would not fit in memory with
+    its seeds run `workers` at a time (checked before anything is written)."""
+    from rilnav.agents import limits, registry
+    from rilnav.memory import require_memory
+
+    ril = _ril_config(config)
+    configs = {"ril": ril, "rl": ril.dqn, "il": ril.bc}
+    runs = [limits.training_needs(registry.get(name), world, configs[name], num_demos=config.num_demos)
+            for name in algorithms() if name in configs]
+    peak = max(runs, key=lambda needs: sum(need.bytes for need in needs))
+    require_memory([*peak, *limits.played_need(world, config.test_maps, 2, "--test-maps")],
+                   f"compare over {config.seeds} seed(s)", processes=min(config.seeds, config.workers or cores()))
 
 
 def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:

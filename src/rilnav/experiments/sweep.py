@@ -27,7 +27,7 @@ from typing import Any
 from rilnav.checks import require_bools, require_ints
 from rilnav.worlds import World, as_world
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
-from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
+from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
 
 
 @dataclass(frozen=True)
@@ -110,13 +110,16 @@ class SweepConfig:
         require_ints(self, ("episodes",))
         require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)  # dataset seeds 0 .. seeds - 1
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
-        require_ints(self, ("num_demos",), low=2)
+        require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)  # one dataset's training maps
         require_bools(self, ("quick",))
         xs = tuple(self.xs) or points(*(AXES[self.sweep].quick_points if self.quick else AXES[self.sweep].points))
         if any(isinstance(x, bool) or not isinstance(x, int) or x < 1 for x in xs) or list(xs) != sorted(set(xs)):
             raise ValueError(f"xs={xs!r} must be distinct increasing integers >= 1")
         if self.sweep == "demos" and xs[0] < 2:
             raise ValueError("the demos sweep needs at least 2 demonstrations per point (one is held out)")
+        if self.sweep in ("episodes", "demos") and xs[-1] > DATASET_STRIDE:  # x demonstrations per point
+            raise ValueError(f"xs up to {xs[-1]} is too large for the {self.sweep} sweep: IL's demonstrations come "
+                             f"from one dataset's {DATASET_STRIDE} training maps")
         object.__setattr__(self, "xs", xs)
         ril = self.ril if self.ril is not None else sweep_ril_config(self.quick)
         if ril.variant != "paper":
@@ -275,6 +278,34 @@ def _il_at(work: _Cells, x: int):
                                         algo_config=work.config.ril.bc))
 
 
+def _rl_budget(config: SweepConfig) -> tuple[dict, str, tuple[int, ...]]:
+    """A sweep's one DQN run per seed: its budget, the axis of its snapshots and the budgets they are taken at."""
+    if config.sweep == "demos":
+        return {"episodes": config.episodes, "iterations": None}, "episodes", (config.episodes,)
+    if config.sweep == "episodes":
+        return {"episodes": max(config.xs), "iterations": None}, "episodes", config.xs
+    return {"episodes": None, "iterations": max(config.xs)}, "updates", config.xs
+
+
+def check_memory(world: World, configs: Sequence[SweepConfig], processes: int) -> None:
+    """Refuse, in one line, sweeps whose largest task (a seed's DQN run, its BC on the most demonstrations,
+    RIL, the test maps) would not fit in memory with `processes` tasks at a time (before the database is made)."""
+    from rilnav.agents import limits, registry
+    from rilnav.memory import require_memory
+
+    runs = []
+    for config in configs:
+        dqn = replace(config.ril.dqn, **_rl_budget(config)[0])
+        demos = max(config.xs) if config.sweep in ("episodes", "demos") else config.num_demos
+        runs += [limits.training_needs(registry.get("rl"), world, dqn),
+                 limits.training_needs(registry.get("il"), world, config.ril.bc, num_demos=demos),
+                 limits.training_needs(registry.get("ril"), world, replace(config.ril, dqn=dqn), num_demos=demos)]
+    peak = max(runs, key=lambda needs: sum(need.bytes for need in needs))
+    test_maps = max(config.test_maps for config in configs)
+    require_memory([*peak, *limits.played_need(world, test_maps, 2, "--test-maps")],
+                   f"the sweep(s) {', '.join(config.sweep for config in configs)}", processes=processes)
+
+
 def _rl_at(work: _Cells, x: int):
     """(policy, training seconds up to x, log at x): a learning-curve snapshot, or the shared RL of the demos
     sweep."""
@@ -284,12 +315,7 @@ def _rl_at(work: _Cells, x: int):
     from rilnav.agents.rl import Snapshots, train_dqn
 
     config = work.config
-    if config.sweep == "demos":
-        budget, axis, at = {"episodes": config.episodes, "iterations": None}, "episodes", (config.episodes,)
-    elif config.sweep == "episodes":
-        budget, axis, at = {"episodes": max(config.xs), "iterations": None}, "episodes", config.xs
-    else:
-        budget, axis, at = {"episodes": None, "iterations": max(config.xs)}, "updates", config.xs
+    budget, axis, at = _rl_budget(config)
     dqn = replace(config.ril.dqn, **budget)
 
     def curve() -> Snapshots:

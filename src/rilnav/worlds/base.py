@@ -165,6 +165,17 @@ class World(ABC):
     def observation_dtype(self) -> np.dtype:
         return np.dtype(self.observation_space.dtype)
 
+    @property
+    def observation_bytes(self) -> int:
+        """Bytes of one observation."""
+        return int(np.prod(self.observation_shape)) * self.observation_dtype.itemsize
+
+    @property
+    def episode_bytes(self) -> int:
+        """Bytes one running episode of a batch holds, for memory estimates (`rilnav.memory`): here its
+        observations and a Python env's state (taken as 4 KiB); worlds that know better say so."""
+        return 2 * self.observation_bytes + 4096
+
     def describe(self) -> str:
         return self.name
 

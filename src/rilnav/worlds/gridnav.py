@@ -92,6 +92,10 @@ class GridNavWorld(World):
 
         return rgb_frame(batch.state, index)
 
+    @property
+    def episode_bytes(self) -> int:
+        return core.episode_bytes(self.config)
+
     def check(self) -> None:
         core.reset(self.config, [0])  # a world that cannot make a map is refused here, before any output exists
 
