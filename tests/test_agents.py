@@ -113,7 +113,7 @@ def test_bc_matches_the_expert_on_held_out_demonstrations(loss):
 
 def test_bc_iterations_cap_the_updates():
     demos = collect_demonstrations(EGO, 50, seed=0)
-    _, log = train_bc(demos, BCConfig(batch_size=32), seed=0, max_updates=5)
+    _, log = train_bc(demos, BCConfig(batch_size=32, min_gain=0), seed=0, max_updates=5)  # (too few to learn)
     assert log.samples_seen == 5 * 32
 
 
@@ -161,7 +161,7 @@ def test_rilnav_train_refuses_bad_or_inapplicable_arguments_naming_them(algo, kw
 
 
 def test_policies_and_evaluate_refuse_what_they_cannot_use():
-    policy = rilnav.train("il", EGO, num_demos=20, iterations=5)
+    policy = rilnav.train("il", EGO, num_demos=20, iterations=5, algo_config=BCConfig(min_gain=0))
     with pytest.raises(ValueError, match=r"shape \(B, 77\) .* got \(77,\) \(one observation: pass obs\[None\]\)"):
         policy.act(np.zeros(77, dtype=np.float32))
     with pytest.raises(ValueError,

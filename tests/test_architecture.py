@@ -35,7 +35,8 @@ def test_the_cli_trains_whatever_the_registry_holds(tmp_path, monkeypatch, capsy
                                PlainBCPolicy, ("iterations",), with_budget, demonstrations=True)
     monkeypatch.setitem(registry.ALGORITHMS, "plainbc", entry)
     monkeypatch.chdir(tmp_path)
-    assert main(["train", "plainbc", "--num-demos", "20", "--iterations", "5", "--out", "run"]) == 0
+    assert main(["train", "plainbc", "--num-demos", "20", "--iterations", "5", "--no-learning-check", "--out",
+                 "run"]) == 0
     assert main(["eval", "run", "--test-maps", "5"]) == 0
     assert main(["train", "plainbc", "--episodes", "5", "--out", "other"]) == 2
     assert "--episodes does not apply to plainbc (it takes --iterations)" in capsys.readouterr().err

@@ -10,6 +10,7 @@ import rilnav
 from rilnav import GridNavConfig
 from rilnav.agents.checkpoint import CONFIG_FILE, METRICS_FILE, WEIGHTS_FILE, CheckpointError
 from rilnav.agents.policies import BCPolicy, DQNPolicy, TablePolicy, load
+from rilnav.agents.il import BCConfig
 from rilnav.agents.rl import DQNConfig
 from rilnav.env import core
 
@@ -20,9 +21,9 @@ EGO = GridNavConfig(obs_mode="egocentric")
 @pytest.fixture(scope="module")
 def saved_runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
-    rl = rilnav.train("rl", GridNavConfig(), algo_config=DQNConfig(episodes=None, iterations=20,
-                                                                   learning_starts=64, batch_size=16))
-    il = rilnav.train("il", EGO, num_demos=40)
+    rl = rilnav.train("rl", GridNavConfig(), algo_config=DQNConfig(episodes=None, iterations=20, learning_starts=64,
+                                                                   batch_size=16, check_learning=False))
+    il = rilnav.train("il", EGO, num_demos=40, algo_config=BCConfig(check_learning=False))  # (tiny: at chance)
     table = rilnav.train("qtable", GridNavConfig(layout="A..\n.X.\n..G"), episodes=50)
     return {"rl": (rl, rl.save(root / "rl")), "il": (il, il.save(root / "il")),
             "qtable": (table, table.save(root / "qtable"))}

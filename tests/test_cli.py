@@ -138,8 +138,9 @@ def test_train_and_eval_every_algorithm(tmp_path, capsys):
     (tmp_path / "ego.toml").write_text('obs_mode = "egocentric"\n')
     (tmp_path / "maze.txt").write_text("A..\n.X.\n..G\n")
     runs = {
-        "il": ["train", "il", "--config", str(tmp_path / "ego.toml"), "--num-demos", "40"],
-        "rl": ["train", "rl", "--config", str(tmp_path / "ego.toml"), "--iterations", "30", "--no-progress"],
+        "il": ["train", "il", "--config", str(tmp_path / "ego.toml"), "--num-demos", "40", "--no-learning-check"],
+        "rl": ["train", "rl", "--config", str(tmp_path / "ego.toml"), "--iterations", "30", "--no-progress",
+               "--no-learning-check"],  # (budgets too small to learn)
         "qtable": ["train", "qtable", "--layout", str(tmp_path / "maze.txt"), "--episodes", "50"],
     }
     for algo, args in runs.items():

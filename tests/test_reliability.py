@@ -204,9 +204,9 @@ def test_the_same_command_twice_gives_identical_demonstrations_weights_and_metri
         _rilnav("demos", "collect", "--episodes", "60", "--config", "small.toml", "--seed", "4", "--out",
                 f"{name}.npz", "--no-progress", cwd=tmp_path)
         _rilnav("train", "il", "--demos", f"{name}.npz", "--config", "small.toml", "--seed", "4", "--out",
-                f"il_{name}", cwd=tmp_path)
+                f"il_{name}", "--no-learning-check", cwd=tmp_path)  # (whether they learn is not the point here)
         _rilnav("train", "rl", "--config", "small.toml", "--episodes", "80", "--seed", "4", "--out", f"rl_{name}",
-                "--no-progress", cwd=tmp_path)
+                "--no-progress", "--no-learning-check", cwd=tmp_path)
         for algo in ("il", "rl"):
             _rilnav("eval", f"{algo}_{name}", "--test-maps", "100", "--json", f"{algo}_{name}.json", cwd=tmp_path)
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()

@@ -134,7 +134,8 @@ def test_minigrid_through_the_api(tmp_path):
     assert expert.success_rate >= 0.95 and random.success_rate < 0.5
     il = rilnav.train("il", env_id, num_demos=100, seed=0)
     assert evaluate(il, env_id, n_maps=50).success_rate > random.success_rate
-    rl = rilnav.train("rl", env_id, seed=0, algo_config=DQNConfig(episodes=20, learning_starts=200, num_envs=4))
+    rl = rilnav.train("rl", env_id, seed=0, algo_config=DQNConfig(episodes=20, learning_starts=200, num_envs=4,
+                                                                  check_learning=False))  # (too short to learn)
     ril = rilnav.train("ril", world, num_demos=100, seed=0, algo_config=TINY_RIL)
     for name, policy in (("rl", rl), ("ril", ril)):
         policy.save(tmp_path / name)
@@ -149,7 +150,8 @@ def test_minigrid_through_the_cli(tmp_path, capsys):
     demos = str(tmp_path / "d.npz")
     assert main(["demos", "collect", *env, "--episodes", "40", "--out", demos, "--no-progress"]) == 0
     assert main(["train", "il", *env, "--demos", demos, "--out", str(tmp_path / "il")]) == 0
-    assert main(["train", "rl", *env, "--episodes", "10", "--out", str(tmp_path / "rl"), "--no-progress"]) == 0
+    assert main(["train", "rl", *env, "--episodes", "10", "--out", str(tmp_path / "rl"), "--no-progress",
+                 "--no-learning-check"]) == 0
     assert main(["eval", str(tmp_path / "il"), "--test-maps", "30", "--json", str(tmp_path / "il.json")]) == 0
     assert json.loads((tmp_path / "il.json").read_text())["episodes"] == 30
     assert json.loads((tmp_path / "rl" / "config.json").read_text())["world"]["id"] == env[1]
@@ -237,7 +239,8 @@ def test_the_expert_labels_the_states_of_a_running_vector_env(world):
 def test_rilnav_compare_runs_in_minigrid(tmp_path, capsys):
     out = tmp_path / "compare"
     assert main(["compare", "--env", "MiniGrid-Dynamic-Obstacles-5x5-v0", "--quick", "--episodes", "20",
-                 "--num-demos", "30", "--test-maps", "20", "--workers", "1", "--out", str(out)]) == 0
+                 "--num-demos", "30", "--test-maps", "20", "--workers", "1", "--no-learning-check", "--out",
+                 str(out)]) == 0
     document = json.loads((out / "compare.json").read_text())
     assert set(document["results"]) == {"rl", "il", "ril", "expert", "random"}
     assert document["results"]["expert"]["success_rate"]["mean"] >= 0.95

@@ -19,7 +19,8 @@ import torch
 from torch import nn
 
 from rilnav.agents.networks import PolicyNetwork
-from rilnav.checks import require_bools, require_ints
+from rilnav.agents.quality import FitFailed
+from rilnav.checks import require_bools, require_ints, require_numbers
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
 from rilnav.worlds import World, as_world
@@ -34,7 +35,8 @@ class BCConfig:
     loss: str = "mse"
     """"mse" (paper Eq. 3, with SGD) or "cross_entropy" (with Adam)."""
     learning_rate: float | None = None
-    """Step size; None picks the loss's default (SGD 0.5 with momentum 0.9 for mse, Adam 1e-3)."""
+    """Step size; None picks the loss's default (SGD 0.1 with momentum 0.9 for mse, Adam 1e-3). The paper's 0.5
+    sent the grid CNN to a constant action on some seeds (docs/algorithms.md); 0.1 learns on every seed."""
     batch_size: int = 256
     """Transitions per mini-batch."""
     max_epochs: int = 60
@@ -45,6 +47,11 @@ class BCConfig:
     """Share of episodes held out for validation."""
     augment: bool = False
     """Train each sample in a random mirrored frame of the map (`symmetry`)."""
+    min_gain: float = 0.1
+    """A fit has learned once its validation accuracy closes this share of the gap from the majority action's
+    share to 1 (0: at once); patience counts only after that."""
+    check_learning: bool = True
+    """A fit that never learned (`min_gain`) raises `FitFailed` instead of returning a policy at chance."""
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -53,7 +60,8 @@ class BCConfig:
                                                    and 0 < self.learning_rate <= 10):
             raise ValueError(f"learning_rate={self.learning_rate!r} must be a number in (0, 10] or None")
         require_ints(self, ("batch_size", "max_epochs", "patience"))
-        require_bools(self, ("augment",))
+        require_numbers(self, ("min_gain",), 0, 1)
+        require_bools(self, ("augment", "check_learning"))
         if not 0 < self.validation_fraction < 1:
             raise ValueError(f"validation_fraction={self.validation_fraction!r} must be between 0 and 1")
 
@@ -61,7 +69,7 @@ class BCConfig:
     def resolved_learning_rate(self) -> float:
         if self.learning_rate is not None:
             return float(self.learning_rate)
-        return 0.5 if self.loss == "mse" else 1e-3
+        return 0.1 if self.loss == "mse" else 1e-3
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -152,6 +160,7 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
     if config.augment and symmetries is None:
         raise ValueError(f"BC with augment=True needs a world with symmetries; {as_world(world).describe()} has none")
     val_obs, val_actions = validation
+    majority = majority_share(val_actions)
     log, best_state, best_accuracy, stale, updates = BCLog(), None, -1.0, 0, 0
     start = time.perf_counter()
     for epoch in range(config.max_epochs):
@@ -179,7 +188,7 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
         if val_accuracy > best_accuracy:
             best_accuracy, stale, log.best_epoch = val_accuracy, 0, epoch
             best_state = copy.deepcopy(network.state_dict())
-        else:
+        elif learned(best_accuracy, majority, config.min_gain):  # no patience on a plateau at chance
             stale += 1
             if stale >= config.patience:
                 break
@@ -188,4 +197,21 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
     if best_state is not None:
         network.load_state_dict(best_state)
     log.seconds = time.perf_counter() - start
+    if config.check_learning and not learned(best_accuracy, majority, config.min_gain):
+        raise FitFailed(f"behaviour cloning did not learn: best validation accuracy {best_accuracy:.3f} after "
+                        f"{len(log.validation_accuracy)} epochs ({updates} updates), against {majority:.3f} for always "
+                        f"taking the most common action (min_gain={config.min_gain} of the gap to 1 is needed); "
+                        "give more demonstrations or updates, or another learning_rate")
     return log
+
+
+def majority_share(actions: np.ndarray) -> float:
+    """The accuracy of always taking the most common action: what a fit that learned nothing reaches."""
+    if len(actions) == 0:
+        return 0.0
+    return float(np.bincount(np.asarray(actions, dtype=np.int64)).max() / len(actions))
+
+
+def learned(accuracy: float, majority: float, min_gain: float) -> bool:
+    """Whether `accuracy` closes `min_gain` of the gap from the majority share to 1 (always, if it is 1)."""
+    return min_gain == 0 or majority >= 1.0 or (accuracy - majority) >= min_gain * (1.0 - majority)

@@ -26,6 +26,7 @@ from torch import nn
 
 from rilnav.agents.limits import check_dqn
 from rilnav.agents.networks import QNetwork
+from rilnav.agents.quality import check_beats_random
 from rilnav.agents.replay import NStepReturns, ReplayBuffer
 from rilnav.checks import require_bools, require_ints, require_numbers
 from rilnav.env.config import GridNavConfig
@@ -73,6 +74,9 @@ class DQNConfig:
     augment: bool = True
     """Replay each sampled transition in a random mirrored frame of the map, in worlds that have symmetries
     (GridNav's mirrors; measured: median success 0.886 -> 0.928 over 5 seeds, docs/algorithms.md)."""
+    check_learning: bool = True
+    """After training, the greedy policy must beat random actions on held-out validation maps, or training
+    raises `FitFailed` (`quality.check_beats_random`) instead of returning a policy that acts at chance."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("episodes", "iterations"), optional=True)
@@ -81,7 +85,7 @@ class DQNConfig:
         require_ints(self, ("num_envs", "batch_size", "buffer_size", "target_update_interval", "epsilon_decay_steps",
                             "n_step"))
         require_ints(self, ("learning_starts",), low=0)
-        require_bools(self, ("augment",))
+        require_bools(self, ("augment", "check_learning"))
         if self.target_tau is not None and not (isinstance(self.target_tau, float) and 0 < self.target_tau <= 1):
             raise ValueError(f"target_tau={self.target_tau!r} must be a float in (0, 1] or None")
         require_numbers(self, ("replay_ratio",), 0, 1e3, low_open=True)
@@ -307,8 +311,12 @@ def train_rl(request):
 
     network, log = train_dqn(request.world, request.algo_config, seed=request.seed, device=request.device,
                              callback=request.callback, run=request.run, on_step=request.on_step)
-    return DQNPolicy(network, request.world, request.algo_config.to_dict(), request.seed, dqn_metrics(log),
-                     device=request.device)
+    policy = DQNPolicy(network, request.world, request.algo_config.to_dict(), request.seed, dqn_metrics(log),
+                       device=request.device)
+    if request.algo_config.check_learning:
+        check_beats_random(policy, request.world, request.seed,
+                           f"DQN ({log.episodes} episodes, {log.updates} updates)")
+    return policy
 
 
 def finished_budget(config: DQNConfig, log: TrainingLog) -> bool:

@@ -22,6 +22,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--small-validation", action="store_true",
                          help="RIL's validation-map work (fine-tuning, DAgger, gate) at --quick's sizes, for slow "
                               "worlds (docs/cli.md)")
+    compare.add_argument("--no-learning-check", action="store_true",
+                         help="keep a DQN or BC that learned nothing as a row (by default an error, exit 2)")
     compare.add_argument("--workers", type=int, default=0, help="processes for the seeds (default: one per core)")
     compare.add_argument("--out", default="out/compare", metavar="DIR", help="output folder (default out/compare)")
     compare.add_argument("--json", metavar="FILE", help="also write the JSON results here")
@@ -37,7 +39,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
     extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers,
-             "small_validation": args.small_validation, **given}
+             "small_validation": args.small_validation, "check_learning": not args.no_learning_check, **given}
     config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
     world = load_learning_world(args)
     check_memory(world, config)

@@ -36,6 +36,9 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"))
     train.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard scalars here (needs tensorboard)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--no-learning-check", action="store_true",
+                       help="save the policy even if it learned nothing (BC at the majority action's accuracy, DQN "
+                            "no better than random actions; by default that is an error, exit 2)")
     train.add_argument("--checkpoint-every", type=int, metavar="N",
                        help="rl and ril: write RUN_DIR/checkpoint.safetensors every N training episodes "
                             "(Ctrl-C always writes one)")
@@ -134,10 +137,20 @@ def run_train(args: argparse.Namespace) -> int:
     demos = load_demos(args.demos) if args.demos else None
     _check_demos_world(args, demos, world)
     policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
-                   num_demos=args.num_demos, seed=args.seed, device=args.device)
+                   num_demos=args.num_demos, seed=args.seed, device=args.device,
+                   algo_config=_without_learning_check(registry.get(args.algo).config_type, args))
     policy.save(out)
     _print_trained(args.algo, policy, out)
     return 0
+
+
+def _without_learning_check(config_type: type, args: argparse.Namespace):
+    """`--no-learning-check`: the algorithm's default config with its check off (None: the defaults)."""
+    if not args.no_learning_check:
+        return None
+    if "check_learning" not in getattr(config_type, "__dataclass_fields__", {}):
+        raise ValueError(f"--no-learning-check does not apply to {args.algo} (it has no learning check)")
+    return config_type(check_learning=False)
 
 
 def _progress_bar(args: argparse.Namespace, total: int | None, shown: bool, initial: int = 0):
@@ -223,6 +236,7 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
     from rilnav.agents import registry
     from rilnav.agents.api import resolve_device, train, with_budget
     from rilnav.agents.limits import check_training
+    from rilnav.agents.il import BCConfig
     from rilnav.agents.ril import RILConfig
     from rilnav.agents.rl import DQNConfig
     from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, checkpoint_job, load_checkpoint
@@ -251,14 +265,15 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         job = {"algo": args.algo}
         if args.algo == "ril":
             ril = RILConfig(**({"variant": args.variant} if args.variant else {}))
-            ril = replace(ril, dqn=with_budget(ril.dqn, args.episodes, args.iterations))
+            ril = replace(ril, dqn=with_budget(ril.dqn, args.episodes, args.iterations),
+                          bc=_without_learning_check(BCConfig, args) or ril.bc)
             if not args.demos:  # an estimate before collecting, the exact need once the demonstrations exist
                 check_training(registry.get("ril"), world, ril, num_demos=args.num_demos)
             demos, source = _demos_job(args, world, seed)
             job.update(ril=ril.to_dict(), **source)
             dqn = ril.dqn
         else:
-            dqn = with_budget(DQNConfig(), args.episodes, args.iterations)
+            dqn = with_budget(_without_learning_check(DQNConfig, args) or DQNConfig(), args.episodes, args.iterations)
         check_training(registry.get(args.algo), world, ril or dqn, demos)
     writer = _tensorboard(args.tensorboard)
     make_folder(out, "--out")

@@ -68,6 +68,8 @@ class CompareConfig:
     """RIL's validation-map work at `quick`'s sizes (RL fine-tuning 30 episodes, 1 DAgger round of 200 maps, 3
     CEM rounds of 8 gates on 100 maps, selection on 200), the training budgets unchanged: for worlds whose
     episodes are slow to play (a Gymnasium env stepped in Python), where the full gate fit takes hours."""
+    check_learning: bool = True
+    """A DQN or BC that learned nothing is an error (`rilnav.agents.quality`), not a row at chance."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("episodes",))
@@ -75,7 +77,7 @@ class CompareConfig:
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)  # one dataset's training maps
         require_ints(self, ("workers",), low=0)
-        require_bools(self, ("quick", "small_validation"))
+        require_bools(self, ("quick", "small_validation", "check_learning"))
         from rilnav.agents.ril import VARIANTS
 
         if self.variant is not None and self.variant not in VARIANTS:
@@ -89,10 +91,13 @@ class CompareConfig:
 
 def _ril_config(config: CompareConfig):
     from rilnav.agents.gate_training import GateConfig
+    from rilnav.agents.il import BCConfig
     from rilnav.agents.ril import DEFAULT_VARIANT, RILConfig
     from rilnav.agents.rl import DQNConfig
 
-    ril = RILConfig(variant=config.variant or DEFAULT_VARIANT, dqn=DQNConfig(episodes=config.episodes))
+    ril = RILConfig(variant=config.variant or DEFAULT_VARIANT,
+                    dqn=DQNConfig(episodes=config.episodes, check_learning=config.check_learning),
+                    bc=BCConfig(check_learning=config.check_learning))
     if config.quick or config.small_validation:
         ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
                       gate=GateConfig(generations=3, population=8, elites=2, train_maps=100, selection_maps=200))

@@ -73,7 +73,8 @@ def parse_range(text: str) -> tuple[int, ...]:
 
 def sweep_ril_config(quick: bool = False):
     """RIL's budgets in the sweeps: smaller validation-map work than `rilnav compare`'s (50 fine-tuning episodes,
-    one DAgger round of 500 maps, a gate fitted on 500 maps) so 150 RIL cells fit the time target."""
+    one DAgger round of 500 maps, a gate fitted on 500 maps) so 150 RIL cells fit the time target. The learning
+    check is off (`unchecked`)."""
     from rilnav.agents.gate_training import GateConfig
     from rilnav.agents.ril import RILConfig
 
@@ -82,6 +83,12 @@ def sweep_ril_config(quick: bool = False):
                          gate=GateConfig(generations=3, population=8, elites=2, train_maps=200, selection_maps=300))
     return RILConfig(fine_tune_episodes=50, dagger_rounds=1, dagger_maps=500,
                      gate=GateConfig(generations=4, population=8, elites=2, train_maps=500, selection_maps=500))
+
+
+def unchecked(ril):
+    """`ril` with its DQN's and BC's learning checks off: a learning curve's small budgets at chance are
+    measurements, not failures."""
+    return replace(ril, dqn=replace(ril.dqn, check_learning=False), bc=replace(ril.bc, check_learning=False))
 
 
 @dataclass(frozen=True)
@@ -121,7 +128,7 @@ class SweepConfig:
             raise ValueError(f"xs up to {xs[-1]} is too large for the {self.sweep} sweep: IL's demonstrations come "
                              f"from one dataset's {DATASET_STRIDE} training maps")
         object.__setattr__(self, "xs", xs)
-        ril = self.ril if self.ril is not None else sweep_ril_config(self.quick)
+        ril = unchecked(self.ril if self.ril is not None else sweep_ril_config(self.quick))
         if ril.variant != "paper":
             raise ValueError(f"the sweeps run RIL's paper variant (its RL part is the cell's RL), not {ril.variant!r}")
         object.__setattr__(self, "ril", ril)

@@ -1,0 +1,104 @@
+"""Learners that did not learn are an error, never a saved policy acting at random; and the cause of BC's
+seed-3 collapse on grid observations (the paper's step size on the CNN) is fixed."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import rilnav
+from rilnav import GridNavConfig
+from rilnav.agents.il import BCConfig, accuracy, learned, majority_share, train_bc
+from rilnav.agents.quality import FitFailed, check_beats_random
+from rilnav.agents.rl import DQNConfig
+from rilnav.expert.collect import collect_demonstrations
+from rilnav.policy import RandomPolicy
+from rilnav.worlds import as_world
+
+GRID = GridNavConfig(obs_mode="grid")
+EGO = GridNavConfig(obs_mode="egocentric")
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """The CLI's setting; BC's trajectory at the paper's step size depends on the thread count."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def grid_seed3_demos():
+    return collect_demonstrations(GRID, 2000, seed=3)
+
+
+def test_paper_step_size_collapses_grid_bc_on_seed_3_and_the_default_learns(grid_seed3_demos):
+    """The cause of `rilnav train il --num-demos 2000 --seed 3` (grid) evaluating at chance: SGD at the paper's
+    0.5 with momentum 0.9 leaves the CNN in its first epoch at the majority action's accuracy, which it never
+    leaves (60 epochs measured). The default step size (0.1) learns from the same demonstrations and
+    initialisation (on the old code the default was 0.5, and this test fails)."""
+    validation = grid_seed3_demos.split(0.1, seed=3)[1]
+    majority = majority_share(validation.actions)
+    paper = BCConfig(learning_rate=0.5, max_epochs=4, min_gain=0)
+    _, log = train_bc(grid_seed3_demos, paper, seed=3)
+    assert max(log.validation_accuracy) < majority + 0.02  # at chance in every epoch
+    _, log = train_bc(grid_seed3_demos, BCConfig(max_epochs=4, min_gain=0), seed=3)
+    assert max(log.validation_accuracy) > 0.55
+
+
+def test_a_fit_at_chance_raises_after_every_epoch_without_early_stopping(grid_seed3_demos):
+    """At chance, patience does not count (no early stop on the epoch-0 plateau); the end is `FitFailed`."""
+    with pytest.raises(FitFailed, match=r"behaviour cloning did not learn: .* after 5 epochs .* most common"):
+        train_bc(grid_seed3_demos, BCConfig(learning_rate=0.5, max_epochs=5, patience=1), seed=3)
+
+
+def test_learned_is_the_share_of_the_gap_to_one_closed():
+    assert majority_share(np.array([0, 0, 0, 1])) == 0.75
+    assert learned(0.80, 0.75, 0.1) and not learned(0.77, 0.75, 0.1)
+    assert learned(0.3, 0.3, 0.0) and learned(1.0, 1.0, 0.1)
+    with pytest.raises(ValueError, match="min_gain"):
+        BCConfig(min_gain=1.5)
+
+
+def test_bc_on_too_little_data_raises_and_min_gain_zero_returns_it():
+    with pytest.raises(FitFailed, match="did not learn"):
+        rilnav.train("il", EGO, num_demos=20, iterations=3)
+    policy = rilnav.train("il", EGO, num_demos=20, iterations=3, algo_config=BCConfig(min_gain=0))
+    assert policy.metrics["validation_accuracy"] >= 0
+
+
+def test_dqn_no_better_than_random_raises_and_check_learning_false_returns_it():
+    with pytest.raises(FitFailed, match=r"DQN \(\d+ episodes, \d+ updates\) did not learn: .* random actions"):
+        rilnav.train("rl", EGO, episodes=2)
+    policy = rilnav.train("rl", EGO, episodes=2, algo_config=DQNConfig(check_learning=False))
+    assert policy.metrics["episodes"] >= 2
+
+
+def test_check_beats_random_passes_a_planner_and_fails_random_actions():
+    world = as_world(EGO)
+    check_beats_random(world.require_expert("a test"), world, seed=0, what="the expert")
+    with pytest.raises(FitFailed, match="random actions did not learn"):
+        check_beats_random(RandomPolicy(seed=1), world, seed=0, what="random actions")
+
+
+def test_cli_says_so_in_one_line_exit_2_and_saves_nothing(tmp_path):
+    (tmp_path / "ego.toml").write_text('[world]\nobs_mode = "egocentric"\n')
+    result = subprocess.run([sys.executable, "-m", "rilnav", "train", "rl", "--config", str(tmp_path / "ego.toml"),
+                             "--episodes", "2", "--no-progress", "--out", str(tmp_path / "run")], capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().count("\n") == 0 and "did not learn" in result.stderr
+    assert not (tmp_path / "run" / "model.safetensors").exists()
+
+
+def test_accuracy_of_a_constant_network_is_the_majority_share():
+    class Constant(torch.nn.Module):
+        def forward(self, obs):
+            return torch.tensor([[0.0, 1.0, 0.0, 0.0]]).repeat(len(obs), 1)
+
+    actions = np.array([1, 1, 0, 2, 1])
+    assert accuracy(Constant(), np.zeros((5, 3), dtype=np.float32), actions, torch.device("cpu")) == \
+        majority_share(actions)
