@@ -17,7 +17,7 @@ import numpy as np
 from rilnav import atomic
 from rilnav.env.config import GridNavConfig
 from rilnav.safe_npz import NpzError, read_npz
-from rilnav.worlds import GridNavWorld, World, WorldError, as_world, from_dict
+from rilnav.worlds import World, WorldError, as_world, from_dict
 
 FORMAT_NAME = "rilnav-demonstrations"
 FORMAT_VERSION = 1
@@ -71,6 +71,8 @@ class Demonstrations:
     """The observation mode: GridNav's ("grid" or "egocentric"), "box" for other worlds."""
 
     def __post_init__(self) -> None:
+        from rilnav.worlds.gridnav import GridNavWorld
+
         if isinstance(self.config, GridNavWorld):
             object.__setattr__(self, "config", self.config.config)
         if not isinstance(self.config, (GridNavConfig, World)):
@@ -317,6 +319,8 @@ def load(path: str | Path) -> Demonstrations:
     missing = [name for name in _ARRAYS if name not in data]
     if missing:
         raise DemosError(f"{path} lacks the arrays {', '.join(missing)}")
+    from rilnav.worlds.gridnav import GridNavWorld
+
     try:
         config = from_dict(header["config"])
         if isinstance(config, GridNavWorld):

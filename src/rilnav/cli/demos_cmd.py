@@ -9,7 +9,6 @@ import sys
 
 from rilnav import demos
 from rilnav.cli.world import add_world_options, load_learning_world
-from rilnav.expert.collect import collect_demonstrations
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED
 
 
@@ -56,6 +55,8 @@ def run_collect(args: argparse.Namespace) -> int:
     config.require_expert("collecting demonstrations")
     demos.check_writable(args.out)
     from tqdm import tqdm
+
+    from rilnav.expert.collect import collect_demonstrations
 
     with tqdm(total=args.episodes, unit="episode", disable=args.no_progress, file=sys.stderr) as bar:
         def progress(kept: int, attempted: int, successes: int) -> None:

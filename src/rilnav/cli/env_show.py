@@ -8,9 +8,8 @@ import numpy as np
 
 from rilnav.atomic import check_writable
 from rilnav.cli.world import add_world_options, load_world
-from rilnav.env import core, render
+from rilnav.env import render
 from rilnav.env.config import GridNavConfig
-from rilnav.env.gym_env import GridNavEnv
 from rilnav.memory import Need, require_memory
 
 
@@ -37,6 +36,9 @@ def run(args: argparse.Namespace) -> int:
     if args.gif:
         check_writable(args.gif)
         _check_gif_memory(config)
+    from rilnav.env import core  # here, not at the top: `rilnav --help` needs no Numba
+    from rilnav.env.gym_env import GridNavEnv
+
     env = GridNavEnv(config=config, render_mode="ansi")
     policy = np.random.default_rng(args.seed)
     env.reset(seed=args.seed)

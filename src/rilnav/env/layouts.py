@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rilnav.env.reach import is_reachable
-
 START, GOAL, OBSTACLE, MOVER, FREE = "A", "G", "X", "o", "."
 ALLOWED = (START, GOAL, OBSTACLE, MOVER, FREE)
 
@@ -98,6 +96,8 @@ def parse_layout(text: str) -> Layout:
         obstacles=tuple(found[OBSTACLE]),
         movers=tuple(found[MOVER]),
     )
+    from rilnav.env.reach import is_reachable  # here, not at the top: importing rilnav needs no Numba
+
     if not is_reachable(layout.obstacle_mask(), *layout.start, *layout.goal):
         raise LayoutError(
             f"{_where(line_numbers, *layout.goal)}: goal 'G' is not reachable from the start 'A' at "

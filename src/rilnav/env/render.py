@@ -8,13 +8,15 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rilnav.atomic import atomic_write, check_writable
-from rilnav.env.core import EnvState
 from rilnav.env.layouts import grid_to_text
+
+if TYPE_CHECKING:  # annotations only: importing the renderer needs no Numba
+    from rilnav.env.core import EnvState
 
 CELL_PIXELS = 32
 BACKGROUND = (245, 245, 240)

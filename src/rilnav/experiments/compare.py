@@ -168,6 +168,20 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
             "outcomes": {name: outcomes.to_dict() for name, outcomes in episodes.items()}}
 
 
+def warm_up(world: World) -> None:
+    """The expert and a random policy on two test maps, the results dropped: compiles the world's Numba kernels
+    (or loads them from Numba's cache) in this process before any seed starts, so the workers spawned next load
+    them from the cache instead of each compiling them (docs/BENCHMARKS.md, "Startup")."""
+    from rilnav.evaluate import evaluate
+    from rilnav.policy import RandomPolicy
+
+    maps = world.seeds.test(2)
+    expert = world.expert()
+    if expert is not None:
+        evaluate(expert, world, maps)
+    evaluate(RandomPolicy(0, world.n_actions), world, maps)
+
+
 def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
                 progress: Callable[[dict], None] | None = None) -> dict:
     """Run the comparison; writes the run directories under `out_dir/runs` and returns the JSON document."""
@@ -189,6 +203,7 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
         if progress is not None:
             progress(row)
 
+    warm_up(world)
     run_tasks(run_seed, tasks, collect, "process", workers)
     per_seed.sort(key=lambda row: row["seed"])
 

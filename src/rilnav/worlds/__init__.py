@@ -4,16 +4,26 @@ registered env id; `from_dict` rebuilds a world from its `to_dict` (run director
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rilnav.env.config import GridNavConfig, config_from_kwargs
 from rilnav.env.registration import ENV_ID
 from rilnav.worlds.base import EpisodeBatch, SeedRanges, StatePolicy, StepOutcome, World, WorldError
-from rilnav.worlds.gridnav import GridNavWorld
 from rilnav.worlds.gym_adapter import GymWorld, Reading
+
+if TYPE_CHECKING:
+    from rilnav.worlds.gridnav import GridNavWorld
 
 __all__ = ["EpisodeBatch", "GridNavWorld", "GymWorld", "Reading", "SeedRanges", "StatePolicy", "StepOutcome",
            "World", "WorldError", "as_world", "from_dict", "make"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "GridNavWorld":  # imported on first use: it brings in the Numba kernels (rilnav/env/core.py)
+        from rilnav.worlds.gridnav import GridNavWorld
+
+        return GridNavWorld
+    raise AttributeError(f"module 'rilnav.worlds' has no attribute {name!r}")
 
 
 def make(env_id: str, **kwargs: Any) -> World:
@@ -21,6 +31,8 @@ def make(env_id: str, **kwargs: Any) -> World:
     if not isinstance(env_id, str) or not env_id:
         raise WorldError(f"env id must be a non-empty string, got {env_id!r}")
     if env_id == ENV_ID:
+        from rilnav.worlds.gridnav import GridNavWorld
+
         return GridNavWorld(config_from_kwargs(kwargs.pop("config", None), kwargs))
     if env_id.startswith("MiniGrid-"):
         from rilnav.worlds.minigrid import MiniGridWorld, import_minigrid
@@ -35,6 +47,8 @@ def as_world(world: World | GridNavConfig | str) -> World:
     if isinstance(world, World):
         return world
     if isinstance(world, GridNavConfig):
+        from rilnav.worlds.gridnav import GridNavWorld
+
         return GridNavWorld(world)
     if isinstance(world, str):
         return make(world)
@@ -47,6 +61,8 @@ def from_dict(data: dict[str, Any]) -> World:
         raise WorldError(f"a world description must be a JSON object, got {type(data).__name__}")
     kind = data.get("kind")
     if kind is None:
+        from rilnav.worlds.gridnav import GridNavWorld
+
         return GridNavWorld(GridNavConfig.from_dict(data))
     if kind in ("gymnasium", "minigrid") and isinstance(data.get("id"), str) and isinstance(data.get("kwargs"), dict):
         return make(data["id"], **data["kwargs"])
