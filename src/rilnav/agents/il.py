@@ -5,7 +5,8 @@ read for n discrete actions as the mean squared error between the one-hot expert
 softmax of the policy logits, minimised by mini-batch SGD (Eq. 5; with momentum). Option: cross-entropy
 with Adam. The demonstrations are split by episode into training and validation; training stops when the
 validation accuracy (agreement with the expert) has not improved for `patience` epochs, and the best
-epoch's weights are kept.
+epoch's weights are kept. Patience counts only once the fit beats the majority action (`min_gain`); a fit
+that never does raises `FitFailed` (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ class BCConfig:
     """"mse" (paper Eq. 3, with SGD) or "cross_entropy" (with Adam)."""
     learning_rate: float | None = None
     """Step size; None picks the loss's default (SGD 0.1 with momentum 0.9 for mse, Adam 1e-3). The paper's 0.5
-    sent the grid CNN to a constant action on some seeds (docs/algorithms.md); 0.1 learns on every seed."""
+    left the grid CNN at chance on seed 3; 0.1 learned on all 10 seeds measured (docs/algorithms.md)."""
     batch_size: int = 256
     """Transitions per mini-batch."""
     max_epochs: int = 60
