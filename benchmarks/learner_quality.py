@@ -4,7 +4,8 @@ and the spread (max - min) of the success rate. A seed whose training raised `Fi
 docs/reliability.md) is printed as FAILED and counted as success 0 in the summary.
 
     .venv/bin/python benchmarks/learner_quality.py [--algos rl il] [--modes egocentric grid]
-        [--seeds 0 1 2 3 4 5 6 7 8 9] [--episodes 1000] [--num-demos 2000] [--json OUT]
+        [--seeds 0 1 2 3 4 5 6 7 8 9] [--episodes 1000] [--num-demos 2000] [--bc-loss mse|cross_entropy]
+        [--json OUT]
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
+from rilnav.agents.il import LOSSES, BCConfig
 from rilnav.agents.quality import FitFailed
 
 
@@ -34,6 +36,7 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=list(range(10)))
     parser.add_argument("--episodes", type=int, default=1000, help="DQN training episodes")
     parser.add_argument("--num-demos", type=int, default=2000, help="BC expert demonstrations")
+    parser.add_argument("--bc-loss", default="mse", choices=LOSSES, help="BC's loss (default: mse, the paper's)")
     parser.add_argument("--json", help="also write every row and summary here")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -44,7 +47,8 @@ def main() -> None:
             rates = []
             for seed in args.seeds:
                 start = time.perf_counter()
-                budget = {"episodes": args.episodes} if algo == "rl" else {"num_demos": args.num_demos}
+                budget = {"episodes": args.episodes} if algo == "rl" else {
+                    "num_demos": args.num_demos, "algo_config": BCConfig(loss=args.bc_loss)}
                 try:
                     policy = rilnav.train(algo, world, seed=seed, **budget)
                 except FitFailed as error:
