@@ -1,6 +1,7 @@
 """Learners that did not learn are an error, never a saved policy acting at random; and the cause of BC's
 seed-3 collapse on grid observations (the paper's step size on the CNN) is fixed."""
 
+import dataclasses
 import subprocess
 import sys
 
@@ -35,24 +36,33 @@ def grid_seed3_demos():
     return collect_demonstrations(GRID, 2000, seed=3)
 
 
-def test_paper_step_size_collapses_grid_bc_on_seed_3_and_the_default_learns(grid_seed3_demos):
-    """The cause of `rilnav train il --num-demos 2000 --seed 3` (grid) evaluating at chance: SGD at the paper's
-    0.5 with momentum 0.9 leaves the CNN in its first epoch at the majority action's accuracy, which it never
-    leaves (60 epochs measured). The default step size (0.1) learns from the same demonstrations and
-    initialisation (on the old code the default was 0.5, and this test fails)."""
-    validation = grid_seed3_demos.split(0.1, seed=3)[1]
-    majority = majority_share(validation.actions)
-    paper = BCConfig(learning_rate=0.5, max_epochs=4, min_gain=0)
-    _, log = train_bc(grid_seed3_demos, paper, seed=3)
-    assert max(log.validation_accuracy) < majority + 0.02  # at chance in every epoch
+def test_the_default_step_size_learns_grid_bc_on_seed_3(grid_seed3_demos):
+    """`rilnav train il --num-demos 2000 --seed 3` (grid observations) evaluated at chance: at the old default,
+    the paper's SGD step 0.5 with momentum 0.9, BC stayed at the majority action's accuracy for all 60 epochs
+    on this machine. The default step size (0.1) learns from the same demonstrations and initialisation
+    within 4 epochs. On the old code, where the default was 0.5, this test fails."""
     _, log = train_bc(grid_seed3_demos, BCConfig(max_epochs=4, min_gain=0), seed=3)
     assert max(log.validation_accuracy) > 0.55
 
 
-def test_a_fit_at_chance_raises_after_every_epoch_without_early_stopping(grid_seed3_demos):
-    """At chance, patience does not count (no early stop on the epoch-0 plateau); the end is `FitFailed`."""
-    with pytest.raises(FitFailed, match=r"behaviour cloning did not learn: .* after 5 epochs .* most common"):
-        train_bc(grid_seed3_demos, BCConfig(learning_rate=0.5, max_epochs=5, patience=1), seed=3)
+def test_the_paper_step_size_is_what_collapses_seed_3(grid_seed3_demos):
+    """The cause: at 0.5 the first epoch leaves the CNN at chance, and it stays there. Whether a seed falls in
+    depends on floating-point details (two torch threads instead of one avoid it on this seed), so on a CPU
+    whose arithmetic differs this seed may learn: the test then says so instead of failing."""
+    majority = majority_share(grid_seed3_demos.split(0.1, seed=3)[1].actions)
+    _, log = train_bc(grid_seed3_demos, BCConfig(learning_rate=0.5, max_epochs=4, min_gain=0), seed=3)
+    if max(log.validation_accuracy) >= majority + 0.02:
+        pytest.skip("this CPU's arithmetic does not put seed 3 at chance at step size 0.5")
+    assert log.validation_accuracy[-1] < majority + 0.02  # still at chance after 4 epochs
+
+
+def test_a_fit_at_chance_raises_after_every_epoch_without_early_stopping():
+    """Labels unrelated to the observations cannot be learned: patience does not count at chance (no early
+    stop on the epoch-0 plateau), and the end is `FitFailed`. On the old code it stopped early and returned."""
+    demos = collect_demonstrations(EGO, 200, seed=0)
+    shuffled = dataclasses.replace(demos, actions=np.random.default_rng(0).integers(0, 4, len(demos.actions)))
+    with pytest.raises(FitFailed, match=r"behaviour cloning did not learn: .* after 6 epochs .* most common"):
+        train_bc(shuffled, BCConfig(max_epochs=6, patience=1), seed=0)
 
 
 def test_learned_is_the_share_of_the_gap_to_one_closed():
