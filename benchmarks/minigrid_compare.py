@@ -74,7 +74,8 @@ def main() -> None:
         out = Path(args.out) / size
         out.mkdir(parents=True, exist_ok=True)
         config = CompareConfig(seeds=args.seeds, episodes=args.episodes, num_demos=args.num_demos,
-                               test_maps=args.test_maps, workers=args.workers, small_validation=True)
+                               test_maps=args.test_maps, workers=args.workers, small_validation=True,
+                               check_learning=False)  # a failed seed is a row to report here, not an error
         clock = time.perf_counter()
         document = run_compare(as_world(env_id), config, out)
         write_outputs(document, out)

@@ -161,7 +161,7 @@ def test_rilnav_train_refuses_bad_or_inapplicable_arguments_naming_them(algo, kw
 
 
 def test_policies_and_evaluate_refuse_what_they_cannot_use():
-    policy = rilnav.train("il", EGO, num_demos=20, iterations=5, algo_config=BCConfig(min_gain=0))
+    policy = rilnav.train("il", EGO, num_demos=20, iterations=5, algo_config=BCConfig(check_learning=False))
     with pytest.raises(ValueError, match=r"shape \(B, 77\) .* got \(77,\) \(one observation: pass obs\[None\]\)"):
         policy.act(np.zeros(77, dtype=np.float32))
     with pytest.raises(ValueError,

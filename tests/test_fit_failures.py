@@ -73,11 +73,25 @@ def test_learned_is_the_share_of_the_gap_to_one_closed():
         BCConfig(min_gain=1.5)
 
 
-def test_bc_on_too_little_data_raises_and_min_gain_zero_returns_it():
+def test_bc_on_too_little_data_raises_and_check_learning_false_returns_it():
     with pytest.raises(FitFailed, match="did not learn"):
         rilnav.train("il", EGO, num_demos=20, iterations=3)
-    policy = rilnav.train("il", EGO, num_demos=20, iterations=3, algo_config=BCConfig(min_gain=0))
+    policy = rilnav.train("il", EGO, num_demos=20, iterations=3, algo_config=BCConfig(check_learning=False))
     assert policy.metrics["validation_accuracy"] >= 0
+
+
+def test_bc_that_copies_its_demonstrator_but_acts_no_better_than_random_raises():
+    """Accuracy is not enough: a demonstrator that always takes action 0 is cloned perfectly, and the clone
+    still does worse than random actions on validation maps (MiniGrid's BC at step size 0.5 was such a case:
+    validation accuracy 0.785, success 0.000)."""
+    class Always:
+        def act(self, observations):
+            return np.zeros(len(observations), dtype=np.int64)
+
+    demos = collect_demonstrations(EGO, 30, seed=0, policy=Always(), include_failures=True)
+    with pytest.raises(FitFailed, match=r"behaviour cloning \(30 demonstrations, validation accuracy 1.000\) did "
+                                        r"not learn: .* for random actions; give more demonstrations"):
+        rilnav.train("il", EGO, demos=demos)
 
 
 def test_dqn_no_better_than_random_raises_and_check_learning_false_returns_it():
@@ -89,9 +103,9 @@ def test_dqn_no_better_than_random_raises_and_check_learning_false_returns_it():
 
 def test_check_beats_random_passes_a_planner_and_fails_random_actions():
     world = as_world(EGO)
-    check_beats_random(world.require_expert("a test"), world, seed=0, what="the expert")
-    with pytest.raises(FitFailed, match="random actions did not learn"):
-        check_beats_random(RandomPolicy(seed=1), world, seed=0, what="random actions")
+    check_beats_random(world.require_expert("a test"), world, seed=0, what="the expert", advice="")
+    with pytest.raises(FitFailed, match="random actions did not learn: .*; try harder"):
+        check_beats_random(RandomPolicy(seed=1), world, seed=0, what="random actions", advice="try harder")
 
 
 def test_cli_says_so_in_one_line_exit_2_and_saves_nothing(tmp_path):

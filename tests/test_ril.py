@@ -236,7 +236,7 @@ def test_guided_variant_refuses_a_pretrained_rl(demos, good_and_random):
 def test_il_network_of_the_baseline_is_not_modified_by_ril(demos):
     from rilnav.agents.api import train_ril_policy
 
-    network, _ = train_bc(demos, BCConfig(max_epochs=3), seed=0)
+    network, _ = train_bc(demos, BCConfig(max_epochs=3, check_learning=False), seed=0)
     il = BCPolicy(network, SMALL, {}, 0)
     before = {k: v.clone() for k, v in network.state_dict().items()}
     train_ril_policy(SMALL, TINY_RIL, demos, 0, torch.device("cpu"), il=il)

@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from rilnav.agents.networks import PolicyNetwork
-from rilnav.agents.quality import FitFailed
+from rilnav.agents.quality import FitFailed, check_beats_random
 from rilnav.checks import require_bools, require_ints, require_numbers
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
@@ -52,7 +52,8 @@ class BCConfig:
     """A fit has learned once its validation accuracy closes this share of the gap from the majority action's
     share to 1 (0: at once); patience counts only after that."""
     check_learning: bool = True
-    """A fit that never learned (`min_gain`) raises `FitFailed` instead of returning a policy at chance."""
+    """A fit that never learned (`min_gain`) raises `FitFailed` instead of returning a policy at chance; so does
+    a trained policy no better than random actions on validation maps (`quality.check_beats_random`)."""
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -122,7 +123,13 @@ def train_il(request):
                "validation_accuracy": max(log.validation_accuracy, default=float("nan")),
                "train_accuracy": accuracy(network, demos.observations, demos.actions, request.device),
                "samples_per_second": log.samples_seen / max(log.seconds, 1e-9), "seconds": log.seconds}
-    return BCPolicy(network, request.world, config.to_dict(), request.seed, metrics, device=request.device)
+    policy = BCPolicy(network, request.world, config.to_dict(), request.seed, metrics, device=request.device)
+    if config.check_learning:  # agreeing with the expert on most states can still collide on the rest
+        check_beats_random(policy, request.world, request.seed,
+                           f"behaviour cloning ({demos.n_episodes} demonstrations, validation accuracy "
+                           f"{metrics['validation_accuracy']:.3f})",
+                           "give more demonstrations or updates, or another learning_rate")
+    return policy
 
 
 def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",

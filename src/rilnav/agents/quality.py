@@ -1,7 +1,8 @@
 """Learners that did not learn are an error, not a saved policy acting at random (docs/reliability.md).
 
 `FitFailed` is raised by behaviour cloning whose validation accuracy stays at the majority-action share, and by
-a DQN whose greedy policy does not beat a uniform-random one on held-out validation maps (`check_beats_random`).
+a DQN or a behaviour-cloned policy whose greedy policy does not beat a uniform-random one on held-out validation
+maps (`check_beats_random`: BC can agree with the expert on most states and still collide on the rest).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ CHECK_OFFSET = 400_000
 that trains or selects anything is reused."""
 
 
-def check_beats_random(policy: Policy, world: World, seed: int, what: str, maps: int = CHECK_MAPS) -> None:
+def check_beats_random(policy: Policy, world: World, seed: int, what: str, advice: str,
+                       maps: int = CHECK_MAPS) -> None:
     """Raise `FitFailed` unless `policy`'s mean return on `maps` validation maps beats a uniform-random policy's
     on the same maps by two standard errors of the paired difference."""
     seeds = world.seeds.validation(maps, seed * world.seeds.dataset_stride + CHECK_OFFSET)
@@ -36,4 +38,4 @@ def check_beats_random(policy: Policy, world: World, seed: int, what: str, maps:
         raise FitFailed(f"{what} did not learn: its greedy policy's mean return on {maps} validation maps is "
                         f"{learner.returns.mean():+.3f} (success {learner.success.mean():.3f}), against "
                         f"{chance.returns.mean():+.3f} (success {chance.success.mean():.3f}) for random actions; "
-                        "train longer (episodes, iterations) or change the learning rate")
+                        f"{advice}")

@@ -314,8 +314,8 @@ def train_rl(request):
     policy = DQNPolicy(network, request.world, request.algo_config.to_dict(), request.seed, dqn_metrics(log),
                        device=request.device)
     if request.algo_config.check_learning:
-        check_beats_random(policy, request.world, request.seed,
-                           f"DQN ({log.episodes} episodes, {log.updates} updates)")
+        check_beats_random(policy, request.world, request.seed, f"DQN ({log.episodes} episodes, {log.updates} updates)",
+                           "train longer (episodes, iterations) or change the learning rate")
     return policy
 
 
