@@ -43,30 +43,24 @@ STEPS = 10_000_000
 """SB3's `total_timesteps` (never reached: runs stop at the target or the time limit); its exploration
 fraction is set so that epsilon decays over the configuration's `decay_steps` env steps."""
 
+RILNAV_LIKE = dict(n_envs=1, learning_rate=1e-3, buffer_size=50_000, learning_starts=1_000, batch_size=128,
+                   gamma=0.9, target_update_interval=400, decay_steps=2_500, train_freq=4, gradient_steps=1)
+"""rilnav's DQN settings translated to SB3 (gamma 0.9, batch 128, buffer 50k, epsilon over 2,500 steps, a
+target copy every 100 updates), at SB3's usual replay ratio 0.25."""
+
 SB3_CONFIGS: dict[str, dict] = {
     # The issue's first probe: SB3's usual Atari-like settings scaled down.
     "probe": dict(n_envs=1, learning_rate=5e-4, buffer_size=100_000, learning_starts=1_000, batch_size=64,
                   gamma=0.99, target_update_interval=1_000, decay_steps=20_000, train_freq=4, gradient_steps=1),
-    # rilnav's DQN settings translated to SB3 (gamma 0.9, batch 128, buffer 50k, epsilon over 2,500 steps,
-    # a target copy every 100 updates), at SB3's usual replay ratio 0.25.
-    "rilnav-like": dict(n_envs=1, learning_rate=1e-3, buffer_size=50_000, learning_starts=1_000, batch_size=128,
-                        gamma=0.9, target_update_interval=400, decay_steps=2_500, train_freq=4, gradient_steps=1),
-    # The same at replay ratio 1 (one update per env step).
-    "rilnav-like-ratio1": dict(n_envs=1, learning_rate=1e-3, buffer_size=50_000, learning_starts=1_000,
-                               batch_size=128, gamma=0.9, target_update_interval=100, decay_steps=2_500,
-                               train_freq=1, gradient_steps=1),
+    "rilnav-like": RILNAV_LIKE,
+    # One update per env step, a target copy every 100 updates.
+    "rilnav-like-ratio1": {**RILNAV_LIKE, "target_update_interval": 100, "train_freq": 1},
     # 16 envs as rilnav collects, 4 updates per vector step (ratio 0.25), a target copy every 100 updates.
-    "rilnav-like-16envs": dict(n_envs=16, learning_rate=1e-3, buffer_size=50_000, learning_starts=1_000,
-                               batch_size=128, gamma=0.9, target_update_interval=400, decay_steps=2_500,
-                               train_freq=1, gradient_steps=4),
-    # The rilnav-like settings with SB3's default discount.
-    "rilnav-like-gamma0.99": dict(n_envs=1, learning_rate=1e-3, buffer_size=50_000, learning_starts=1_000,
-                                  batch_size=128, gamma=0.99, target_update_interval=400, decay_steps=2_500,
-                                  train_freq=4, gradient_steps=1),
+    "rilnav-like-16envs": {**RILNAV_LIKE, "n_envs": 16, "train_freq": 1, "gradient_steps": 4},
+    # SB3's default discount.
+    "rilnav-like-gamma0.99": {**RILNAV_LIKE, "gamma": 0.99},
     # A slower epsilon decay (10,000 steps) and a smaller step size.
-    "rilnav-like-slow": dict(n_envs=1, learning_rate=5e-4, buffer_size=50_000, learning_starts=1_000,
-                             batch_size=128, gamma=0.9, target_update_interval=400, decay_steps=10_000,
-                             train_freq=4, gradient_steps=1),
+    "rilnav-like-slow": {**RILNAV_LIKE, "learning_rate": 5e-4, "decay_steps": 10_000},
 }
 DEFAULT_SB3 = "rilnav-like"
 

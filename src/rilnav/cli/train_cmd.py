@@ -138,19 +138,19 @@ def run_train(args: argparse.Namespace) -> int:
     _check_demos_world(args, demos, world)
     policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
                    num_demos=args.num_demos, seed=args.seed, device=args.device,
-                   algo_config=_without_learning_check(registry.get(args.algo).config_type, args))
+                   algo_config=_learning_check(registry.get(args.algo).config_type(), args))
     policy.save(out)
     _print_trained(args.algo, policy, out)
     return 0
 
 
-def _without_learning_check(config_type: type, args: argparse.Namespace):
-    """`--no-learning-check`: the algorithm's default config with its check off (None: the defaults)."""
+def _learning_check(config, args: argparse.Namespace):
+    """`config`, with its learning check off under `--no-learning-check` (refused for an algorithm without one)."""
     if not args.no_learning_check:
-        return None
-    if "check_learning" not in getattr(config_type, "__dataclass_fields__", {}):
+        return config
+    if "check_learning" not in getattr(config, "__dataclass_fields__", {}):
         raise ValueError(f"--no-learning-check does not apply to {args.algo} (it has no learning check)")
-    return config_type(check_learning=False)
+    return replace(config, check_learning=False)
 
 
 def _progress_bar(args: argparse.Namespace, total: int | None, shown: bool, initial: int = 0):
@@ -236,7 +236,6 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
     from rilnav.agents import registry
     from rilnav.agents.api import resolve_device, train, with_budget
     from rilnav.agents.limits import check_training
-    from rilnav.agents.il import BCConfig
     from rilnav.agents.ril import RILConfig
     from rilnav.agents.rl import DQNConfig
     from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, checkpoint_job, load_checkpoint
@@ -266,14 +265,14 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         if args.algo == "ril":
             ril = RILConfig(**({"variant": args.variant} if args.variant else {}))
             ril = replace(ril, dqn=with_budget(ril.dqn, args.episodes, args.iterations),
-                          bc=_without_learning_check(BCConfig, args) or ril.bc)
+                          bc=_learning_check(ril.bc, args))
             if not args.demos:  # an estimate before collecting, the exact need once the demonstrations exist
                 check_training(registry.get("ril"), world, ril, num_demos=args.num_demos)
             demos, source = _demos_job(args, world, seed)
             job.update(ril=ril.to_dict(), **source)
             dqn = ril.dqn
         else:
-            dqn = with_budget(_without_learning_check(DQNConfig, args) or DQNConfig(), args.episodes, args.iterations)
+            dqn = with_budget(_learning_check(DQNConfig(), args), args.episodes, args.iterations)
         check_training(registry.get(args.algo), world, ril or dqn, demos)
     writer = _tensorboard(args.tensorboard)
     make_folder(out, "--out")
