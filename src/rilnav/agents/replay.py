@@ -1,11 +1,21 @@
-"""A NumPy replay buffer (a ring of transitions, observations in their own dtype: uint8 for `grid`) and
-the n-step return accumulator that feeds it."""
+"""A NumPy replay buffer (a ring of transitions, observations in their own dtype: uint8 for `grid`), the
+n-step return accumulator that feeds it, and demonstrations turned into the same transitions (DQfD, SQIL)."""
 
 from __future__ import annotations
 
 from collections import deque
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from rilnav.demos import Demonstrations
+
+COLUMNS = ("obs", "actions", "rewards", "next_obs", "discounts")
+"""A transition's columns, in the order `add` takes and `sample` returns them."""
+ONE_STEP_COLUMNS = ("one_step_rewards", "one_step_next_obs", "one_step_discounts")
+"""With `one_step=True` (DQfD), each n-step transition also carries its first step's reward, next observation and
+discount, so one sampled row gives both the 1-step and the n-step target."""
 
 
 class ReplayBuffer:
@@ -16,15 +26,23 @@ class ReplayBuffer:
 
     _FIRST_ROWS = 1024
 
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype) -> None:
-        self.capacity = capacity
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], obs_dtype: np.dtype, one_step: bool = False) -> None:
+        self.capacity, self.one_step = capacity, one_step
         self.obs = np.zeros((0, *obs_shape), dtype=obs_dtype)
         self.next_obs = np.zeros((0, *obs_shape), dtype=obs_dtype)
         self.actions = np.zeros(0, dtype=np.int64)
         self.rewards = np.zeros(0, dtype=np.float32)
         self.discounts = np.zeros(0, dtype=np.float32)
+        if one_step:
+            self.one_step_rewards = np.zeros(0, dtype=np.float32)
+            self.one_step_next_obs = np.zeros((0, *obs_shape), dtype=obs_dtype)
+            self.one_step_discounts = np.zeros(0, dtype=np.float32)
         self.size = 0
         self._next = 0
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return COLUMNS + ONE_STEP_COLUMNS if self.one_step else COLUMNS
 
     def reserve(self, rows: int) -> None:
         """Make room for `rows` transitions (at most `capacity`), keeping the stored ones in their rows."""
@@ -32,36 +50,41 @@ class ReplayBuffer:
         if rows <= held or held == self.capacity:
             return
         grown = min(self.capacity, max(rows, 2 * held, self._FIRST_ROWS))
-        for name in ("obs", "next_obs", "actions", "rewards", "discounts"):
+        for name in self.columns:
             old = getattr(self, name)
             new = np.zeros((grown, *old.shape[1:]), dtype=old.dtype)
             new[:held] = old
             setattr(self, name, new)
 
-    def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-            discounts: np.ndarray) -> None:
-        """Add a batch of transitions."""
-        n = len(actions)
+    def add(self, *columns: np.ndarray) -> None:
+        """Add a batch of transitions: one array per column of `columns`, in that order."""
+        if len(columns) != len(self.columns):
+            raise ValueError(f"a transition has {len(self.columns)} columns here, got {len(columns)}")
+        n = len(columns[1])
         if n == 0:
             return
         self.reserve(self.size + n)
         rows = (self._next + np.arange(n)) % self.capacity
-        self.obs[rows], self.next_obs[rows] = obs, next_obs
-        self.actions[rows], self.rewards[rows], self.discounts[rows] = actions, rewards, discounts
+        for name, values in zip(self.columns, columns, strict=True):
+            getattr(self, name)[rows] = values
         self._next = (self._next + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
+    def rows(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The transitions at `rows`, one array per column."""
+        return tuple(getattr(self, name)[rows] for name in self.columns)
+
     def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        rows = rng.integers(0, self.size, size=batch_size)
-        return self.obs[rows], self.actions[rows], self.rewards[rows], self.next_obs[rows], self.discounts[rows]
+        return self.rows(rng.integers(0, self.size, size=batch_size))
 
 
 class NStepReturns:
     """Turns each env's stream of one-step transitions into n-step ones: (s_t, a_t, sum_k gamma^k r_{t+k},
-    s_{t+m}, gamma^m or 0 if the episode terminated), m = n, or fewer at the end of an episode."""
+    s_{t+m}, gamma^m or 0 if the episode terminated), m = n, or fewer at the end of an episode; with
+    `one_step`, followed by the first step's (r_t, s_{t+1}, gamma or 0)."""
 
-    def __init__(self, n: int, gamma: float, num_envs: int) -> None:
-        self.n, self.gamma = n, gamma
+    def __init__(self, n: int, gamma: float, num_envs: int, one_step: bool = False) -> None:
+        self.n, self.gamma, self.one_step = n, gamma, one_step
         self._queues: list[deque] = [deque() for _ in range(num_envs)]
 
     def push(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
@@ -88,5 +111,36 @@ class NStepReturns:
     def _emit(self, queue: deque, next_obs: np.ndarray, terminated: bool) -> tuple:
         ret = sum(self.gamma**k * reward for k, (_, _, reward) in enumerate(queue))
         discount = 0.0 if terminated else self.gamma ** len(queue)
-        first_obs, first_action, _ = queue[0]
-        return first_obs, first_action, ret, next_obs.copy(), discount
+        first_obs, first_action, first_reward = queue[0]
+        transition = (first_obs, first_action, ret, next_obs.copy(), discount)
+        if not self.one_step:
+            return transition
+        last = len(queue) == 1
+        one_next = next_obs.copy() if last else queue[1][0]
+        return (*transition, first_reward, one_next, 0.0 if terminated and last else self.gamma)
+
+
+def demonstration_transitions(demos: Demonstrations, n_step: int, gamma: float, reward: float | None = None,
+                              one_step: bool = False) -> tuple[np.ndarray, ...]:
+    """The demonstrations as replay columns (`COLUMNS`, with `ONE_STEP_COLUMNS` when `one_step`), n-step returns
+    within each episode, in episode order. `reward`: every step's reward replaced by this (SQIL's +1)."""
+    obs, actions, rewards, next_obs, terminated = demos.transitions()
+    if reward is not None:
+        rewards = np.full(len(actions), reward, dtype=np.float64)
+    accumulator = NStepReturns(n_step, gamma, 1, one_step)
+    starts = np.append(demos.episode_starts, demos.n_transitions)
+    out: list[tuple[np.ndarray, ...]] = []
+    zero = np.zeros(1, dtype=np.int64)
+    for first, end in zip(starts[:-1], starts[1:], strict=True):
+        for row in range(int(first), int(end)):
+            done = row == end - 1
+            finished = accumulator.push(obs[row:row + 1], actions[row:row + 1], rewards[row:row + 1],
+                                        next_obs[row:row + 1], terminated[row:row + 1], np.array([done]), zero)
+            if finished is not None:
+                out.append(finished)
+    if not out:
+        raise ValueError("the demonstrations hold no transitions")
+    columns = [np.concatenate(parts) for parts in zip(*out, strict=True)]
+    for index in [2, 4] + ([5, 7] if one_step else []):  # returns and discounts as the buffer stores them
+        columns[index] = columns[index].astype(np.float32)
+    return tuple(columns)

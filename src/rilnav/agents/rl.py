@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -185,12 +186,21 @@ class DQNRun:
     log: TrainingLog
     update_credit: float = 0.0
     """Fractional gradient updates owed (replay_ratio * transitions so far - updates done)."""
+    episode_steps: np.ndarray | None = None
+    """(num_envs,) steps played so far in each env's current episode (JSRL's guide acts for the first ones)."""
+    extra: dict = field(default_factory=dict)
+    """An algorithm's own state between steps, JSON-ready (JSRL's horizon); checkpoints keep it."""
+
+    def __post_init__(self) -> None:
+        if self.episode_steps is None:
+            self.episode_steps = np.zeros(len(self.resetting), dtype=np.int64)
 
 
 def start_run(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
               q_net: QNetwork | None = None, map_seeds: np.ndarray | None = None,
-              prefill: tuple[np.ndarray, ...] | None = None) -> DQNRun:
-    """A fresh run: networks, optimiser, replay buffer (with `prefill` transitions) and envs on their first maps."""
+              prefill: tuple[np.ndarray, ...] | None = None, one_step: bool = False) -> DQNRun:
+    """A fresh run: networks, optimiser, replay buffer (with `prefill` transitions) and envs on their first maps.
+    `one_step`: the buffer keeps each transition's 1-step target beside its n-step one (DQfD)."""
     world = as_world(world)
     device = torch.device(device)
     torch.manual_seed(seed)
@@ -202,7 +212,7 @@ def start_run(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
     target_net = QNetwork(world).to(device)
     target_net.load_state_dict(q_net.state_dict())
     optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
-    buffer = ReplayBuffer(config.buffer_size, world.observation_shape, world.observation_dtype)
+    buffer = ReplayBuffer(config.buffer_size, world.observation_shape, world.observation_dtype, one_step)
     if prefill is not None:
         obs_, actions_, rewards_, next_obs_, terminated_ = prefill
         buffer.add(obs_, actions_, rewards_, next_obs_, np.where(terminated_, 0.0, config.gamma))
@@ -213,15 +223,17 @@ def start_run(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
     if len(seeds) != config.num_envs:
         raise ValueError(f"map_seeds has {len(seeds)} seeds, fewer than num_envs={config.num_envs}")
     obs, _ = envs.reset(seed=[int(s) for s in seeds])
-    return DQNRun(q_net, target_net, optimizer, buffer, NStepReturns(config.n_step, config.gamma, config.num_envs),
-                  rng, envs, obs, np.zeros(config.num_envs, dtype=np.bool_), TrainingLog())
+    return DQNRun(q_net, target_net, optimizer, buffer,
+                  NStepReturns(config.n_step, config.gamma, config.num_envs, one_step), rng, envs, obs,
+                  np.zeros(config.num_envs, dtype=np.bool_), TrainingLog())
 
 
 def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
               callback: Callable[[TrainingLog], bool | None] | None = None, *, q_net: QNetwork | None = None,
               map_seeds: np.ndarray | None = None, guidance: Guidance | None = None,
               snapshots: Snapshots | None = None, run: DQNRun | None = None,
-              on_step: Callable[[DQNRun], None] | None = None) -> tuple[QNetwork, TrainingLog]:
+              on_step: Callable[[DQNRun], None] | None = None, update: Update | None = None,
+              behaviour: Behaviour | None = None) -> tuple[QNetwork, TrainingLog]:
     """Train a Q-network on training maps of dataset `seed`; returns it and the log.
 
     `callback(log)` is called after every collected batch of steps; returning False stops training.
@@ -230,12 +242,16 @@ def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
     with the network at each budget on the way (a learning curve from one run). `run`: continue this run (e.g.
     restored from a checkpoint) instead of starting one. `on_step(run)`: called after every collected batch,
     before `callback`, with the run's state (to write checkpoints).
+    Hooks of the algorithms built on this loop: `update(run, symmetries)` does one gradient step and returns its
+    loss (default `dqn_update`: Double DQN on the replay buffer; DQfD and SQIL add demonstrations);
+    `behaviour(run, actions)` may replace the epsilon-greedy actions in place (JSRL's guide).
     """
     world = as_world(world)
     device = torch.device(device)
     guidance = guidance or Guidance()
     if run is None:
         run = start_run(world, config, seed, device, q_net, map_seeds, guidance.prefill)
+    update = update or partial(dqn_update, config=config, device=device)
     symmetries = world.symmetries() if config.augment else None
     n_actions = world.n_actions
     log = run.log
@@ -249,8 +265,11 @@ def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
         if guide_probability > 0:  # no draw otherwise: unguided runs keep their random stream
             guided = run.rng.random(config.num_envs) < guide_probability
             actions[guided] = np.asarray(guidance.policy.act(run.obs))[guided]
+        if behaviour is not None:
+            behaviour(run, actions)
         next_obs, rewards, terminated, truncated, info = run.envs.step(actions)
         real = ~run.resetting
+        run.episode_steps = np.where(real, run.episode_steps + 1, 0)  # a reset step starts the next episode
         done = (terminated | truncated) & real
         finished = run.n_step.push(run.obs[real], actions[real], rewards[real], next_obs[real], terminated[real],
                                    done[real], np.flatnonzero(real))
@@ -267,8 +286,7 @@ def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
             run.update_credit += config.replay_ratio * config.num_envs
             while run.update_credit >= 1.0:
                 run.update_credit -= 1.0
-                log.last_loss = _update(run.q_net, run.target_net, run.optimizer, run.buffer, config, run.rng,
-                                        device, symmetries)
+                log.last_loss = update(run, symmetries)
                 log.updates += 1
                 if config.target_tau is not None:
                     with torch.no_grad():
@@ -325,27 +343,54 @@ def finished_budget(config: DQNConfig, log: TrainingLog) -> bool:
             or (config.iterations is not None and log.updates >= config.iterations))
 
 
-def _update(q_net: QNetwork, target_net: QNetwork, optimizer: torch.optim.Optimizer, buffer: ReplayBuffer,
-            config: DQNConfig, rng: np.random.Generator, device: torch.device,
-            symmetries: Symmetries | None = None) -> float:
-    """One Double-DQN gradient step on a sampled batch (each row in a random mirrored frame when
-    `symmetries` is given); returns the Huber loss."""
-    batch = buffer.sample(config.batch_size, rng)
-    if symmetries is not None:
-        obs_, actions_, returns_, next_obs_, discounts_ = batch
-        which = rng.integers(0, len(symmetries.actions), size=len(actions_))
-        obs_, actions_ = symmetries.apply(obs_, actions_, which)
-        next_obs_, _ = symmetries.apply(next_obs_, actions_, which)
-        batch = (obs_, actions_, returns_, next_obs_, discounts_)
-    obs, actions, returns, next_obs, discounts = (torch.as_tensor(x, device=device) for x in batch)
+Update = Callable[[DQNRun, "Symmetries | None"], float]
+"""One gradient step of a run (its networks, optimiser, buffer and random generator); returns the loss."""
+Behaviour = Callable[[DQNRun, np.ndarray], None]
+"""Changes a run's behaviour actions (chosen from `run.obs`) in place before they are played."""
+
+
+def mirrored(batch: tuple[np.ndarray, ...], symmetries: Symmetries, rng: np.random.Generator,
+             observation_columns: tuple[int, ...] = (3,)) -> tuple[np.ndarray, ...]:
+    """A sampled batch (obs and action first) with each row in a random mirrored frame of the map: the action
+    and every observation column (`observation_columns`, besides column 0) in the same frame."""
+    which = rng.integers(0, len(symmetries.actions), size=len(batch[1]))
+    columns = list(batch)
+    columns[0], columns[1] = symmetries.apply(batch[0], batch[1], which)
+    for index in observation_columns:
+        columns[index], _ = symmetries.apply(batch[index], batch[1], which)
+    return tuple(columns)
+
+
+def td_targets(q_net: nn.Module, target_net: nn.Module, returns: torch.Tensor, next_obs: torch.Tensor,
+               discounts: torch.Tensor) -> torch.Tensor:
+    """Double-DQN targets: return + discount * Q_target(s', argmax_a Q_online(s', a)), without gradients."""
     with torch.no_grad():
         next_actions = q_net(next_obs).argmax(dim=1, keepdim=True)
-        next_q = target_net(next_obs).gather(1, next_actions).squeeze(1)
-        target = returns + discounts * next_q
-    q = q_net(obs).gather(1, actions[:, None]).squeeze(1)
-    loss = nn.functional.smooth_l1_loss(q, target)
+        return returns + discounts * target_net(next_obs).gather(1, next_actions).squeeze(1)
+
+
+def gradient_step(q_net: nn.Module, optimizer: torch.optim.Optimizer, loss: torch.Tensor,
+                  max_grad_norm: float) -> float:
+    """Back-propagate `loss`, clip the gradient norm and step the optimiser; returns the loss."""
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    nn.utils.clip_grad_norm_(q_net.parameters(), config.max_grad_norm)
+    nn.utils.clip_grad_norm_(q_net.parameters(), max_grad_norm)
     optimizer.step()
     return float(loss.item())
+
+
+def td_loss(run: DQNRun, batch: tuple[np.ndarray, ...], device: torch.device) -> torch.Tensor:
+    """The Huber loss of Q(s, a) against the Double-DQN target on (obs, actions, returns, next_obs, discounts)."""
+    obs, actions, returns, next_obs, discounts = (torch.as_tensor(x, device=device) for x in batch[:5])
+    target = td_targets(run.q_net, run.target_net, returns, next_obs, discounts)
+    q = run.q_net(obs).gather(1, actions[:, None]).squeeze(1)
+    return nn.functional.smooth_l1_loss(q, target)
+
+
+def dqn_update(run: DQNRun, symmetries: Symmetries | None, *, config: DQNConfig, device: torch.device) -> float:
+    """One Double-DQN gradient step on a batch sampled from the replay buffer (each row in a random mirrored
+    frame when `symmetries` is given); returns the Huber loss."""
+    batch = run.buffer.sample(config.batch_size, run.rng)
+    if symmetries is not None:
+        batch = mirrored(batch, symmetries, run.rng)
+    return gradient_step(run.q_net, run.optimizer, td_loss(run, batch, device), config.max_grad_norm)

@@ -57,9 +57,10 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: World, config: DQNConf
     if envs_saved:
         arrays.update({f"env.{k}": v for k, v in run.envs.snapshot().items()})
     arrays["obs"], arrays["resetting"] = np.asarray(run.obs), run.resetting.copy()
+    arrays["episode_steps"] = np.asarray(run.episode_steps, dtype=np.int64).copy()
     buffer = run.buffer
     if replay:
-        for name in ("obs", "next_obs", "actions", "rewards", "discounts"):
+        for name in buffer.columns:
             arrays[f"replay.{name}"] = getattr(buffer, name)[:buffer.size].copy()
     pending = _pending(run.n_step)
     arrays.update(pending)
@@ -68,7 +69,8 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: World, config: DQNConf
         "seed": seed, "log": asdict(run.log), "update_credit": run.update_credit,
         "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state().numpy().tolist(),
         "optimizer_groups": optimizer["param_groups"], "optimizer_state_keys": sorted(optimizer["state"]),
-        "replay": {"saved": replay, "size": buffer.size, "next": buffer._next}, "envs_saved": envs_saved,
+        "replay": {"saved": replay, "size": buffer.size, "next": buffer._next, "one_step": buffer.one_step},
+        "envs_saved": envs_saved, "extra": run.extra,
         "versions": versions(), "sha256": _digest(arrays), "job": job or {"algo": "rl"},
     }
     arrays = {name: np.ascontiguousarray(value) for name, value in arrays.items()}
@@ -154,15 +156,18 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
         state[index] = entry
     optimizer.load_state_dict({"state": state, "param_groups": header["optimizer_groups"]})
 
-    buffer = ReplayBuffer(config.buffer_size, world.observation_shape, world.observation_dtype)
     replay = header["replay"]
+    one_step = replay.get("one_step", False)
+    if not isinstance(one_step, bool):
+        raise ValueError(f"replay.one_step {one_step!r} is not a boolean")
+    buffer = ReplayBuffer(config.buffer_size, world.observation_shape, world.observation_dtype, one_step)
     if replay["saved"]:
         size = int(replay["size"])
         if not 0 <= size <= config.buffer_size or not 0 <= int(replay["next"]) < max(config.buffer_size, 1):
             raise ValueError(f"replay size {size} / position {replay['next']} do not fit buffer_size "
                              f"{config.buffer_size}")
         buffer.reserve(size)
-        for name in ("obs", "next_obs", "actions", "rewards", "discounts"):
+        for name in buffer.columns:
             stored = arrays[f"replay.{name}"]
             target = getattr(buffer, name)
             if stored.shape != (size, *target.shape[1:]) or stored.dtype != target.dtype:
@@ -173,7 +178,7 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
             raise ValueError(f"replay actions must lie in 0..{world.n_actions - 1}")
         buffer.size, buffer._next = size, int(replay["next"])
 
-    n_step = NStepReturns(config.n_step, config.gamma, config.num_envs)
+    n_step = NStepReturns(config.n_step, config.gamma, config.num_envs, one_step)
     lengths = arrays["pending.lengths"]
     if lengths.shape != (config.num_envs,) or lengths.min(initial=0) < 0 or lengths.max(initial=0) >= config.n_step:
         raise ValueError("pending n-step lengths do not fit num_envs and n_step")
@@ -203,8 +208,16 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
     rng.bit_generator.state = header["rng"]
     torch.set_rng_state(torch.tensor(header["torch_rng"], dtype=torch.uint8))
     log = TrainingLog(**header["log"])
+    episode_steps = arrays.get("episode_steps", np.zeros(config.num_envs, dtype=np.int64))
+    if episode_steps.shape != (config.num_envs,) or episode_steps.min(initial=0) < 0:
+        raise ValueError("episode_steps do not fit num_envs")
+    if not envs_saved:  # restarted envs begin new episodes
+        episode_steps = np.zeros(config.num_envs, dtype=np.int64)
+    extra = header.get("extra", {})
+    if not isinstance(extra, dict):
+        raise ValueError(f"extra {extra!r} is not an object")
     run = DQNRun(q_net, target_net, optimizer, buffer, n_step, rng, envs, obs.copy(), resetting.astype(np.bool_),
-                 log, float(header["update_credit"]))
+                 log, float(header["update_credit"]), episode_steps.astype(np.int64), extra)
     return world, config, seed, run
 
 
