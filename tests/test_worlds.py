@@ -243,7 +243,7 @@ def test_rilnav_compare_runs_in_minigrid(tmp_path, capsys):
                  "--num-demos", "30", "--test-maps", "20", "--workers", "1", "--no-learning-check", "--out",
                  str(out)]) == 0
     document = json.loads((out / "compare.json").read_text())
-    assert set(document["results"]) == {"rl", "il", "ril", "expert", "random"}
+    assert set(document["results"]) == {"rl", "il", "ril", "dqfd", "jsrl", "sqil", "dagger", "expert", "random"}
     assert document["results"]["expert"]["success_rate"]["mean"] >= 0.95
     assert document["config"]["world"] == {"kind": "minigrid", "id": "MiniGrid-Dynamic-Obstacles-5x5-v0",
                                            "kwargs": {}}

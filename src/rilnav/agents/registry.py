@@ -80,6 +80,17 @@ class Algorithm:
     memory: Callable[[World, Any, int], list] | None = None
     """(world, config with budgets, demonstration transitions) -> the `rilnav.memory.Need`s of a training run,
     checked before it starts (`rilnav.agents.limits`); None: not estimated."""
+    matched: Callable[[Any], Any] | None = None
+    """(RIL's config in a comparison) -> this algorithm's config with the same DQN and BC settings and budgets, so
+    every learner of `compare` and the sweeps gets the same budget; None: its default config."""
+    unchecked: Callable[[Any], Any] | None = None
+    """config -> the config with its learning checks off (`--no-learning-check`); None: its `check_learning`
+    field set to False, if it has one."""
+    dqn_of: Callable[[Any], Any] | None = None
+    """Online learners: config -> the `DQNConfig` its DQN run trains with (what a training checkpoint holds)."""
+    sweep_axes: tuple[str, ...] = ()
+    """The sweep axes it can be run on (`experiments.sweep.AXES`): "episodes" and "iterations" where those budgets
+    apply, "demos" where it learns from demonstrations."""
 
 
 ALGORITHMS: dict[str, Algorithm] = {}
@@ -150,18 +161,49 @@ def _register_builtins() -> None:
     if _BUILTINS_DONE:
         return
     _BUILTINS_DONE = True
-    from rilnav.agents import il, limits, qtable, ril, rl
+    from dataclasses import replace
+
+    from rilnav.agents import dagger, dqfd, il, jsrl, limits, qtable, ril, rl, sqil
     from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, TablePolicy
+
+    def check_off(config: Any) -> Any:
+        return replace(config, check_learning=False)
+
+    def same(config: Any) -> Any:
+        return config
 
     register(Algorithm("rl", "RL (DQN)", "DQN (paper Alg. 1): Double-DQN from interaction", rl.DQNConfig, rl.train_rl,
                        DQNPolicy, ("episodes", "iterations"), rl.with_budget, online=True,
-                       memory=limits.dqn_needs))
+                       memory=limits.dqn_needs, matched=lambda config: config.dqn, unchecked=check_off, dqn_of=same,
+                       sweep_axes=("episodes", "iterations")))
     register(Algorithm("il", "IL (BC)", "behaviour cloning (paper Alg. 2) from demonstrations", il.BCConfig, il.train_il,
                        BCPolicy, ("iterations",), il.with_budget, demonstrations=True,
-                       memory=limits.bc_needs))
+                       memory=limits.bc_needs, matched=lambda config: config.bc, unchecked=check_off,
+                       sweep_axes=("episodes", "demos")))
     register(Algorithm("ril", "RIL", "RIL (paper Alg. 4): DQN + BC + the learned gate", ril.RILConfig, ril.train_ril_request,
                        RILPolicy, ("episodes", "iterations"), ril.with_budget, demonstrations=True, online=True,
-                       options=("variant",), reuses=("rl", "il"), memory=limits.ril_needs))
+                       options=("variant",), reuses=("rl", "il"), memory=limits.ril_needs, matched=same,
+                       unchecked=ril.unchecked, dqn_of=lambda config: config.dqn,
+                       sweep_axes=("episodes", "iterations", "demos")))
     register(Algorithm("qtable", "Q-table", "tabular Q-learning on a fixed map without movers (a reference)",
                        qtable.QTableConfig, qtable.train_table, TablePolicy, ("episodes",), qtable.with_budget,
                        check_world=qtable.check_world, memory=limits.qtable_needs))
+    register(Algorithm("dqfd", "DQfD", "DQfD (Hester et al. 2018): DQN with demonstrations kept in replay, "
+                       "n-step and large-margin losses, pre-training", dqfd.DQfDConfig, dqfd.train_dqfd,
+                       dqfd.DQfDPolicy, ("episodes", "iterations"), dqfd.with_budget, demonstrations=True,
+                       online=True, memory=dqfd.memory, matched=dqfd.matched, unchecked=dqfd.unchecked,
+                       dqn_of=lambda config: config.run_dqn, sweep_axes=("episodes", "iterations", "demos")))
+    register(Algorithm("jsrl", "JSRL", "JSRL (Uchendu et al. 2022): a BC guide plays the first h steps, h falling "
+                       "by a curriculum", jsrl.JSRLConfig, jsrl.train_jsrl, jsrl.JSRLPolicy, ("episodes", "iterations"),
+                       jsrl.with_budget, demonstrations=True, online=True, reuses=("il",), memory=jsrl.memory,
+                       matched=jsrl.matched, unchecked=jsrl.unchecked, dqn_of=lambda config: config.dqn,
+                       sweep_axes=("episodes", "iterations", "demos")))
+    register(Algorithm("sqil", "SQIL", "SQIL (Reddy et al. 2020): DQN with reward 1 on demonstrations, 0 on its own "
+                       "transitions", sqil.SQILConfig, sqil.train_sqil, sqil.SQILPolicy, ("episodes", "iterations"),
+                       sqil.with_budget, demonstrations=True, online=True, memory=sqil.memory, matched=sqil.matched,
+                       unchecked=sqil.unchecked, dqn_of=lambda config: config.dqn,
+                       sweep_axes=("episodes", "iterations", "demos")))
+    register(Algorithm("dagger", "DAgger", "DAgger (Ross et al. 2011): BC plus expert labels of the states it visits, "
+                       "as many as RIL's IL part gets", dagger.DAggerConfig, dagger.train_dagger, dagger.DAggerPolicy,
+                       (), dagger.with_budget, demonstrations=True, reuses=("il", "ril"), memory=dagger.memory,
+                       matched=dagger.matched, unchecked=dagger.unchecked, sweep_axes=("episodes", "demos")))

@@ -197,6 +197,12 @@ def with_budget(config: RILConfig, episodes: int | None, iterations: int | None)
     return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
 
 
+def unchecked(config: RILConfig) -> RILConfig:
+    """`config` with its DQN's and BC's learning checks off."""
+    return replace(config, dqn=replace(config.dqn, check_learning=False),
+                   bc=replace(config.bc, check_learning=False))
+
+
 def train_ril_request(request):
     """The registry's train function: a `RILPolicy`."""
     config = request.algo_config
@@ -250,7 +256,7 @@ def _dagger(world: World, config: RILConfig, demos: Demonstrations, seed: int, r
     expert = world.require_expert("RIL's DAgger rounds")
     for round_ in range(config.dagger_rounds):
         maps = _seeds(world, seed, _DAGGER + round_ * config.dagger_maps, config.dagger_maps)
-        obs, labels, episode = _visited_states(IntegratedPolicy(rl, il, gate, config.gate.temperature), expert,
+        obs, labels, episode = visited_states(IntegratedPolicy(rl, il, gate, config.gate.temperature), expert,
                                                world, maps)
         held_out = episode % 10 == 0  # whole episodes, like the demonstrations' split
         extra_obs.append(obs[~held_out])
@@ -265,7 +271,7 @@ def _dagger(world: World, config: RILConfig, demos: Demonstrations, seed: int, r
     return il
 
 
-def _visited_states(policy: IntegratedPolicy, expert: StatePolicy, world: World,
+def visited_states(policy: IntegratedPolicy, expert: StatePolicy, world: World,
                     seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every state `policy` visits in one episode per map: observations, the expert's actions there, and
     the index of the episode each belongs to."""

@@ -19,16 +19,18 @@ from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser("train", help="train a registered algorithm: rl (DQN), il (behaviour cloning), "
-                                                "ril, qtable, ...")
+                                                "ril, dqfd, jsrl, sqil, dagger, qtable")
     train.add_argument("algo", metavar="ALGO", help="a registered algorithm (rilnav.agents.registry): rl, il, ril, "
-                                                    "qtable, ...; an unknown name is refused listing them")
+                                                    "dqfd, jsrl, sqil, dagger, qtable; an unknown name is refused "
+                                                    "listing them")
     train.add_argument("--out", metavar="RUN_DIR", help="run directory to write (required unless --resume)")
     add_world_options(train)
-    train.add_argument("--episodes", type=int, help="training episodes (rl, ril, qtable)")
-    train.add_argument("--iterations", type=int, help="gradient updates (rl, il; ril: its RL part)")
+    train.add_argument("--episodes", type=int, help="training episodes (rl, ril, dqfd, jsrl, sqil, qtable)")
+    train.add_argument("--iterations", type=int, help="gradient updates (rl, il, dqfd, jsrl, sqil; ril: its RL part)")
     demos = train.add_mutually_exclusive_group()
-    demos.add_argument("--demos", metavar="FILE", help="demonstrations file for il, ril")
-    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for il, ril (default 2000)")
+    demos.add_argument("--demos", metavar="FILE", help="demonstrations file for il, ril, dqfd, jsrl, sqil, dagger")
+    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for il, ril, dqfd, jsrl, sqil, dagger "
+                                                        "(default 2000)")
     train.add_argument("--variant", choices=("paper", "guided"),
                        help="ril only: RL and IL trained apart (paper) or IL guiding RL (guided); default: the "
                             "better measured")
@@ -40,13 +42,13 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
                        help="save the policy even if it learned nothing (BC at the majority action's accuracy, DQN "
                             "no better than random actions; by default that is an error, exit 2)")
     train.add_argument("--checkpoint-every", type=int, metavar="N",
-                       help="rl and ril: write RUN_DIR/checkpoint.safetensors every N training episodes "
+                       help="online learners (rl, ril, dqfd, jsrl, sqil): write RUN_DIR/checkpoint.safetensors every N training episodes "
                             "(Ctrl-C always writes one)")
     train.add_argument("--no-checkpoint-replay", action="store_true",
-                       help="rl and ril: leave the replay buffer out of checkpoints (smaller; a resumed run then "
+                       help="online learners: leave the replay buffer out of checkpoints (smaller; a resumed run then "
                             "differs)")
     train.add_argument("--resume", metavar="RUN_DIR",
-                       help="rl and ril: continue the run in RUN_DIR from its checkpoint (world, budgets, seed "
+                       help="online learners: continue the run in RUN_DIR from its checkpoint (world, budgets, seed "
                             "from it)")
     train.set_defaults(run=run_train)
 
@@ -145,12 +147,17 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def _learning_check(config, args: argparse.Namespace):
-    """`config`, with its learning check off under `--no-learning-check` (refused for an algorithm without one)."""
+    """`config`, with its learning checks off under `--no-learning-check` (refused for an algorithm without one)."""
+    from rilnav.agents import registry
+
     if not args.no_learning_check:
         return config
-    if "check_learning" not in getattr(config, "__dataclass_fields__", {}):
-        raise ValueError(f"--no-learning-check does not apply to {args.algo} (it has no learning check)")
-    return replace(config, check_learning=False)
+    unchecked = registry.get(args.algo).unchecked
+    if unchecked is not None:
+        return unchecked(config)
+    if "check_learning" in getattr(config, "__dataclass_fields__", {}):  # an entry that names no `unchecked`
+        return replace(config, check_learning=False)
+    raise ValueError(f"--no-learning-check does not apply to {args.algo} (it has no learning check)")
 
 
 def _progress_bar(args: argparse.Namespace, total: int | None, shown: bool, initial: int = 0):
@@ -227,23 +234,24 @@ def _demos_again(job: dict, world, seed: int):
 
 
 def _run_checkpointed(args: argparse.Namespace) -> int:
-    """rl and ril with checkpoints of the DQN training: every --checkpoint-every episodes, and on Ctrl-C (then
-    exit 130); --resume goes on. RIL's later phases (seconds to a minute) are redone on resume."""
+    """Online learners (rl, ril, dqfd, jsrl, sqil) with checkpoints of their DQN training: every --checkpoint-every
+    episodes, and on Ctrl-C (then exit 130); --resume goes on. What comes before the DQN's first step (DQfD's
+    pre-training, JSRL's guide) or after its last (RIL's later phases) is redone on resume, from the same
+    demonstrations."""
     import signal
 
     import torch
 
     from rilnav.agents import registry
-    from rilnav.agents.api import resolve_device, train, with_budget
+    from rilnav.agents.api import resolve_device, train
     from rilnav.agents.limits import check_training
-    from rilnav.agents.ril import RILConfig
-    from rilnav.agents.rl import DQNConfig
     from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, checkpoint_job, load_checkpoint
 
     torch.set_num_threads(1)
     device = resolve_device(args.device)
+    entry = registry.get(args.algo)
     out = Path(args.resume or args.out)
-    ril, demos = None, None
+    demos = None
     if args.resume is not None:
         if not out.is_dir():
             raise ValueError(f"--resume {out} is a file, not a run directory" if out.exists()
@@ -254,32 +262,30 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         job = checkpoint_job(out / CHECKPOINT_FILE)
         if job["algo"] != args.algo:
             raise ValueError(f"{out} holds a {job['algo']} training: resume it with rilnav train {job['algo']}")
-        if args.algo == "ril":
-            ril = RILConfig.from_dict(job["ril"])
+        config = dqn
+        if entry.demonstrations:
+            config = entry.config_type.from_dict(job["config"] if "config" in job else job["ril"])
             demos = _demos_again(job, world, seed)
         print(f"resuming {out} at episode {run.log.episodes} ({run.log.updates} updates)", file=sys.stderr)
     else:
         world, seed, run = load_learning_world(args), args.seed, None
         _checked_run_dir(out)
         job = {"algo": args.algo}
-        if args.algo == "ril":
-            ril = RILConfig(**({"variant": args.variant} if args.variant else {}))
-            ril = replace(ril, dqn=with_budget(ril.dqn, args.episodes, args.iterations),
-                          bc=_learning_check(ril.bc, args))
+        config = entry.config_type(**({"variant": args.variant} if args.variant else {}))
+        config = _learning_check(entry.with_budgets(config, args.episodes, args.iterations), args)
+        if entry.demonstrations:
             if not args.demos:  # an estimate before collecting, the exact need once the demonstrations exist
-                check_training(registry.get("ril"), world, ril, num_demos=args.num_demos)
+                check_training(entry, world, config, num_demos=args.num_demos)
             demos, source = _demos_job(args, world, seed)
-            job.update(ril=ril.to_dict(), **source)
-            dqn = ril.dqn
-        else:
-            dqn = with_budget(_learning_check(DQNConfig(), args), args.episodes, args.iterations)
-        check_training(registry.get(args.algo), world, ril or dqn, demos)
+            job.update(config=config.to_dict(), **source)
+        dqn = entry.dqn_of(config)
+        check_training(entry, world, config, demos)
     writer = _tensorboard(args.tensorboard)
     make_folder(out, "--out")
     checkpointer = Checkpointer(out / CHECKPOINT_FILE, world, dqn, seed, args.checkpoint_every,
                                 replay=not args.no_checkpoint_replay, start_episodes=run.log.episodes if run else 0,
                                 job=job)
-    state = {"phase": "rl" if args.algo == "rl" else None, "stop": False}
+    state = {"phase": "rl", "stop": False}  # (RIL names its phases as they start: `on_phase`)
 
     def on_interrupt(signum, frame) -> None:
         if state["phase"] == "rl" and not state["stop"]:
@@ -299,10 +305,9 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
     try:
         total = dqn.episodes if dqn.episodes is not None else None
         with _progress_bar(args, total, True, run.log.episodes if run else 0) as bar:
-            extra = {"algo_config": ril, "demos": demos, "on_phase": on_phase} if ril is not None else \
-                {"algo_config": dqn}
+            extra = {"demos": demos, "on_phase": on_phase} if entry.demonstrations else {}
             policy = train(args.algo, world, seed=seed, device=str(device), run=run, on_step=checkpointer,
-                           callback=_progress(bar, writer, stop=stop_requested), **extra)
+                           callback=_progress(bar, writer, stop=stop_requested), algo_config=config, **extra)
     except _Stop:  # raised at the end of a DQN step: the state is whole
         return _interrupted(args.algo, out, checkpointer, whole=True)
     except KeyboardInterrupt:  # whole unless it came in the middle of a DQN step (a second Ctrl-C)

@@ -1,5 +1,5 @@
-"""`rilnav compare`, the main job: RL, IL and RIL trained on the same world with the same budgets, over several
-seeds, evaluated with the expert and a random policy on the same fixed test maps; mean and 95% t-interval over
+"""`rilnav compare`, the main job: RIL and every other learner of the registry (RL, IL, DQfD, JSRL, SQIL, DAgger)
+trained on the same world with the same budgets, over several seeds, evaluated with the expert and a random policy on the same fixed test maps; mean and 95% t-interval over
 seeds per metric, paired comparisons of RIL with each baseline on the shared maps (`paired`); a JSON file, a
 markdown report, a bar chart and a GIF of RIL.
 
@@ -25,12 +25,18 @@ from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import metric_bounds, summarise
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
 
-def algorithms() -> tuple[str, ...]:
-    """What compare trains: every registered learner that learns in any world (`registry.learners()`), in
-    registry order, so an algorithm comes after those it reuses."""
+def algorithms(chosen: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """What compare trains: `chosen` (default: every registered learner that learns in any world,
+    `registry.learners()`), in registry order, so an algorithm comes after those it reuses."""
     from rilnav.agents import registry
 
-    return registry.learners()
+    learners = registry.learners()
+    unknown = [name for name in chosen if name not in learners]
+    if unknown:
+        raise ValueError(f"algos: {', '.join(map(repr, unknown))} cannot be compared: allowed {', '.join(learners)}")
+    return tuple(name for name in learners if not chosen or name in chosen)
+
+
 ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
 """RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
 
@@ -40,10 +46,14 @@ ABLATION_PAIRS = (("ril_il_part", "il"), ("ril_fixed_0.5", "ril_il_part"), ("ril
 RL fine-tuning (its RL part against DQN)."""
 
 
-def compared_pairs() -> list[tuple[str, str]]:
+def compared_pairs(algos: tuple[str, ...] | None = None) -> list[tuple[str, str]]:
     """The paired comparisons of the report: RIL against every other learner, its gate against w = 0.5, then
-    the steps of `ABLATION_PAIRS`."""
-    return [("ril", name) for name in algorithms() if name != "ril"] + [("ril", "ril_fixed_0.5"), *ABLATION_PAIRS]
+    the steps of `ABLATION_PAIRS` (those whose two sides were trained; none without RIL)."""
+    algos = algorithms() if algos is None else algos
+    if "ril" not in algos:
+        return []
+    return [("ril", name) for name in algos if name != "ril"] + [("ril", "ril_fixed_0.5")] + \
+        [(a, b) for a, b in ABLATION_PAIRS if b in algos or b in ABLATIONS]
 
 
 @dataclass(frozen=True)
@@ -70,6 +80,8 @@ class CompareConfig:
     episodes are slow to play (a Gymnasium env stepped in Python), where the full gate fit takes hours."""
     check_learning: bool = True
     """A DQN or BC that learned nothing is an error (`rilnav.agents.quality`), not a row at chance."""
+    algos: tuple[str, ...] = ()
+    """The learners to train (`--algos`); empty: every learner of the registry."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("episodes",))
@@ -82,6 +94,15 @@ class CompareConfig:
 
         if self.variant is not None and self.variant not in VARIANTS:
             raise ValueError(f"variant={self.variant!r} is unknown: allowed {' or '.join(VARIANTS)}")
+        if isinstance(self.algos, str) or not all(isinstance(name, str) for name in self.algos):
+            raise ValueError(f"algos={self.algos!r} must be a list of algorithm names")
+        object.__setattr__(self, "algos", tuple(dict.fromkeys(self.algos)))
+        algorithms(self.algos)
+
+    @property
+    def trained(self) -> tuple[str, ...]:
+        """The algorithms this comparison trains, in registry order."""
+        return algorithms(self.algos)
 
     @classmethod
     def for_quick(cls, **overrides: object) -> CompareConfig:
@@ -111,12 +132,19 @@ def check_memory(world: World, config: CompareConfig) -> None:
     from rilnav.memory import require_memory
 
     ril = _ril_config(config)
-    configs = {"ril": ril, "rl": ril.dqn, "il": ril.bc}
-    runs = [limits.training_needs(registry.get(name), world, configs[name], num_demos=config.num_demos)
-            for name in algorithms() if name in configs]
+    runs = [limits.training_needs(registry.get(name), world, matched_config(name, ril), num_demos=config.num_demos)
+            for name in config.trained]
     peak = max(runs, key=lambda needs: sum(need.bytes for need in needs))
     require_memory([*peak, *limits.played_need(world, config.test_maps, 2, "--test-maps")],
                    f"compare over {config.seeds} seed(s)", processes=min(config.seeds, config.workers or cores()))
+
+
+def matched_config(name: str, ril) -> object:
+    """The config of `name` in a comparison whose RIL config is `ril`: the same DQN and BC, so equal budgets."""
+    from rilnav.agents import registry
+
+    entry = registry.get(name)
+    return entry.matched(ril) if entry.matched is not None else entry.config_type()
 
 
 def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
@@ -133,24 +161,23 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
     torch.set_num_threads(1)
     start, seconds = time.perf_counter(), {}
     ril_config = _ril_config(config)
-    configs = {"ril": ril_config, "rl": ril_config.dqn, "il": ril_config.bc}  # RIL's parts = the baselines
     demos = collect_demonstrations(world, config.num_demos, seed=seed)
-    # An algorithm that reuses others (RIL: the seed's IL and, in the paper variant, RL) starts from them: its
-    # extra cost is its own work (fine-tuning on validation maps and the gate), which the report lists.
+    # An algorithm that reuses others (RIL: the seed's IL and, in the paper variant, RL; JSRL: IL as its guide;
+    # DAgger: IL, and RIL's label counts) starts from them: its extra cost is its own work, which the report lists.
     policies: dict[str, object] = {}
-    for name in algorithms():
+    for name in config.trained:
         entry = registry.get(name)
         clock = time.perf_counter()
-        policies[name] = train(name, world, seed=seed, algo_config=configs.get(name),
+        policies[name] = train(name, world, seed=seed, algo_config=matched_config(name, ril_config),
                                demos=demos if entry.demonstrations else None,
-                               parts={part: policies[part] for part in entry.reuses})
+                               parts={part: policies[part] for part in entry.reuses if part in policies})
         seconds[name] = time.perf_counter() - clock
-    ril = policies["ril"]
 
     maps = world.seeds.test(config.test_maps)
-    # Where RIL's gain comes from: its fine-tuned parts alone, and its mixture with the gate fixed at w = 0.5.
-    even = IntegratedPolicy(ril.rl, ril.il, ril.gate, ril.temperature, fixed_weight=0.5)
-    extra = {"ril_rl_part": ril.rl, "ril_il_part": ril.il, "ril_fixed_0.5": even}
+    extra, ril = {}, policies.get("ril")
+    if ril is not None:  # where RIL's gain comes from: its fine-tuned parts alone, and its mixture at w = 0.5
+        even = IntegratedPolicy(ril.rl, ril.il, ril.gate, ril.temperature, fixed_weight=0.5)
+        extra = {"ril_rl_part": ril.rl, "ril_il_part": ril.il, "ril_fixed_0.5": even}
     # Every policy's per-map outcomes are kept: the report's paired comparisons use them (the maps are shared).
     episodes = {name: run_episodes(policy, world, maps) for name, policy in {**policies, **extra}.items()}
     metrics = {name: episodes[name].summary().to_dict() for name in policies}
@@ -160,12 +187,16 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
         for name, policy in policies.items():
             policy.save(Path(runs_dir) / f"seed{seed}" / name)
     seconds["total"] = time.perf_counter() - start
-    return {"seed": seed, "metrics": metrics, "ablations": ablations, "seconds": seconds,
-            "validation": ril.metrics["validation_after"], "validation_before": ril.metrics["validation_before"],
-            "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
-            "dagger_transitions": ril.metrics["dagger_transitions"],
-            "gate_kept": ril.metrics["gate_training"]["kept"],
-            "outcomes": {name: outcomes.to_dict() for name, outcomes in episodes.items()}}
+    row = {"seed": seed, "metrics": metrics, "ablations": ablations, "seconds": seconds,
+           "outcomes": {name: outcomes.to_dict() for name, outcomes in episodes.items()}}
+    if ril is not None:
+        row |= {"validation": ril.metrics["validation_after"], "validation_before": ril.metrics["validation_before"],
+                "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
+                "dagger_transitions": ril.metrics["dagger_transitions"],
+                "gate_kept": ril.metrics["gate_training"]["kept"]}
+    if "dagger" in policies:
+        row["dagger_labels"] = policies["dagger"].metrics["dagger_labels"]
+    return row
 
 
 def warm_up(world: World) -> None:
@@ -227,16 +258,18 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
 def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
     """`results` (every learner and reference: mean and t-interval over seeds per metric), `ablations` (the
     same for RIL's parts) and `paired` (the comparisons of `compared_pairs` on the per-map outcomes)."""
-    by_algo = {**{name: [row["metrics"][name] for row in per_seed] for name in algorithms()}, **references}
+    trained = tuple(name for name in algorithms() if name in per_seed[0]["metrics"])
+    by_algo = {**{name: [row["metrics"][name] for row in per_seed] for name in trained}, **references}
+    ablations = ABLATIONS if "ril" in trained else ()
     return {
         "results": {name: {key: summarise([m[key] for m in rows], metric_bounds(key)) for key in compare_report.METRICS}
                     for name, rows in by_algo.items()},
         "ablations": {name: {key: summarise([row["ablations"][name][key] for row in per_seed],
                                            metric_bounds(key))
-                             for key in compare_report.METRICS} for name in ABLATIONS},
+                             for key in compare_report.METRICS} for name in ablations},
         "paired": [compare_pair(subject, other, [row["outcomes"][subject] for row in per_seed],
                                 [row["outcomes"][other] for row in per_seed]).to_dict()
-                   for subject, other in compared_pairs()],
+                   for subject, other in compared_pairs(trained)],
     }
 
 
@@ -250,9 +283,10 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
         with atomic_write(path) as file:
             file.write(text.encode())
     compare_report.bar_chart(paths["chart"], document["results"])
-    if not _ril_gif(out_dir / "runs" / "seed0" / "ril", paths["gif"]):
+    if not (out_dir / "runs" / "seed0" / "ril").is_dir() or not _ril_gif(out_dir / "runs" / "seed0" / "ril",
+                                                                          paths["gif"]):
         del paths["gif"]
-    compare_report.write_markdown(paths["markdown"], document["results"], title="rilnav compare: RL vs IL vs RIL",
+    compare_report.write_markdown(paths["markdown"], document["results"], title="rilnav compare: RIL and the other learners",
                                   config=document["config"], notes=report_notes(document),
                                   chart=paths["chart"].name, gif=paths["gif"].name if "gif" in paths else None,
                                   ablations=document.get("ablations"), paired=document.get("paired"))
@@ -264,16 +298,28 @@ def report_notes(document: dict) -> list[str]:
     config, per_seed = document["config"], document["per_seed"]
     ril = config["ril"]
     compare = config["compare"]
-    notes = [
-        f"Budgets per seed: RL {compare['episodes']} training episodes; IL {compare['num_demos']} expert "
-        f"demonstrations; RIL ({ril['variant']} variant) the same two, plus validation-map work: RL fine-tuning "
-        f"for {ril['fine_tune_episodes']} episodes (kept only if it raised the validation return: kept on "
-        f"{sum(row['rl_fine_tune_kept'] for row in per_seed)} of {len(per_seed)} seeds), {ril['dagger_rounds']} "
-        f"DAgger round(s) of {ril['dagger_maps']} maps labelled by the expert, and the gate's training.",
-        f"Test maps: the same {compare['test_maps']} fixed maps for every policy; wall time "
-        f"{document['seconds']:.0f} s with {config['workers']} worker process(es).",
-    ]
-    for row in per_seed:
+    trained = [name for name in algorithms() if name in per_seed[0]["metrics"]]
+    notes = [f"Budgets per seed: RL {compare['episodes']} training episodes; IL {compare['num_demos']} expert "
+             "demonstrations."]
+    if "ril" in trained:
+        notes[0] += (
+            f" RIL ({ril['variant']} variant) the same two, plus validation-map work: RL fine-tuning for "
+            f"{ril['fine_tune_episodes']} episodes (kept only if it raised the validation return: kept on "
+            f"{sum(row['rl_fine_tune_kept'] for row in per_seed)} of {len(per_seed)} seeds), {ril['dagger_rounds']} "
+            f"DAgger round(s) of {ril['dagger_maps']} maps labelled by the expert, and the gate's training.")
+    shared = [name for name in ("dqfd", "jsrl", "sqil") if name in trained]
+    if shared:
+        notes.append(f"{', '.join(n.upper() if n != 'dqfd' else 'DQfD' for n in shared)}: the same DQN settings and "
+                     f"{compare['episodes']} training episodes as RL, and the same {compare['num_demos']} "
+                     "demonstrations as IL (JSRL's guide is the seed's IL policy; DQfD adds pre-training updates on "
+                     "the demonstrations).")
+    if "dagger" in trained:
+        labels = [sum(row.get("dagger_labels", [])) for row in per_seed]
+        notes.append(f"DAgger: the seed's IL policy, then as many expert labels as RIL's IL part got in its DAgger "
+                     f"rounds (per seed: {', '.join(map(str, labels))}).")
+    notes.append(f"Test maps: the same {compare['test_maps']} fixed maps for every policy; wall time "
+                 f"{document['seconds']:.0f} s with {config['workers']} worker process(es).")
+    for row in per_seed if "ril" in trained else ():
         val = row["validation"]
         shown = ", ".join(f"{name} {val[name]['success_rate']:.3f}/{val[name]['average_reward']:.3f}"
                           for name in ("rl", "il", "fixed_0.5", "gate"))

@@ -1,0 +1,200 @@
+"""JSRL, Jump-Start Reinforcement Learning (Uchendu et al. 2022), its curriculum variant, on rilnav's DQN.
+
+A guide policy (behaviour cloning on the demonstrations) plays the first h steps of every training episode and
+the DQN (epsilon-greedy) the rest; every transition, the guide's too, goes to the DQN's replay buffer. h starts at
+the demonstrations' median episode length and falls over `stages` equal steps to 0: every `eval_every` training
+episodes the combined policy (guide for h steps, then the greedy DQN) plays `eval_maps` fixed validation maps, and
+h steps down when its mean return holds within `tolerance` of the best evaluation so far. The deployed policy is
+the DQN alone (h = 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+import torch
+
+from rilnav.agents.il import BCConfig, train_bc
+from rilnav.agents.policies import BCPolicy, DQNPolicy
+from rilnav.agents.quality import check_beats_random
+from rilnav.agents.rl import DQNConfig, DQNRun, dqn_metrics, greedy_actions, start_run, train_dqn
+from rilnav.agents.rl import with_budget as dqn_with_budget
+from rilnav.checks import require_ints, require_numbers
+from rilnav.memory import Need
+from rilnav.rollout import rollout
+from rilnav.worlds import World
+
+EVAL_OFFSET = 500_000
+"""Where the curriculum's evaluation maps start in a seed's block of validation seeds: after RIL's purposes and
+the learning check's maps (`quality.CHECK_OFFSET`)."""
+
+
+@dataclass(frozen=True)
+class JSRLConfig:
+    """JSRL's hyper-parameters: the DQN it trains, the guide's behaviour cloning and the curriculum."""
+
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+    bc: BCConfig = field(default_factory=BCConfig)
+    """The guide: behaviour cloning on the demonstrations (in a comparison, the IL baseline itself)."""
+    horizon_start: int | None = None
+    """The guide's first horizon h; None: the demonstrations' median episode length."""
+    stages: int = 5
+    """h falls from its start to 0 in this many equal steps (the paper's curriculum stages)."""
+    eval_every: int = 50
+    """Training episodes between two evaluations of the combined policy."""
+    eval_maps: int = 200
+    """Fixed validation maps of each evaluation."""
+    tolerance: float = 0.05
+    """h steps down when the evaluation's mean return is at least the best so far minus this (return units)."""
+
+    def __post_init__(self) -> None:
+        require_ints(self, ("horizon_start",), optional=True)
+        require_ints(self, ("stages", "eval_every"))
+        require_ints(self, ("eval_maps",), high=100_000)
+        require_numbers(self, ("tolerance",), 0, 1e3)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> JSRLConfig:
+        parts = {"dqn": DQNConfig, "bc": BCConfig}
+        return cls(**{key: parts[key](**value) if key in parts else value for key, value in data.items()})
+
+
+def horizons(start: int, stages: int) -> list[int]:
+    """The curriculum's horizons: start, then `stages` equal steps down to 0 (rounded up, never repeated)."""
+    values = [math.ceil(start * (stages - k) / stages) for k in range(stages + 1)]
+    return sorted(set(values), reverse=True)
+
+
+@dataclass
+class Curriculum:
+    """JSRL's horizon schedule; its state lives in the run's `extra` (so checkpoints keep it)."""
+
+    schedule: list[int]
+    eval_every: int
+    tolerance: float
+
+    def start(self, run: DQNRun) -> None:
+        """The curriculum's state in a fresh run (a resumed run keeps its own)."""
+        run.extra.setdefault("jsrl", {"stage": 0, "best": None, "next_eval": self.eval_every, "history": []})
+
+    def horizon(self, run: DQNRun) -> int:
+        return self.schedule[min(run.extra["jsrl"]["stage"], len(self.schedule) - 1)]
+
+    def due(self, run: DQNRun) -> bool:
+        state = run.extra["jsrl"]
+        return state["stage"] < len(self.schedule) - 1 and run.log.episodes >= state["next_eval"]
+
+    def record(self, run: DQNRun, mean_return: float) -> bool:
+        """Take an evaluation at the current horizon; returns whether h stepped down."""
+        state = run.extra["jsrl"]
+        holds = state["best"] is None or mean_return >= state["best"] - self.tolerance
+        state["history"].append([run.log.episodes, self.horizon(run), mean_return, holds])
+        state["best"] = mean_return if state["best"] is None else max(state["best"], mean_return)
+        if holds:
+            state["stage"] += 1
+        while state["next_eval"] <= run.log.episodes:
+            state["next_eval"] += self.eval_every
+        return holds
+
+
+def combined_returns(guide: BCPolicy, q_net: torch.nn.Module, world: World, seeds: np.ndarray, horizon: int,
+                     device: torch.device) -> np.ndarray:
+    """Each map's return when the guide plays its first `horizon` steps and the greedy Q-network the rest."""
+    steps = np.zeros(len(seeds), dtype=np.int64)
+
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        obs = batch.observations()
+        actions = greedy_actions(q_net, obs, device)
+        if horizon > 0:
+            actions = np.where(steps < horizon, guide.act(obs), actions)
+        steps[rows] += 1
+        return actions[rows]
+
+    return rollout(world, seeds, choose).returns
+
+
+def guide_behaviour(guide: BCPolicy, curriculum: Curriculum):
+    """The `behaviour` hook: envs in the first h steps of their episode play the guide's greedy action."""
+    def behaviour(run: DQNRun, actions: np.ndarray) -> None:
+        horizon = curriculum.horizon(run)
+        guided = run.episode_steps < horizon
+        if guided.any():
+            actions[guided] = np.asarray(guide.act(run.obs))[guided]
+
+    return behaviour
+
+
+def train_jsrl(request):
+    """The registry's train function: the guide (the reused IL policy, or behaviour cloning), then the DQN with
+    the guide's jump start and the horizon curriculum."""
+    config: JSRLConfig = request.algo_config
+    world, device, seed = request.world, request.device, request.seed
+    guide = request.parts.get("il")
+    if guide is None:
+        network, _ = train_bc(request.demos, config.bc, seed=seed, device=device)
+        guide = BCPolicy(network, world, config.bc.to_dict(), seed, device=device)
+    start = config.horizon_start or int(math.ceil(float(np.median(request.demos.episode_lengths))))
+    curriculum = Curriculum(horizons(start, config.stages), config.eval_every, config.tolerance)
+    maps = world.seeds.validation(config.eval_maps, seed * world.seeds.dataset_stride + EVAL_OFFSET)
+
+    def on_step(run: DQNRun) -> None:
+        curriculum.start(run)
+        if curriculum.due(run):
+            returns = combined_returns(guide, run.q_net, world, maps, curriculum.horizon(run), device)
+            curriculum.record(run, float(returns.mean()))
+        if request.on_step is not None:
+            request.on_step(run)
+
+    def behaviour(run: DQNRun, actions: np.ndarray) -> None:
+        curriculum.start(run)
+        guide_behaviour(guide, curriculum)(run, actions)
+
+    network, log, run = _train(world, config, seed, device, request, on_step, behaviour)
+    state = run.extra["jsrl"]
+    metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes, "horizons": curriculum.schedule,
+               "final_horizon": curriculum.horizon(run), "evaluations": state["history"]}
+    policy = JSRLPolicy(network, world, config.to_dict(), seed, metrics, device=device)
+    if config.dqn.check_learning:
+        check_beats_random(policy, world, seed, f"JSRL's DQN ({log.episodes} episodes, final horizon "
+                           f"{curriculum.horizon(run)})", "train longer (episodes, iterations)")
+    return policy
+
+
+def _train(world: World, config: JSRLConfig, seed: int, device: torch.device, request, on_step, behaviour
+           ) -> tuple[torch.nn.Module, object, DQNRun]:
+    """`train_dqn` with the hooks, handing back the run too (its `extra` holds the curriculum's record)."""
+    run = request.run if request.run is not None else start_run(world, config.dqn, seed, device)
+    network, log = train_dqn(world, config.dqn, seed=seed, device=device, callback=request.callback, run=run,
+                             on_step=on_step, behaviour=behaviour)
+    return network, log, run
+
+
+class JSRLPolicy(DQNPolicy):
+    algo = "jsrl"
+
+
+def with_budget(config: JSRLConfig, episodes: int | None, iterations: int | None) -> JSRLConfig:
+    return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
+
+
+def unchecked(config: JSRLConfig) -> JSRLConfig:
+    return replace(config, dqn=replace(config.dqn, check_learning=False), bc=replace(config.bc, check_learning=False))
+
+
+def matched(ril) -> JSRLConfig:
+    """JSRL in a comparison: RIL's DQN and BC (its guide is the IL baseline of the same seed)."""
+    return JSRLConfig(dqn=ril.dqn, bc=ril.bc)
+
+
+def memory(world, config: JSRLConfig, transitions: int) -> list[Need]:
+    from rilnav.agents import limits
+
+    dqn = limits.dqn_needs(world, config.dqn)
+    bc = limits.bc_needs(world, config.bc, transitions)
+    return max((dqn, bc), key=lambda needs: sum(need.bytes for need in needs)) + \
+        limits.played_need(world, config.eval_maps, 2, "eval_maps")

@@ -1,0 +1,123 @@
+"""SQIL, Soft Q Imitation Learning (Reddy et al. 2020), in its discrete form on rilnav's DQN.
+
+Imitation by reinforcement learning with a constant reward: demonstration transitions are replayed with reward +1,
+the agent's own with reward 0 (the env's reward is never used for learning), and every batch is half of each.
+The Q-learning is rilnav's Double DQN (epsilon-greedy, Huber loss), as imitation's SQIL uses SB3's DQN.
+Episode ends are absorbing states that keep their side's reward (Kostrikov et al. 2019's treatment, which SQIL's
+constant rewards need): a demonstration's last transition is worth 1 / (1 - gamma), as if the +1 went on forever,
+and the agent's own terminal transitions 0. Without it, reaching the goal ends the +1 stream, so the learned
+policy avoids the goal (measured: success 0.000 on the default world after 300 and 500 episodes). The env's reward
+only scores the policy (evaluation, the learning check).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from functools import partial
+
+import numpy as np
+import torch
+
+from rilnav.agents.policies import DQNPolicy
+from rilnav.agents.quality import check_beats_random
+from rilnav.agents.replay import demonstration_transitions
+from rilnav.agents.rl import DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, td_loss, train_dqn
+from rilnav.agents.rl import with_budget as dqn_with_budget
+from rilnav.checks import require_numbers
+from rilnav.env.symmetry import Symmetries
+from rilnav.memory import Need
+
+DEMO_REWARD = 1.0
+AGENT_REWARD = 0.0
+
+
+@dataclass(frozen=True)
+class SQILConfig:
+    """SQIL's hyper-parameters: the DQN it runs, and the demonstrations' share of each batch (the paper's half)."""
+
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+    demo_share: float = 0.5
+
+    def __post_init__(self) -> None:
+        require_numbers(self, ("demo_share",), 0, 1, low_open=True)
+        if self.dqn.gamma >= 1:
+            raise ValueError(f"dqn.gamma={self.dqn.gamma} must be below 1 for SQIL (its absorbing states are worth "
+                             "1 / (1 - gamma))")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SQILConfig:
+        return cls(**(data | {"dqn": DQNConfig(**data["dqn"])} if "dqn" in data else data))
+
+
+def sqil_demonstrations(demos, n_step: int, gamma: float) -> tuple[np.ndarray, ...]:
+    """The demonstrations as replay columns with SQIL's rewards: +1 a step, and a terminal transition's return
+    that of the absorbing state's endless +1, 1 / (1 - gamma) (sum_k<m gamma^k + gamma^m / (1 - gamma))."""
+    columns = list(demonstration_transitions(demos, n_step, gamma, reward=DEMO_REWARD))
+    terminal = columns[4] == 0.0
+    columns[2] = np.where(terminal, DEMO_REWARD / (1.0 - gamma), columns[2]).astype(np.float32)
+    return tuple(columns)
+
+
+def sqil_batch(run: DQNRun, demos: tuple[np.ndarray, ...], batch_size: int, demo_share: float
+               ) -> tuple[np.ndarray, ...]:
+    """A batch of round(share x size) demonstration rows (their +1 rewards as stored) and agent rows whose
+    returns are set to 0, in that order."""
+    demo_rows = int(round(demo_share * batch_size))
+    rows = run.rng.integers(0, len(demos[1]), size=demo_rows)
+    demo = tuple(column[rows] for column in demos)
+    agent = list(run.buffer.sample(batch_size - demo_rows, run.rng))
+    agent[2] = np.full_like(agent[2], AGENT_REWARD)  # n-step returns of zero rewards are zero
+    return tuple(np.concatenate(pair) for pair in zip(demo, agent, strict=True))
+
+
+def sqil_update(run: DQNRun, symmetries: Symmetries | None, *, config: SQILConfig, demos: tuple[np.ndarray, ...],
+                device: torch.device) -> float:
+    batch = sqil_batch(run, demos, config.dqn.batch_size, config.demo_share)
+    if symmetries is not None:
+        batch = mirrored(batch, symmetries, run.rng)
+    return gradient_step(run.q_net, run.optimizer, td_loss(run, batch, device), config.dqn.max_grad_norm)
+
+
+def train_sqil(request):
+    """The registry's train function: a Q-network trained on SQIL's rewards."""
+    config: SQILConfig = request.algo_config
+    world, device, seed, dqn = request.world, request.device, request.seed, request.algo_config.dqn
+    demos = sqil_demonstrations(request.demos, dqn.n_step, dqn.gamma)
+    update = partial(sqil_update, config=config, demos=demos, device=device)
+    network, log = train_dqn(world, dqn, seed=seed, device=device, callback=request.callback, run=request.run,
+                             on_step=request.on_step, update=update)
+    metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes,
+               "demonstration_transitions": int(len(demos[1]))}
+    policy = SQILPolicy(network, world, config.to_dict(), seed, metrics, device=device)
+    if dqn.check_learning:
+        check_beats_random(policy, world, seed, f"SQIL ({log.episodes} episodes, {log.updates} updates)",
+                           "train longer (episodes, iterations) or give more demonstrations")
+    return policy
+
+
+class SQILPolicy(DQNPolicy):
+    algo = "sqil"
+
+
+def with_budget(config: SQILConfig, episodes: int | None, iterations: int | None) -> SQILConfig:
+    return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
+
+
+def unchecked(config: SQILConfig) -> SQILConfig:
+    return replace(config, dqn=replace(config.dqn, check_learning=False))
+
+
+def matched(ril) -> SQILConfig:
+    """SQIL in a comparison: RIL's DQN (same budgets and settings)."""
+    return SQILConfig(dqn=ril.dqn)
+
+
+def memory(world, config: SQILConfig, transitions: int) -> list[Need]:
+    from rilnav.agents import limits
+
+    obs = world.observation_bytes
+    return [*limits.dqn_needs(world, config.dqn),
+            Need("demonstration replay", transitions * (2 * obs + limits._ROW), "the demonstrations' size")]
