@@ -183,6 +183,125 @@ def test_range_and_config_validation():
         SweepConfig("episodes", xs=(200, 100))
 
 
+@pytest.fixture(scope="module")
+def added_db(tmp_path_factory):
+    """Sweeps with learners other than the paper's: SQIL beside RL over episodes, DAgger beside IL and RIL over
+    demonstrations, JSRL alone over updates."""
+    from rilnav.experiments.sweep import run_sweeps
+
+    db = tmp_path_factory.mktemp("added") / "results.db"
+    configs = [tiny("episodes", algos=("sqil", "rl")), tiny("demos", seeds=1, algos=("dagger", "il", "ril")),
+               tiny("iterations", seeds=1, algos=("jsrl",))]
+    return db, configs, run_sweeps(SMALL, configs, db, workers=1)
+
+
+def test_a_sweep_of_added_algorithms_writes_each_cell_once_and_dagger_takes_rils_labels(added_db):
+    db, configs, written = added_db
+    store = ResultsStore(db, create=False)
+    rows = [r for r in store.rows() if r["sweep"] != REFERENCE]
+    cells = [(r["sweep"], r["algo"], r["x"], r["seed"]) for r in rows]
+    expected = {("episodes", a, x, s) for a in ("rl", "sqil") for x in (20, 40) for s in (0, 1)}
+    expected |= {("demos", a, x, 0) for a in ("il", "ril", "dagger") for x in (10, 20)}
+    expected |= {("iterations", "jsrl", x, 0) for x in (50, 100)}
+    assert sorted(cells) == sorted(expected) and written == len(expected) + 3  # and the expert, random x 2
+    by_cell = {(r["sweep"], r["algo"], r["x"], r["seed"]): r for r in rows}
+    for x in (20, 40):
+        for seed in (0, 1):  # SQIL: its own run of x episodes on the first x demonstrations
+            details = by_cell[("episodes", "sqil", x, seed)]["details"]
+            assert x <= details["episodes"] < x + TINY_RIL.dqn.num_envs and details["demonstrations"] == x
+    for x in (10, 20):  # DAgger: as many expert labels per round as RIL's IL part got in the same cell
+        ril, dagger = by_cell[("demos", "ril", x, 0)]["details"], by_cell[("demos", "dagger", x, 0)]["details"]
+        assert dagger["dagger_labels"] == ril["dagger_transitions"] and dagger["demonstrations"] == x
+        assert dagger["labels_from_ril"] is True
+    assert all(by_cell[("iterations", "jsrl", x, 0)]["details"]["updates"] == x for x in (50, 100))
+    assert {g.sweep for g in store.gate_weights()} == {"demos"}  # only RIL has a gate
+    described = store.sweep_configs()
+    assert described["episodes"]["algos"] == ["rl", "sqil"] and described["demos"]["algos"] == ["il", "ril", "dagger"]
+    assert "SQIL: a run of its own at each x" in described["episodes"]["method"]
+    assert "RIL's DAgger label counts" in described["demos"]["method"]
+    assert "RIL at x" not in described["iterations"]["method"]  # RIL is not in that sweep
+    assert "JSRL: a run of its own at each x" in described["iterations"]["method"]
+    assert run_sweeps_again(db, configs) == 0
+
+
+def run_sweeps_again(db, configs):
+    from rilnav.experiments.sweep import run_sweeps
+
+    return run_sweeps(SMALL, configs, db, workers=1)
+
+
+def test_an_added_algorithms_cell_computed_alone_equals_the_same_cell_of_a_whole_task(added_db):
+    db, configs, _ = added_db
+    whole = [r for r in ResultsStore(db, create=False).rows("demos") if r["x"] == 20 and r["algo"] != "il"]
+    alone, _ = run_cells(SMALL, configs[1], 0, [("dagger", 20), ("ril", 20)])
+    assert comparable(sorted(alone, key=lambda r: r["algo"])) == comparable(sorted(whole, key=lambda r: r["algo"]))
+
+
+def test_the_report_renders_a_database_with_added_algorithms(added_db, tmp_path):
+    from rilnav.experiments.report import build_report
+
+    db, _, _ = added_db
+    paths = build_report(db, tmp_path / "report")
+    text = (tmp_path / "report" / "REPORT.md").read_text()
+    assert paths[-1].name == "REPORT.md" and "| x | RL (DQN) | SQIL |" in text
+    assert "| x | IL (BC) | RIL | DAgger |" in text
+    assert "JSRL" in text
+
+
+def test_an_algorithm_is_refused_on_a_sweep_its_entry_does_not_list():
+    with pytest.raises(ValueError, match=r"'dagger' does not apply to the iterations sweep \(it runs on the episodes "
+                                         r"and demos sweeps only\): the iterations sweep allows rl, ril, dqfd, jsrl, "
+                                         r"sqil$"):
+        SweepConfig("iterations", algos=("dagger",))
+    with pytest.raises(ValueError, match="'rl' does not apply to the demos sweep"):
+        SweepConfig("demos", algos=("rl", "ril"))
+    with pytest.raises(ValueError, match="'qtable' does not apply to the episodes sweep .it runs on no sweep."):
+        SweepConfig("episodes", algos=("qtable",))
+    with pytest.raises(ValueError, match="'ppo' is unknown: the episodes sweep allows rl, il, ril, dqfd, jsrl, "
+                                         "sqil, dagger"):
+        SweepConfig("episodes", algos=("ril", "ppo"))
+    with pytest.raises(ValueError, match="must be a list of algorithm names"):
+        SweepConfig("episodes", algos="ril")
+    assert SweepConfig("episodes", algos=("sqil", "rl", "sqil")).trained == ("rl", "sqil")  # registry order
+
+
+def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
+    """The hashes of the paper's sweeps (and --quick's) before sweeps could run other algorithms: a database of
+    a default sweep made then must still be resumable."""
+    world = GridNavConfig()
+    before = {"episodes": ("4a5673f1c3789117", "21c1fede163fb366"),
+              "iterations": ("56627a694d8fc291", "d94df8469e39575e"), "demos": ("ce98278d8de253e3", "926eb85287d53770")}
+    for sweep, (paper, quick) in before.items():
+        assert "algos" not in SweepConfig(sweep).identity(world)
+        assert SweepConfig(sweep).config_hash(world) == paper
+        assert SweepConfig.for_quick(sweep).config_hash(world) == quick
+        same = SweepConfig(sweep, algos=tuple(reversed(SweepConfig(sweep).trained)))  # the paper's, named
+        assert same.config_hash(world) == paper and "algos" not in same.identity(world)
+    with_sqil = SweepConfig("episodes", algos=("rl", "il", "ril", "sqil"))
+    assert with_sqil.identity(world)["algos"] == ["rl", "il", "ril", "sqil"]
+    assert with_sqil.config_hash(world) != before["episodes"][0]
+
+
+def test_check_memory_counts_the_added_algorithms_training(monkeypatch):
+    from rilnav.agents import limits
+    from rilnav.experiments.sweep import check_memory
+
+    seen = []
+    real = limits.training_needs
+
+    def spy(entry, world, settings, *args, **kwargs):
+        seen.append((entry.name, settings, kwargs.get("num_demos")))
+        return real(entry, world, settings, *args, **kwargs)
+
+    monkeypatch.setattr(limits, "training_needs", spy)
+    check_memory(SMALL, [tiny("episodes", algos=("rl", "sqil", "dagger")), tiny("iterations", algos=("jsrl",))], 1)
+    added = {name: (settings, demos) for name, settings, demos in seen if name in ("sqil", "dagger", "jsrl")}
+    assert added["sqil"][0].dqn.episodes == 40 and added["sqil"][1] == 40  # the largest x of episodes and demos
+    assert added["dagger"][1] == 40
+    assert added["jsrl"][0].dqn.iterations == 100 and added["jsrl"][0].dqn.episodes is None
+    assert added["jsrl"][1] == 20  # num_demos
+
+
 def test_near_agents_counts_moving_agents_within_manhattan_distance_two():
     world = GridNavConfig(height=7, width=7, n_obstacles=0, n_agents=3)
     state = core.reset(world, np.array([0, 1], dtype=np.uint64))
@@ -236,6 +355,10 @@ def test_another_programs_sqlite_database_is_refused_and_left_unchanged(tmp_path
     (["reproduce", "--test-maps", "-3"], "--test-maps -3 must be >= 1"),
     (["reproduce", "--test-maps", str(2**41)], "test_maps=2199023255552 is too large: allowed 1..1099511627776"),
     (["sweep", "demos", "--seeds", "70000"], "seeds=70000 is too large: allowed 1..65536"),
+    (["sweep", "iterations", "--algos", "rl", "dagger"], "'dagger' does not apply to the iterations sweep"),
+    (["sweep", "episodes", "--algos", "nope"], "'nope' is unknown: the episodes sweep allows rl, il, ril"),
+    (["reproduce", "--algos", "ril", "nope"], "--algos nope is unknown: allowed rl, il, ril, dqfd"),
+    (["reproduce", "--algos", "dagger"], "--algos dagger leaves the iterations sweep with no algorithm"),
     # the world and the backend are refused before the output folder or the database is made
     (["reproduce", "--config", "bad.toml"], "n_obstacles=500"),
     (["reproduce", "--quick", "--backend", "ray", "--address", "auto", "--layout", "bad.txt"], "bad.txt"),

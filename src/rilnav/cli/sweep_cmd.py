@@ -49,6 +49,11 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
                         help="2 seeds, 3 points per axis, 200 test maps, small budgets (a smoke run)")
     parser.add_argument("--seeds", type=int, help="training seeds per point (default 5; --quick: 2)")
     parser.add_argument("--test-maps", type=int, help="fixed test maps (default 500; --quick: 200)")
+    parser.add_argument("--algos", nargs="+", metavar="ALGO",
+                        help="the algorithms to run, each on a sweep its registry entry allows (episodes: rl il ril "
+                             "dqfd jsrl sqil dagger; iterations: rl ril dqfd jsrl sqil; demos: il ril dqfd jsrl "
+                             "sqil dagger); default: the paper's (episodes rl il ril, iterations rl ril, demos il "
+                             "ril)")
     parser.add_argument("--backend", default="process", choices=("process", "ray"),
                         help="process: a local process pool (default); ray: Ray tasks")
     parser.add_argument("--workers", type=int, default=0, help="processes or Ray CPUs (default: one per core)")
@@ -69,7 +74,31 @@ def _configs(args: argparse.Namespace, sweeps: tuple[str, ...], xs: tuple[int, .
     if xs:
         given["xs"] = xs
     make = SweepConfig.for_quick if args.quick else SweepConfig
-    return [make(sweep, **given) for sweep in sweeps]
+    return [make(sweep, **given, algos=algos) for sweep, algos in _algos(args.algos, sweeps).items()]
+
+
+def _algos(chosen: list[str] | None, sweeps: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """sweep -> the `--algos` it runs: all of them for one sweep (`SweepConfig` refuses one that does not apply);
+    for several (`reproduce`), those each sweep allows, refusing a name none allows or a sweep left with none."""
+    chosen = tuple(dict.fromkeys(chosen or ()))
+    if not chosen or len(sweeps) == 1:
+        return {sweep: chosen for sweep in sweeps}
+    from rilnav.agents import registry
+
+    def allows(sweep: str) -> tuple[str, ...]:
+        return tuple(name for name in registry.names() if sweep in registry.get(name).sweep_axes)
+
+    runnable = [name for name in registry.names() if set(registry.get(name).sweep_axes) & set(sweeps)]
+    for name in chosen:
+        if name not in runnable:
+            known = "runs on none of these sweeps" if name in registry.names() else "is unknown"
+            raise ValueError(f"--algos {name} {known}: allowed {', '.join(runnable)}")
+    per_sweep = {sweep: tuple(name for name in chosen if name in allows(sweep)) for sweep in sweeps}
+    for sweep, algos in per_sweep.items():
+        if not algos:
+            raise ValueError(f"--algos {' '.join(chosen)} leaves the {sweep} sweep with no algorithm (it allows "
+                             f"{', '.join(allows(sweep))})")
+    return per_sweep
 
 
 def _checked_world(args: argparse.Namespace) -> GridNavConfig:

@@ -10,6 +10,11 @@ How cells are trained (the report quotes `method`):
   gets x episodes of experience (RL its own interaction, IL the expert's, RIL both).
 - RIL at x starts from the RL and IL of that cell (the paper variant), then fine-tunes on validation maps and
   fits its gate with the smaller budgets of `sweep_ril_config`.
+- Any other registered learner whose entry lists the axis in `sweep_axes` (`SweepConfig.algos`: DQfD, JSRL, SQIL,
+  DAgger) is trained from scratch per cell with `rilnav.agents.api.train`, its config matched to RIL's (the same
+  DQN and BC, `Algorithm.matched`) with the learning checks off, the cell's budget (`_budget`) and demonstrations
+  (`_demos_at`), and the parts it reuses from the same cell (JSRL's guide: the cell's IL; DAgger: the cell's IL,
+  and RIL's label counts where RIL is in the sweep).
 A task is one (sweep, seed) with the cells still missing; it returns rows, and only the coordinator writes them.
 """
 
@@ -110,6 +115,9 @@ class SweepConfig:
     """Expert demonstrations where the axis is not demonstrations (RIL's IL part in the iterations sweep)."""
     ril: Any = None
     """A `RILConfig` (paper variant); None: `sweep_ril_config(quick)`."""
+    algos: tuple[str, ...] = ()
+    """The algorithms to run (`--algos`), each one whose registry entry lists this sweep in `sweep_axes`; kept in
+    registry order (rl, il, ril first). Empty: the axis's paper algorithms (`AXES`)."""
 
     def __post_init__(self) -> None:
         if self.sweep not in AXES:
@@ -132,6 +140,7 @@ class SweepConfig:
         if ril.variant != "paper":
             raise ValueError(f"the sweeps run RIL's paper variant (its RL part is the cell's RL), not {ril.variant!r}")
         object.__setattr__(self, "ril", ril)
+        object.__setattr__(self, "algos", sweep_algorithms(self.sweep, self.algos))
 
     @classmethod
     def for_quick(cls, sweep: str, **overrides: Any) -> SweepConfig:
@@ -140,13 +149,24 @@ class SweepConfig:
                       "num_demos": 500, **overrides})
 
     @property
-    def algos(self) -> tuple[str, ...]:
-        return AXES[self.sweep].algos
+    def trained(self) -> tuple[str, ...]:
+        """The algorithms of this sweep's cells, in the order a cell set runs them: `algos`, or the paper's."""
+        return self.algos or AXES[self.sweep].algos
+
+    @property
+    def added(self) -> tuple[str, ...]:
+        """The trained algorithms other than rl, il and ril (trained from scratch per cell, `_learner_at`)."""
+        return tuple(name for name in self.trained if name not in _PAPER)
 
     def identity(self, world: World) -> dict:
-        """What the results depend on (not the x values or the seed count, which a resumed sweep may extend)."""
-        return {"sweep": self.sweep, "world": world.to_dict(), "test_maps": self.test_maps, "quick": self.quick,
-                "episodes": self.episodes, "num_demos": self.num_demos, "ril": self.ril.to_dict()}
+        """What the results depend on (not the x values or the seed count, which a resumed sweep may extend).
+        The algorithms only where they are not the axis's paper ones, so a default sweep's hash is what it was
+        before sweeps could run other algorithms."""
+        identity = {"sweep": self.sweep, "world": world.to_dict(), "test_maps": self.test_maps, "quick": self.quick,
+                    "episodes": self.episodes, "num_demos": self.num_demos, "ril": self.ril.to_dict()}
+        if self.trained != AXES[self.sweep].algos:
+            identity["algos"] = list(self.trained)
+        return identity
 
     def config_hash(self, world: World) -> str:
         return _hash(self.identity(world))
@@ -154,7 +174,33 @@ class SweepConfig:
     def describe(self, world: World) -> dict:
         """The sweeps table's record: identity plus axis, method, x values and seeds."""
         return {**self.identity(world), "axis": AXES[self.sweep].label, "method": method(self),
-                "xs": list(self.xs), "seeds": self.seeds, "algos": list(self.algos)}
+                "xs": list(self.xs), "seeds": self.seeds, "algos": list(self.trained)}
+
+
+_PAPER = ("rl", "il", "ril")
+"""The paper's algorithms, whose cells share learning curves and parts (`_part`)."""
+
+
+def sweep_algorithms(sweep: str, chosen: Sequence[str] = ()) -> tuple[str, ...]:
+    """`chosen` checked against the registry (each must list `sweep` in its `sweep_axes`), without repeats, in
+    registry order; () stays () (the axis's paper algorithms). A name that is unknown or does not apply to the
+    axis is a `ValueError` naming it and the algorithms allowed."""
+    if isinstance(chosen, str) or not all(isinstance(name, str) for name in chosen):
+        raise ValueError(f"algos={chosen!r} must be a list of algorithm names")
+    if not chosen:
+        return ()
+    from rilnav.agents import registry
+
+    allowed = tuple(name for name in registry.names() if sweep in registry.get(name).sweep_axes)
+    for name in chosen:
+        if name not in registry.names():
+            raise ValueError(f"algos: {name!r} is unknown: the {sweep} sweep allows {', '.join(allowed)}")
+        if name not in allowed:
+            axes = registry.get(name).sweep_axes
+            where = f"on the {' and '.join(axes)} sweeps only" if axes else "on no sweep"
+            raise ValueError(f"algos: {name!r} does not apply to the {sweep} sweep (it runs {where}): the {sweep} "
+                             f"sweep allows {', '.join(allowed)}")
+    return tuple(name for name in allowed if name in chosen)
 
 
 def _hash(document: dict) -> str:
@@ -171,13 +217,43 @@ def method(config: SweepConfig) -> str:
     curve = ("one DQN run per seed to the largest x, its network copied at each x on the way (a learning curve, "
              "bit-identical to training from scratch with budget x: no schedule depends on the total budget).")
     if config.sweep == "episodes":
-        return (f"RL: {curve} IL: behaviour cloning on the first x expert demonstrations, a run per x (every "
-                f"algorithm gets x episodes of experience). {ril_text}")
-    if config.sweep == "iterations":
-        return (f"RL: x gradient updates with no episode limit; {curve} RIL's IL part: behaviour cloning on "
-                f"{config.num_demos} demonstrations, shared by every x. {ril_text}")
-    return (f"IL: behaviour cloning on the first x demonstrations of one collection per seed, a run per x. RIL's "
-            f"RL part: one DQN run of {config.episodes} episodes per seed, shared by every x. {ril_text}")
+        texts = [("rl", f"RL: {curve}"),
+                 ("il", "IL: behaviour cloning on the first x expert demonstrations, a run per x (every algorithm "
+                        "gets x episodes of experience).")]
+    elif config.sweep == "iterations":
+        texts = [("rl", f"RL: x gradient updates with no episode limit; {curve}"),
+                 ("ril", f"RIL's IL part: behaviour cloning on {config.num_demos} demonstrations, shared by every x.")]
+    else:
+        texts = [("il", "IL: behaviour cloning on the first x demonstrations of one collection per seed, a run per x."),
+                 ("ril", f"RIL's RL part: one DQN run of {config.episodes} episodes per seed, shared by every x.")]
+    texts.append(("ril", ril_text))
+    return " ".join([*(text for algo, text in texts if algo in config.trained),
+                     *(_added_text(config, name) for name in config.added)])
+
+
+def _added_text(config: SweepConfig, name: str) -> str:
+    """How the cells of an added algorithm (`SweepConfig.added`) are trained, for `method`."""
+    from rilnav.agents import registry
+
+    entry = registry.get(name)
+    budget = _budget(entry, config, None)
+    spend = {"episodes": "x training episodes" if budget.get("episodes") == "x" else
+             f"{budget.get('episodes')} training episodes",
+             "iterations": "x gradient updates with no episode limit"}
+    parts = [spend[key] for key in ("episodes", "iterations") if key in budget]
+    if entry.demonstrations:
+        parts.append("the first x demonstrations of the seed's collection" if config.sweep != "iterations" else
+                     f"the seed's {config.num_demos} demonstrations")
+    text = (f"{entry.label}: a run of its own at each x (not a learning curve) with RIL's DQN and BC settings "
+            f"and no learning check, on {' and '.join(parts) or 'its own defaults'}")
+    reused = [part for part in entry.reuses if part == "il" or (part == "ril" and "ril" in config.trained)]
+    if reused:
+        text += f"; it starts from that cell's {' and '.join(registry.get(part).label for part in reused)}"
+        if "ril" in reused:
+            text += " (taking RIL's DAgger label counts)"
+    if "ril" in entry.reuses and "ril" not in config.trained:
+        text += " (RIL is not in this sweep: its own rounds, not RIL's label counts)"
+    return text + "."
 
 
 def missing_cells(config: SweepConfig, done: set[tuple[str, int, int]]
@@ -185,7 +261,7 @@ def missing_cells(config: SweepConfig, done: set[tuple[str, int, int]]
     """Per seed, the (algo, x) cells not in `done`: the tasks still to run."""
     tasks = []
     for seed in range(config.seeds):
-        cells = tuple((algo, x) for x in config.xs for algo in config.algos if (algo, x, seed) not in done)
+        cells = tuple((algo, x) for x in config.xs for algo in config.trained if (algo, x, seed) not in done)
         if cells:
             tasks.append((seed, cells))
     return tasks
@@ -237,7 +313,7 @@ def run_cells(world: World, config: SweepConfig, seed: int, cells: Sequence[tupl
     work = _Cells(world, config, seed, test_seeds(config.test_maps), config.config_hash(world))
     for x in sorted({x for _, x in cells}):
         wanted = {algo for algo, at in cells if at == x}
-        for algo in ("rl", "il", "ril"):
+        for algo in config.trained:  # registry order: rl, il, ril, then the algorithms that may reuse them
             if algo in wanted:
                 started, clock = _now(), time.perf_counter()
                 policy, seconds, details = _part(work, algo, x)
@@ -263,7 +339,49 @@ def _part(work: _Cells, algo: str, x: int) -> tuple[Any, float | None, dict]:
         return policy, seconds, {"episodes": log.episodes, "updates": log.updates, "transitions": log.transitions}
     if algo == "il":
         return _il_at(work, x), None, {"demonstrations": _demos_at(work, x).n_episodes}
-    return _ril_at(work, x)
+    if algo == "ril":
+        return _ril_at(work, x)
+    return _learner_at(work, algo, x)
+
+
+def _budget(entry, config: SweepConfig, x: int | None) -> dict:
+    """The `rilnav.train` budgets of an added algorithm's cell at x (None: "x", for `method`): the axis's own
+    where it applies (episodes or iterations), the sweep's `episodes` on the demos axis."""
+    at = "x" if x is None else x
+    if config.sweep == "episodes":
+        return {"episodes": at} if "episodes" in entry.budgets else {}
+    if config.sweep == "iterations":
+        return {"iterations": at}
+    return {"episodes": config.episodes} if "episodes" in entry.budgets else {}
+
+
+def _learner_at(work: _Cells, name: str, x: int) -> tuple[Any, float, dict]:
+    """An added algorithm's cell: trained from scratch with `rilnav.train`, its config matched to RIL's and
+    unchecked, the cell's budget and demonstrations, and the cell's IL (and RIL, where RIL is in the sweep) as the
+    parts it reuses; timed without building those parts."""
+    from rilnav.agents import registry
+    from rilnav.agents.api import train
+
+    entry = registry.get(name)
+    settings = entry.matched(work.config.ril) if entry.matched is not None else entry.config_type()
+    if entry.unchecked is not None:
+        settings = entry.unchecked(settings)
+    demos = _demos_at(work, x) if entry.demonstrations else None
+    parts = {}
+    if "il" in entry.reuses:
+        parts["il"] = _il_at(work, x)
+    if "ril" in entry.reuses and "ril" in work.config.trained:
+        parts["ril"] = _ril_at(work, x)[0]
+    clock = time.perf_counter()
+    policy = train(name, work.world, **_budget(entry, work.config, x), demos=demos, seed=work.seed,
+                   algo_config=settings, parts=parts)
+    seconds = time.perf_counter() - clock
+    metrics = getattr(policy, "metrics", None) or {}
+    details = {key: metrics[key] for key in ("episodes", "updates", "transitions", "demonstrations",
+                                             "dagger_labels", "pretrain_updates", "final_horizon") if key in metrics}
+    if "ril" in parts:
+        details["labels_from_ril"] = True
+    return policy, seconds, details
 
 
 def _demos_at(work: _Cells, x: int):
@@ -300,6 +418,7 @@ def check_memory(world: World, configs: Sequence[SweepConfig], processes: int) -
     from rilnav.agents import limits, registry
     from rilnav.memory import require_memory
 
+    world = as_world(world)
     runs = []
     for config in configs:
         dqn = replace(config.ril.dqn, **_rl_budget(config)[0])
@@ -307,6 +426,12 @@ def check_memory(world: World, configs: Sequence[SweepConfig], processes: int) -
         runs += [limits.training_needs(registry.get("rl"), world, dqn),
                  limits.training_needs(registry.get("il"), world, config.ril.bc, num_demos=demos),
                  limits.training_needs(registry.get("ril"), world, replace(config.ril, dqn=dqn), num_demos=demos)]
+        for name in config.added:  # at the largest x: the most episodes, updates and demonstrations
+            entry = registry.get(name)
+            settings = entry.matched(config.ril) if entry.matched is not None else entry.config_type()
+            budget = _budget(entry, config, max(config.xs))
+            settings = entry.with_budgets(settings, budget.get("episodes"), budget.get("iterations"))
+            runs.append(limits.training_needs(entry, world, settings, num_demos=demos))
     peak = max(runs, key=lambda needs: sum(need.bytes for need in needs))
     test_maps = max(config.test_maps for config in configs)
     require_memory([*peak, *limits.played_need(world, test_maps, 2, "--test-maps")],
@@ -339,6 +464,16 @@ def _rl_at(work: _Cells, x: int):
 
 
 def _ril_at(work: _Cells, x: int) -> tuple[Any, float, dict]:
+    """(RIL's policy, its own training seconds, details) at x; kept for the task where an added algorithm reuses
+    it (DAgger takes its label counts), so it is trained once."""
+    from rilnav.agents import registry
+
+    if not any("ril" in registry.get(name).reuses for name in work.config.added):
+        return _train_ril(work, x)
+    return work.once(("ril", x), lambda: _train_ril(work, x))
+
+
+def _train_ril(work: _Cells, x: int) -> tuple[Any, float, dict]:
     import torch
 
     from rilnav.agents.api import train_ril_policy
@@ -412,7 +547,7 @@ def run_sweeps(world: World, configs: Sequence[SweepConfig], db: str | Path, bac
         written = record_references(store, world, configs[0].test_maps, max(config.seeds for config in configs))
         tasks, total = [], 0
         for config in configs:
-            total += len(config.xs) * len(config.algos) * config.seeds
+            total += len(config.xs) * len(config.trained) * config.seeds
             missing = missing_cells(config, store.done(config.sweep))
             tasks += [(world, config, seed, cells) for seed, cells in missing]
         # Seed by seed, so every sweep's first seeds are done early; within a seed the longest task first, so the
