@@ -118,9 +118,9 @@ def test_dqfd_pretraining_alone_clones_the_demonstrator(demos):
     config = dqfd.DQfDConfig(dqn=TINY_DQN, pretrain_epochs=40)
     columns = demonstration_transitions(demos, config.n_step, config.dqn.gamma, one_step=True)
     run = start_run(world, config.run_dqn, 0, one_step=True)
-    before = (run.q_net(torch.as_tensor(demos.observations)).argmax(1).numpy() == demos.actions).mean()
+    before = (run.q_net(torch.tensor(demos.observations)).argmax(1).numpy() == demos.actions).mean()
     dqfd.pretrain(run, config, columns, world.symmetries(), torch.device("cpu"))
-    after = (run.q_net(torch.as_tensor(demos.observations)).argmax(1).numpy() == demos.actions).mean()
+    after = (run.q_net(torch.tensor(demos.observations)).argmax(1).numpy() == demos.actions).mean()
     assert run.extra["pretrain_updates"] == dqfd.pretrain_updates(config, len(columns[1])) > 0
     assert after > 0.8 > before + 0.3
 

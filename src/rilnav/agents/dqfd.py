@@ -24,7 +24,6 @@ from rilnav.agents.policies import DQNPolicy
 from rilnav.agents.quality import check_beats_random
 from rilnav.agents.replay import demonstration_transitions
 from rilnav.agents.rl import DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, start_run, td_targets, train_dqn
-from rilnav.agents.rl import with_budget as dqn_with_budget
 from rilnav.checks import require_ints, require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.memory import Need
@@ -164,14 +163,6 @@ def train_dqfd(request):
 
 class DQfDPolicy(DQNPolicy):
     algo = "dqfd"
-
-
-def with_budget(config: DQfDConfig, episodes: int | None, iterations: int | None) -> DQfDConfig:
-    return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
-
-
-def unchecked(config: DQfDConfig) -> DQfDConfig:
-    return replace(config, dqn=replace(config.dqn, check_learning=False))
 
 
 def matched(ril) -> DQfDConfig:

@@ -19,8 +19,8 @@ import torch
 from rilnav.agents.il import BCConfig, train_bc
 from rilnav.agents.policies import BCPolicy, DQNPolicy
 from rilnav.agents.quality import check_beats_random
-from rilnav.agents.rl import DQNConfig, DQNRun, dqn_metrics, greedy_actions, start_run, train_dqn
-from rilnav.agents.rl import with_budget as dqn_with_budget
+from rilnav.agents.rl import (DQNConfig, DQNRun, dqn_metrics, greedy_actions, start_run, train_dqn,
+                             without_dqn_check)
 from rilnav.checks import require_ints, require_numbers
 from rilnav.memory import Need
 from rilnav.rollout import rollout
@@ -178,12 +178,8 @@ class JSRLPolicy(DQNPolicy):
     algo = "jsrl"
 
 
-def with_budget(config: JSRLConfig, episodes: int | None, iterations: int | None) -> JSRLConfig:
-    return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
-
-
 def unchecked(config: JSRLConfig) -> JSRLConfig:
-    return replace(config, dqn=replace(config.dqn, check_learning=False), bc=replace(config.bc, check_learning=False))
+    return replace(without_dqn_check(config), bc=replace(config.bc, check_learning=False))
 
 
 def matched(ril) -> JSRLConfig:

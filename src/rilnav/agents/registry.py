@@ -190,18 +190,18 @@ def _register_builtins() -> None:
                        check_world=qtable.check_world, memory=limits.qtable_needs))
     register(Algorithm("dqfd", "DQfD", "DQfD (Hester et al. 2018): DQN with demonstrations kept in replay, "
                        "n-step and large-margin losses, pre-training", dqfd.DQfDConfig, dqfd.train_dqfd,
-                       dqfd.DQfDPolicy, ("episodes", "iterations"), dqfd.with_budget, demonstrations=True,
-                       online=True, memory=dqfd.memory, matched=dqfd.matched, unchecked=dqfd.unchecked,
+                       dqfd.DQfDPolicy, ("episodes", "iterations"), rl.with_dqn_budget, demonstrations=True,
+                       online=True, memory=dqfd.memory, matched=dqfd.matched, unchecked=rl.without_dqn_check,
                        dqn_of=lambda config: config.run_dqn, sweep_axes=("episodes", "iterations", "demos")))
     register(Algorithm("jsrl", "JSRL", "JSRL (Uchendu et al. 2022): a BC guide plays the first h steps, h falling "
                        "by a curriculum", jsrl.JSRLConfig, jsrl.train_jsrl, jsrl.JSRLPolicy, ("episodes", "iterations"),
-                       jsrl.with_budget, demonstrations=True, online=True, reuses=("il",), memory=jsrl.memory,
+                       rl.with_dqn_budget, demonstrations=True, online=True, reuses=("il",), memory=jsrl.memory,
                        matched=jsrl.matched, unchecked=jsrl.unchecked, dqn_of=lambda config: config.dqn,
                        sweep_axes=("episodes", "iterations", "demos")))
     register(Algorithm("sqil", "SQIL", "SQIL (Reddy et al. 2020): DQN with reward 1 on demonstrations, 0 on its own "
                        "transitions", sqil.SQILConfig, sqil.train_sqil, sqil.SQILPolicy, ("episodes", "iterations"),
-                       sqil.with_budget, demonstrations=True, online=True, memory=sqil.memory, matched=sqil.matched,
-                       unchecked=sqil.unchecked, dqn_of=lambda config: config.dqn,
+                       rl.with_dqn_budget, demonstrations=True, online=True, memory=sqil.memory, matched=sqil.matched,
+                       unchecked=rl.without_dqn_check, dqn_of=lambda config: config.dqn,
                        sweep_axes=("episodes", "iterations", "demos")))
     register(Algorithm("dagger", "DAgger", "DAgger (Ross et al. 2011): BC plus expert labels of the states it visits, "
                        "as many as RIL's IL part gets", dagger.DAggerConfig, dagger.train_dagger, dagger.DAggerPolicy,

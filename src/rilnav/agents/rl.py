@@ -316,6 +316,16 @@ def with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) ->
     return DQNConfig(**{**dqn.to_dict(), "episodes": episodes, "iterations": iterations})
 
 
+def with_dqn_budget(config: Any, episodes: int | None, iterations: int | None) -> Any:
+    """A learner's config that holds its DQN in a `dqn` field (DQfD, JSRL, SQIL), with these budgets on it."""
+    return replace(config, dqn=with_budget(config.dqn, episodes, iterations))
+
+
+def without_dqn_check(config: Any) -> Any:
+    """A config with a `dqn` field, with that DQN's learning check off."""
+    return replace(config, dqn=replace(config.dqn, check_learning=False))
+
+
 def dqn_metrics(log: TrainingLog) -> dict:
     """The training figures a DQN run directory's metrics.json holds."""
     return {"episodes": log.episodes, "transitions": log.transitions, "updates": log.updates,

@@ -12,7 +12,7 @@ only scores the policy (evaluation, the learning check).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from functools import partial
 
 import numpy as np
@@ -22,7 +22,6 @@ from rilnav.agents.policies import DQNPolicy
 from rilnav.agents.quality import check_beats_random
 from rilnav.agents.replay import demonstration_transitions
 from rilnav.agents.rl import DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, td_loss, train_dqn
-from rilnav.agents.rl import with_budget as dqn_with_budget
 from rilnav.checks import require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.memory import Need
@@ -100,14 +99,6 @@ def train_sqil(request):
 
 class SQILPolicy(DQNPolicy):
     algo = "sqil"
-
-
-def with_budget(config: SQILConfig, episodes: int | None, iterations: int | None) -> SQILConfig:
-    return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
-
-
-def unchecked(config: SQILConfig) -> SQILConfig:
-    return replace(config, dqn=replace(config.dqn, check_learning=False))
 
 
 def matched(ril) -> SQILConfig:
