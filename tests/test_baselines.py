@@ -338,3 +338,12 @@ def test_rilnav_compare_refuses_an_unknown_algorithm_in_one_line(tmp_path):
                              "--out", "c"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "'dqn' cannot be compared" in result.stderr, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and not list(tmp_path.iterdir())
+
+
+def test_dqfd_flushes_denormals_only_while_it_trains():
+    tiny = 1e-40  # a float32 denormal
+    with dqfd.denormals_flushed():
+        inside = float(torch.tensor([tiny], dtype=torch.float32) * 1.0)
+    outside = float(torch.tensor([tiny], dtype=torch.float32) * 1.0)
+    assert outside > 0
+    assert inside == 0 or not torch.set_flush_denormal(False)  # (a CPU without flush-to-zero keeps them)
