@@ -1,4 +1,4 @@
-# `make demo`: create .venv, install rilnav, run the main job (`rilnav compare`, about 10 minutes).  `make test`: create/update .venv, run the tests.
+# `make demo`: create .venv, install rilnav, run the main job (`rilnav compare`: every learner, 5 seeds; docs/BENCHMARKS.md).  `make test`: create/update .venv, run the tests.
 VENV ?= .venv
 PYTHON ?= python3
 STAMP := $(VENV)/.installed-dev

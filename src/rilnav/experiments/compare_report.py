@@ -225,7 +225,8 @@ def bar_chart(path: str | Path, results: Results) -> Path:
                     continue
                 error = None if low is None or high is None else [[max(mean - low, 0.0)], [max(high - mean, 0.0)]]
                 axis.bar(i, mean, yerr=error, capsize=4, color=f"C{i}")
-            axis.set_xticks(range(len(names)), [label(n) for n in names])
+            axis.set_xticks(range(len(names)), [label(n) for n in names], rotation=30 if len(names) > 5 else 0,
+                            ha="right" if len(names) > 5 else "center")
             axis.set_xlim(-0.6, len(names) - 0.4)
             direction = "higher" if HIGHER_IS_BETTER[metric] else "lower"
             axis.set_title(f"{metric.replace('_', ' ')} ({direction} is better)")
