@@ -269,15 +269,38 @@ def test_a_resumed_baseline_equals_the_uninterrupted_one(tmp_path, demos, name):
     assert resumed.metrics["episodes"] == whole.metrics["episodes"]
 
 
-def test_rilnav_train_runs_and_resumes_a_baseline_from_the_cli(tmp_path):
+def test_rilnav_train_resumes_a_baseline_to_the_uninterrupted_result(tmp_path):
     from rilnav.cli.main import main
+    from rilnav.worlds import from_dict
 
     (tmp_path / "small.toml").write_text('height = 6\nwidth = 6\nn_obstacles = 3\nn_agents = 2\nmax_steps = 30\n'
                                          'obs_mode = "egocentric"\n')
-    run_dir = tmp_path / "run"
-    assert main(["train", "sqil", "--config", str(tmp_path / "small.toml"), "--episodes", "40", "--num-demos", "30",
-                 "--no-learning-check", "--no-progress", "--out", str(run_dir)]) == 0
-    assert load(run_dir).algo == "sqil" and not (run_dir / CHECKPOINT_FILE).exists()
+    common = ["--config", str(tmp_path / "small.toml"), "--num-demos", "30", "--no-learning-check", "--no-progress"]
+    whole = tmp_path / "whole"
+    assert main(["train", "sqil", "--episodes", "250", *common, "--out", str(whole)]) == 0
+    assert load(whole).algo == "sqil" and not (whole / CHECKPOINT_FILE).exists()
+    # The same training stopped at 100 episodes with the checkpoint the CLI writes, then resumed by the CLI.
+    world = from_dict(load(whole).world.to_dict())
+    config = sqil.SQILConfig(dqn=DQNConfig(episodes=250, check_learning=False))
+    part = tmp_path / "part"
+    part.mkdir()
+    saver = Checkpointer(part / CHECKPOINT_FILE, world, config.dqn, 0,
+                         job={"algo": "sqil", "config": config.to_dict(), "num_demos": 30})
+    class Stop(Exception):
+        pass
+
+    def stop_at_100(log):
+        if log.episodes >= 100:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train("sqil", world, num_demos=30, seed=0, algo_config=config, on_step=saver, callback=stop_at_100)
+    saver.save()
+    assert main(["train", "sqil", "--resume", str(part), "--no-progress"]) == 0
+    resumed, uninterrupted = load(part), load(whole)
+    assert resumed.metrics["updates"] == uninterrupted.metrics["updates"] > 0
+    for a, b in zip(resumed.network.state_dict().values(), uninterrupted.network.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
 
 
 @pytest.mark.parametrize("args, message", [

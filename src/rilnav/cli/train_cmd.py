@@ -42,8 +42,8 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
                        help="save the policy even if it learned nothing (BC at the majority action's accuracy, DQN "
                             "no better than random actions; by default that is an error, exit 2)")
     train.add_argument("--checkpoint-every", type=int, metavar="N",
-                       help="online learners (rl, ril, dqfd, jsrl, sqil): write RUN_DIR/checkpoint.safetensors every N training episodes "
-                            "(Ctrl-C always writes one)")
+                       help="online learners (rl, ril, dqfd, jsrl, sqil): write RUN_DIR/checkpoint.safetensors "
+                            "every N training episodes (Ctrl-C always writes one)")
     train.add_argument("--no-checkpoint-replay", action="store_true",
                        help="online learners: leave the replay buffer out of checkpoints (smaller; a resumed run then "
                             "differs)")
