@@ -11,8 +11,8 @@ from rilnav.cli.world import add_world_options, load_learning_world
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    compare = subparsers.add_parser("compare", help="train RIL and the other learners (RL, IL, DQfD, JSRL, SQIL, DAgger) "
-                                                   "over seeds and compare them (main job)")
+    compare = subparsers.add_parser("compare", help="train RIL and the other learners (RL, IL, DQfD, JSRL, SQIL, "
+                                                   "DAgger) over seeds and compare them (main job)")
     add_world_options(compare)
     compare.add_argument("--quick", action="store_true", help="1 seed, small budgets (a smoke run, about 30 s)")
     compare.add_argument("--seeds", type=int, help="training seeds (default 5; --quick: 1)")

@@ -1,7 +1,7 @@
 """`rilnav compare`, the main job: RIL and every other learner of the registry (RL, IL, DQfD, JSRL, SQIL, DAgger)
-trained on the same world with the same budgets, over several seeds, evaluated with the expert and a random policy on the same fixed test maps; mean and 95% t-interval over
-seeds per metric, paired comparisons of RIL with each baseline on the shared maps (`paired`); a JSON file, a
-markdown report, a bar chart and a GIF of RIL.
+trained on the same world with the same budgets, over several seeds, evaluated with the expert and a random
+policy on the same fixed test maps; mean and 95% t-interval over seeds per metric, paired comparisons of RIL with
+each baseline on the shared maps (`paired`); a JSON file, a markdown report, a bar chart and a GIF of RIL.
 
 Seeds run in a process pool (one torch thread each), so on a machine with more cores they spread out.
 """
@@ -286,7 +286,8 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
     if not (out_dir / "runs" / "seed0" / "ril").is_dir() or not _ril_gif(out_dir / "runs" / "seed0" / "ril",
                                                                           paths["gif"]):
         del paths["gif"]
-    compare_report.write_markdown(paths["markdown"], document["results"], title="rilnav compare: RIL and the other learners",
+    compare_report.write_markdown(paths["markdown"], document["results"],
+                                  title="rilnav compare: RIL and the other learners",
                                   config=document["config"], notes=report_notes(document),
                                   chart=paths["chart"].name, gif=paths["gif"].name if "gif" in paths else None,
                                   ablations=document.get("ablations"), paired=document.get("paired"))
