@@ -283,8 +283,8 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
         with atomic_write(path) as file:
             file.write(text.encode())
     compare_report.bar_chart(paths["chart"], document["results"])
-    if not (out_dir / "runs" / "seed0" / "ril").is_dir() or not _ril_gif(out_dir / "runs" / "seed0" / "ril",
-                                                                          paths["gif"]):
+    ril_run = out_dir / "runs" / "seed0" / "ril"
+    if not ril_run.is_dir() or not _ril_gif(ril_run, paths["gif"]):  # (no RIL in `--algos`, or a world not drawn)
         del paths["gif"]
     compare_report.write_markdown(paths["markdown"], document["results"],
                                   title="rilnav compare: RIL and the other learners",
