@@ -27,7 +27,8 @@ from torch import nn
 from rilnav.agents.policies import DQNPolicy
 from rilnav.agents.quality import check_beats_random
 from rilnav.agents.replay import demonstration_transitions
-from rilnav.agents.rl import DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, start_run, td_targets, train_dqn
+from rilnav.agents.rl import (DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, start_run, td_targets,
+                             train_dqn, update_target)
 from rilnav.checks import require_ints, require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.memory import Need
@@ -52,7 +53,7 @@ class DQfDConfig:
     """lambda3, the L2 penalty on the weights (the paper's 1e-5)."""
     pretrain_epochs: float = 10.0
     """Passes over the demonstrations alone (in batches of `dqn.batch_size`) before any interaction: the paper's
-    750,000 pre-training steps are for Atari; here they scale with the data (2,000 demonstrations: about 1,100)."""
+    750,000 pre-training steps are for Atari; here they scale with the data (2,000 demonstrations: about 1,300)."""
     demo_share: float = 0.25
     """Share of each batch drawn from the demonstrations once interaction starts (Ape-X DQfD's 25%)."""
 
@@ -130,12 +131,7 @@ def pretrain(run: DQNRun, config: DQfDConfig, demos: tuple[np.ndarray, ...], sym
     loss, updates = float("nan"), pretrain_updates(config, len(demos[1]))
     for step in range(1, updates + 1):
         loss = dqfd_update(run, symmetries, config=config, demos=demos, device=device, demo_share=1.0)
-        if config.dqn.target_tau is not None:
-            with torch.no_grad():
-                for target, online in zip(run.target_net.parameters(), run.q_net.parameters(), strict=True):
-                    target.lerp_(online, config.dqn.target_tau)
-        elif step % config.dqn.target_update_interval == 0:
-            run.target_net.load_state_dict(run.q_net.state_dict())
+        update_target(run, config.dqn, step)
     run.extra["pretrain_loss"] = loss
     run.extra["pretrain_updates"] = updates
     return loss

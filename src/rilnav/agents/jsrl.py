@@ -142,19 +142,18 @@ def train_jsrl(request):
     curriculum = Curriculum(horizons(start, config.stages), config.eval_every, config.tolerance)
     maps = world.seeds.validation(config.eval_maps, seed * world.seeds.dataset_stride + EVAL_OFFSET)
 
+    run = request.run if request.run is not None else start_run(world, config.dqn, seed, device)
+    curriculum.start(run)
+
     def on_step(run: DQNRun) -> None:
-        curriculum.start(run)
         if curriculum.due(run):
             returns = combined_returns(guide, run.q_net, world, maps, curriculum.horizon(run), device)
             curriculum.record(run, float(returns.mean()))
         if request.on_step is not None:
             request.on_step(run)
 
-    def behaviour(run: DQNRun, actions: np.ndarray) -> None:
-        curriculum.start(run)
-        guide_behaviour(guide, curriculum)(run, actions)
-
-    network, log, run = _train(world, config, seed, device, request, on_step, behaviour)
+    network, log = train_dqn(world, config.dqn, seed=seed, device=device, callback=request.callback, run=run,
+                             on_step=on_step, behaviour=guide_behaviour(guide, curriculum))
     state = run.extra["jsrl"]
     metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes, "horizons": curriculum.schedule,
                "final_horizon": curriculum.horizon(run), "evaluations": state["history"]}
@@ -163,15 +162,6 @@ def train_jsrl(request):
         check_beats_random(policy, world, seed, f"JSRL's DQN ({log.episodes} episodes, final horizon "
                            f"{curriculum.horizon(run)})", "train longer (episodes, iterations)")
     return policy
-
-
-def _train(world: World, config: JSRLConfig, seed: int, device: torch.device, request, on_step, behaviour
-           ) -> tuple[torch.nn.Module, object, DQNRun]:
-    """`train_dqn` with the hooks, handing back the run too (its `extra` holds the curriculum's record)."""
-    run = request.run if request.run is not None else start_run(world, config.dqn, seed, device)
-    network, log = train_dqn(world, config.dqn, seed=seed, device=device, callback=request.callback, run=run,
-                             on_step=on_step, behaviour=behaviour)
-    return network, log, run
 
 
 class JSRLPolicy(DQNPolicy):

@@ -288,13 +288,7 @@ def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
                 run.update_credit -= 1.0
                 log.last_loss = update(run, symmetries)
                 log.updates += 1
-                if config.target_tau is not None:
-                    with torch.no_grad():
-                        for target, online in zip(run.target_net.parameters(), run.q_net.parameters(),
-                                                  strict=True):
-                            target.lerp_(online, config.target_tau)
-                elif log.updates % config.target_update_interval == 0:
-                    run.target_net.load_state_dict(run.q_net.state_dict())
+                update_target(run, config, log.updates)
                 if snapshots is not None and snapshots.axis == "updates":
                     snapshots.observe(log, run.q_net, time.perf_counter() - start)
                 if config.iterations is not None and log.updates >= config.iterations:
@@ -314,6 +308,17 @@ def with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) ->
     if episodes is None and iterations is None:
         return dqn
     return DQNConfig(**{**dqn.to_dict(), "episodes": episodes, "iterations": iterations})
+
+
+def update_target(run: DQNRun, config: DQNConfig, updates: int) -> None:
+    """After gradient update number `updates`: a soft (Polyak) step of the target network, or every
+    `target_update_interval` updates a hard copy of the online network."""
+    if config.target_tau is not None:
+        with torch.no_grad():
+            for target, online in zip(run.target_net.parameters(), run.q_net.parameters(), strict=True):
+                target.lerp_(online, config.target_tau)
+    elif updates % config.target_update_interval == 0:
+        run.target_net.load_state_dict(run.q_net.state_dict())
 
 
 def with_dqn_budget(config: Any, episodes: int | None, iterations: int | None) -> Any:
@@ -353,7 +358,7 @@ def finished_budget(config: DQNConfig, log: TrainingLog) -> bool:
             or (config.iterations is not None and log.updates >= config.iterations))
 
 
-Update = Callable[[DQNRun, "Symmetries | None"], float]
+Update = Callable[[DQNRun, Symmetries | None], float]
 """One gradient step of a run (its networks, optimiser, buffer and random generator); returns the loss."""
 Behaviour = Callable[[DQNRun, np.ndarray], None]
 """Changes a run's behaviour actions (chosen from `run.obs`) in place before they are played."""
