@@ -73,11 +73,12 @@ class Demonstrations:
     def __post_init__(self) -> None:
         from rilnav.worlds.gridnav import GridNavWorld
 
-        if isinstance(self.config, GridNavWorld):
-            object.__setattr__(self, "config", self.config.config)
+        if isinstance(self.config, GridNavWorld) and self.config.demonstrator == "expert":
+            object.__setattr__(self, "config", self.config.config)  # (a world with another demonstrator stays one)
         if not isinstance(self.config, (GridNavConfig, World)):
             raise DemosError(f"config must be a GridNavConfig or a World, got {type(self.config).__name__}")
-        object.__setattr__(self, "obs_mode", self.config.obs_mode if isinstance(self.config, GridNavConfig) else "box")
+        grid = self.config.config if isinstance(self.config, GridNavWorld) else self.config
+        object.__setattr__(self, "obs_mode", grid.obs_mode if isinstance(grid, GridNavConfig) else "box")
         float_grids = self._freeze_arrays()
         self._check_observations(float_grids)
         self._check_transitions_and_episodes()
@@ -323,7 +324,7 @@ def load(path: str | Path) -> Demonstrations:
 
     try:
         config = from_dict(header["config"])
-        if isinstance(config, GridNavWorld):
+        if isinstance(config, GridNavWorld) and config.demonstrator == "expert":
             config = config.config
         return Demonstrations(**{name: data[name] for name in _ARRAYS}, config=config,
                               attempts=header["attempts"], attempt_successes=header["attempt_successes"],

@@ -53,6 +53,7 @@ def run_collect(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
     config = load_learning_world(args)
     config.require_expert("collecting demonstrations")
+    who = "expert" if getattr(config, "demonstrator", "expert") == "expert" else f"{config.demonstrator} demonstrator"
     demos.check_writable(args.out)
     from tqdm import tqdm
 
@@ -60,7 +61,7 @@ def run_collect(args: argparse.Namespace) -> int:
 
     with tqdm(total=args.episodes, unit="episode", disable=args.no_progress, file=sys.stderr) as bar:
         def progress(kept: int, attempted: int, successes: int) -> None:
-            bar.set_postfix(attempted=attempted, expert_success=f"{successes / attempted:.3f}", refresh=False)
+            bar.set_postfix(attempted=attempted, success=f"{successes / attempted:.3f}", refresh=False)
             bar.update(kept - bar.n)
 
         data = collect_demonstrations(config, args.episodes, seed=args.seed,
@@ -68,7 +69,7 @@ def run_collect(args: argparse.Namespace) -> int:
     path = demos.save(data, args.out)
     summary = data.summary()
     print(f"wrote {summary['episodes']} episodes, {summary['transitions']} transitions to {path} "
-          f"(expert success {summary['success_rate']:.3f} over {summary['attempts']} attempts)")
+          f"({who} success {summary['success_rate']:.3f} over {summary['attempts']} attempts)")
     return 0
 
 

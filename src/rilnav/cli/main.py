@@ -6,7 +6,7 @@ import os
 import sys
 
 from rilnav._version import __version__
-from rilnav.cli import compare_cmd, demos_cmd, env_show, play_cmd, sweep_cmd, train_cmd
+from rilnav.cli import compare_cmd, demos_cmd, env_show, play_cmd, suite_cmd, sweep_cmd, train_cmd
 from rilnav.cli.errors import EXIT_BAD_INPUT, ArgumentParser, UsageError
 
 
@@ -22,6 +22,7 @@ def build_parser() -> ArgumentParser:
     train_cmd.add_parsers(commands)
     compare_cmd.add_parser(commands)
     sweep_cmd.add_parsers(commands)
+    suite_cmd.add_parsers(commands)
     return parser
 
 

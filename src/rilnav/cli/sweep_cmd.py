@@ -30,7 +30,8 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     export.add_argument("--csv", required=True, metavar="OUT", help="CSV file to write")
     export.set_defaults(run=run_export_command)
 
-    report = subparsers.add_parser("report", help="figures and REPORT.md from a results database")
+    report = subparsers.add_parser("report", help="figures and REPORT.md from a sweep database, LEADERBOARD.md from "
+                                                 "a suite database")
     report.add_argument("db", metavar="FILE", help="results database")
     report.add_argument("--out", required=True, metavar="DIR", help="folder for the figures and REPORT.md")
     report.set_defaults(run=run_report_command)
@@ -175,13 +176,22 @@ def run_export_command(args: argparse.Namespace) -> int:
 
 
 def run_report_command(args: argparse.Namespace) -> int:
+    from rilnav.experiments.leaderboard import build_leaderboard
     from rilnav.experiments.report import build_report
+    from rilnav.experiments.store import ResultsStore
+    from rilnav.experiments.suite import suite_worlds
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
-    paths = build_report(args.db, out)
-    print(f"wrote {len(paths)} file(s) to {out}: {out / 'REPORT.md'}", file=sys.stderr)
+    store = ResultsStore(args.db, create=False)
+    suite = bool(suite_worlds(store))
+    paths = []
+    if not suite or any(not sweep.startswith("suite:") for sweep in store.sweep_configs()):
+        paths += build_report(args.db, out)  # the paper's sweeps
+    if suite:  # the suite's worlds: the leaderboard
+        paths += build_leaderboard(args.db, out, command=f"rilnav report {args.db} --out {args.out}")
+    print(f"wrote {len(paths)} file(s) to {out}: {paths[-1]}", file=sys.stderr)
     return 0
 
 

@@ -1,5 +1,6 @@
-"""CLI options shared by every command that takes a world: `--config FILE`, `--layout FILE` (GridNav) and
-`--env ID` (any registered Gymnasium env, MiniGrid's included).
+"""CLI options shared by every command that takes a world: `--world NAME` (a named world of the suite, or a world
+file), `--config FILE`, `--layout FILE` (GridNav) and `--env ID` (any registered Gymnasium env, MiniGrid's
+included).
 
 One rule for learning (docs/cli.md): the commands that train or collect demonstrations (`train`, `demos
 collect`, `compare`, `sweep`) see GridNav with egocentric observations unless a `--config` file sets
@@ -18,6 +19,8 @@ LEARNING_OBS_MODE = "egocentric"
 
 
 def add_world_options(parser: argparse.ArgumentParser, env: bool = True) -> None:
+    parser.add_argument("--world", metavar="NAME", help="a named world (`rilnav worlds` lists them) or a world file; "
+                                                       "learners train in it with its demonstrator")
     parser.add_argument("--config", metavar="FILE", help="world config as TOML (GridNavConfig fields)")
     parser.add_argument("--layout", metavar="FILE", help="a text map (A G X o .) to use instead of random maps")
     if env:
@@ -26,7 +29,12 @@ def add_world_options(parser: argparse.ArgumentParser, env: bool = True) -> None
 
 
 def load_world(args: argparse.Namespace) -> GridNavConfig:
-    """The GridNav world the options describe (defaults when neither is given); raises ValueError on bad input."""
+    """The GridNav world the options describe (defaults when none is given); raises ValueError on bad input."""
+    if getattr(args, "world", None) is not None:
+        world = _named_world(args)
+        if not hasattr(world, "config"):
+            raise ValueError(f"--world {args.world} is not a GridNav world: this command takes GridNav worlds")
+        return world.config
     config = GridNavConfig.from_toml(args.config) if args.config else GridNavConfig()
     if args.layout:
         path = Path(args.layout)
@@ -49,6 +57,8 @@ def load_world(args: argparse.Namespace) -> GridNavConfig:
 def load_learning_world(args: argparse.Namespace) -> World:
     """The world for commands that train learners or collect demonstrations: `--env`, or GridNav by the one
     rule above. Refused with a `ValueError` before any output exists."""
+    if getattr(args, "world", None) is not None:
+        return _named_world(args)
     env_id = getattr(args, "env", None)
     if env_id is not None:
         if args.config or args.layout:
@@ -60,6 +70,17 @@ def load_learning_world(args: argparse.Namespace) -> World:
     if not _sets_obs_mode(args.config):
         world = world.replace(obs_mode=LEARNING_OBS_MODE)
     return as_world(world)
+
+
+def _named_world(args: argparse.Namespace) -> World:
+    """The training world of `--world` (for a transfer world, the one its learners train in)."""
+    from rilnav.worlds import catalog
+
+    if args.config or args.layout or getattr(args, "env", None):
+        raise ValueError("--world names the whole world: drop --config, --layout and --env")
+    world = catalog.get(args.world).world
+    world.check()
+    return world
 
 
 def _sets_obs_mode(path: str | None) -> bool:

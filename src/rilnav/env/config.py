@@ -11,6 +11,8 @@ from typing import Any
 from rilnav.env.layouts import Layout, LayoutError, parse_layout
 
 OBS_MODES = ("grid", "egocentric")
+GENERATORS = ("random", "rooms")
+"""How random maps are laid out: obstacles anywhere, or rooms of `room_size` cells a side joined by one-cell doors."""
 MAX_SIDE = 512
 MAX_STEPS = 2**31 - 1
 """The core counts an episode's steps in int32: a larger `max_steps` could never be reached."""
@@ -75,6 +77,12 @@ class GridNavConfig:
     """A fixed text map (A G X o .); when set it decides the size, start, goal, obstacles and movers."""
     min_goal_distance: int = 1
     """Least Manhattan distance from start to goal on random maps (ignored with a `layout`)."""
+    generator: str = "random"
+    """Random maps' layout: "random" (`n_obstacles` anywhere) or "rooms" (walls cut the grid into rooms of
+    `room_size` a side, each wall between two rooms has one door at a random place, and `n_obstacles` more lie
+    in the rooms). Ignored with a `layout`."""
+    room_size: int = 4
+    """Side of a room's interior with the "rooms" generator (the last room of a row or column takes what is left)."""
     parsed_layout: Layout | None = field(default=None, init=False, repr=False, compare=False)
     """The parsed `layout`, filled in at construction."""
 
@@ -96,6 +104,14 @@ class GridNavConfig:
         if cells < 2:
             raise ValueError(f"height={height}, width={width}: the grid needs at least 2 cells (start and goal)")
         _require_int("n_agents", self.n_agents, 0, cells - 2, f" (a {height}x{width} grid also holds start and goal)")
+        if self.generator not in GENERATORS:
+            raise ValueError(f"generator={self.generator!r} is unknown: allowed {' or '.join(map(repr, GENERATORS))}")
+        _require_int("room_size", self.room_size, 2, MAX_SIDE)
+        if self.layout is None and self.generator == "rooms":
+            if max(height, width) < 2 * self.room_size + 1:
+                raise ValueError(f"room_size={self.room_size} leaves one room on a {height}x{width} grid: the rooms "
+                                 f"generator needs a side of at least 2 * room_size + 1 = {2 * self.room_size + 1}")
+            cells = room_cells(height, width, self.room_size)  # walls are not free cells
         if self.layout is None:
             most = min(int(MAX_OBSTACLE_FRACTION * cells), cells - 2 - self.n_agents)
             _require_int(
@@ -121,7 +137,7 @@ class GridNavConfig:
 
     def replace(self, **changes: Any) -> GridNavConfig:
         """A copy with some fields changed (validated again)."""
-        values = self.to_dict()
+        values = {f.name: getattr(self, f.name) for f in fields(self) if f.init}
         unknown = sorted(set(changes) - set(values))
         if unknown:
             raise ValueError(f"unknown config field(s) {', '.join(unknown)}: allowed {', '.join(values)}")
@@ -132,6 +148,8 @@ class GridNavConfig:
         """The fields as plain JSON/TOML values (without the derived `parsed_layout`)."""
         values = asdict(self)
         values.pop("parsed_layout")
+        if values["generator"] == "random":  # the rooms fields only where they apply, so that every random-map
+            del values["generator"], values["room_size"]  # world keeps the identity (and hash) it had before them
         return values
 
     @classmethod
@@ -177,6 +195,17 @@ class GridNavConfig:
             return cls.from_dict(data)
         except ValueError as error:
             raise ValueError(f"config file {path}: {error}") from None
+
+
+def wall_lines(side: int, room_size: int) -> tuple[int, ...]:
+    """The rows (or columns) that the rooms generator fills with wall: one after every `room_size` cells, with
+    at least one cell of room after the last."""
+    return tuple(range(room_size, side - 1, room_size + 1))
+
+
+def room_cells(height: int, width: int, room_size: int) -> int:
+    """Cells inside the rooms (not wall) of a rooms map, doors not counted."""
+    return (height - len(wall_lines(height, room_size))) * (width - len(wall_lines(width, room_size)))
 
 
 def max_view_size(height: int, width: int) -> int:

@@ -26,7 +26,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
-from rilnav.env.config import GridNavConfig
+from rilnav.env.config import GridNavConfig, wall_lines
 from rilnav.env.counter_rng import STREAM_MAP, STREAM_MOVERS, draw_key, key_below
 from rilnav.env.reach import COL_DELTA, ROW_DELTA, is_reachable_with
 
@@ -40,8 +40,8 @@ GRID_CHANNELS = ("obstacles", "agents", "goal", "self")
 EGO_CHANNELS = ("obstacles", "agents", "goal")
 
 # Integer parameters, packed for the kernels (one array argument instead of eleven).
-_H, _W, _N_OBST, _K, _MAX_STEPS, _ENDS, _WALL, _USE_LAYOUT, _VIEW, _MIN_DIST = range(10)
-_N_IPARAMS = 10
+_H, _W, _N_OBST, _K, _MAX_STEPS, _ENDS, _WALL, _USE_LAYOUT, _VIEW, _MIN_DIST, _ROOMS = range(11)
+_N_IPARAMS = 11
 # Float parameters.
 _R_GOAL, _R_COLL, _R_STEP = range(3)
 
@@ -52,11 +52,15 @@ class EnvParams:
 
     config: GridNavConfig
     iparams: np.ndarray
-    """(10,) int64 packed integer parameters."""
+    """(11,) int64 packed integer parameters."""
     fparams: np.ndarray
     """(3,) float64: reward_goal, reward_collision, reward_step."""
     template: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-    """The fixed layout as a batch of one: agent (1, 2), goal (1, 2), others (1, K, 2), obstacles (1, H, W)."""
+    """The fixed layout as a batch of one: agent (1, 2), goal (1, 2), others (1, K, 2), obstacles (1, H, W); with
+    the rooms generator, obstacles holds its walls (every door closed)."""
+    doors: np.ndarray
+    """(S, 4) int64, rooms generator only: per wall between two rooms, the cell (row, col) of the first place a
+    door may be, how many places there are (the door is drawn among them), and 1 if the wall runs along a row."""
     pair_cumulative: np.ndarray
     """(H*W,) int64: cumulative count of valid (start, goal) pairs by start cell, for uniform sampling."""
 
@@ -135,14 +139,32 @@ def make_params(config: GridNavConfig) -> EnvParams:
     others = np.zeros((1, k, 2), dtype=np.int32)
     obstacles = np.zeros((1, height, width), dtype=np.bool_)
     layout = config.parsed_layout
+    doors = np.zeros((0, 4), dtype=np.int64)
     if layout is not None:
         agent[0], goal[0] = layout.start, layout.goal
         others[0] = np.array(layout.movers, dtype=np.int32).reshape(k, 2)
         obstacles[0] = layout.obstacle_mask()
+    elif config.generator == "rooms":
+        iparams[_ROOMS] = 1
+        obstacles[0], doors = _room_walls(height, width, config.room_size)
     pair_cumulative = np.cumsum(_pair_counts(height, width, config.min_goal_distance))
-    for array in (iparams, fparams, agent, goal, others, obstacles, pair_cumulative):
+    for array in (iparams, fparams, agent, goal, others, obstacles, pair_cumulative, doors):
         array.flags.writeable = False
-    return EnvParams(config, iparams, fparams, (agent, goal, others, obstacles), pair_cumulative)
+    return EnvParams(config, iparams, fparams, (agent, goal, others, obstacles), doors=doors,
+                     pair_cumulative=pair_cumulative)
+
+
+def _room_walls(height: int, width: int, room_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rooms generator's walls (every door closed) and its door places (`EnvParams.doors`)."""
+    rows, cols = wall_lines(height, room_size), wall_lines(width, room_size)
+    walls = np.zeros((height, width), dtype=np.bool_)
+    walls[list(rows), :] = True
+    walls[:, list(cols)] = True
+    row_bands = list(zip((0, *(r + 1 for r in rows)), (*rows, height)))  # [first, end) of each band of rooms
+    col_bands = list(zip((0, *(c + 1 for c in cols)), (*cols, width)))
+    doors = [(first, col, end - first, 0) for col in cols for first, end in row_bands]  # walls down a column
+    doors += [(row, first, end - first, 1) for row in rows for first, end in col_bands]  # walls along a row
+    return walls, np.array(doors, dtype=np.int64).reshape(-1, 4)
 
 
 def _as_params(world: GridNavConfig | EnvParams) -> EnvParams:
@@ -174,7 +196,7 @@ def _empty_state(params: EnvParams, batch: int) -> EnvState:
 
 
 @njit(cache=True, nogil=True)
-def _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others, obstacles,
+def _reset_env(i, ip, pair_cumulative, doors, seed, episode, steps, agent, goal, others, obstacles,
                t_agent, t_goal, t_others, t_obstacles, shuffle, seen, queue):
     """Lay out episode `episode[i]` of env i: the fixed layout, or a random map with a reachable goal.
 
@@ -186,6 +208,9 @@ def _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others
         others[i] = t_others[0]
         obstacles[i] = t_obstacles[0]
         return True
+    if ip[_ROOMS]:
+        return _reset_rooms_env(i, ip, doors, seed, episode, agent, goal, others, obstacles, t_obstacles,
+                                shuffle, seen, queue)
     height, width, n_obstacles, k = ip[_H], ip[_W], ip[_N_OBST], ip[_K]
     cells = height * width
     n_pairs = pair_cumulative[cells - 1]
@@ -223,6 +248,48 @@ def _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others
         goal[i, 0], goal[i, 1] = goal_row, goal_col
         for j in range(k):
             cell = shuffle[n_obstacles + j]
+            others[i, j, 0], others[i, j, 1] = cell // width, cell % width
+        return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _reset_rooms_env(i, ip, doors, seed, episode, agent, goal, others, obstacles, t_obstacles, shuffle, seen, queue):
+    """A rooms map: the walls, one door per wall at a random place along it, then start, goal, `n_obstacles` more
+    obstacles and the movers on distinct free cells (a partial Fisher-Yates shuffle); the goal at least
+    `min_goal_distance` from the start and reachable from it, else the next attempt."""
+    height, width, n_obstacles, k = ip[_H], ip[_W], ip[_N_OBST], ip[_K]
+    n_doors = doors.shape[0]
+    for attempt in range(MAX_MAP_ATTEMPTS):
+        key = draw_key(seed[i], STREAM_MAP, episode[i], attempt)
+        obstacles[i] = t_obstacles[0]
+        for d in range(n_doors):
+            place = key_below(key, d, doors[d, 2])
+            if doors[d, 3]:  # a wall along a row: the door moves along the columns
+                obstacles[i, doors[d, 0], doors[d, 1] + place] = False
+            else:
+                obstacles[i, doors[d, 0] + place, doors[d, 1]] = False
+        free = 0
+        for cell in range(height * width):
+            if not obstacles[i, cell // width, cell % width]:
+                shuffle[free] = cell
+                free += 1
+        picks = 2 + n_obstacles + k
+        for j in range(picks):
+            swap = j + key_below(key, n_doors + j, free - j)
+            shuffle[j], shuffle[swap] = shuffle[swap], shuffle[j]
+        start_row, start_col = shuffle[0] // width, shuffle[0] % width
+        goal_row, goal_col = shuffle[1] // width, shuffle[1] % width
+        if abs(goal_row - start_row) + abs(goal_col - start_col) < ip[_MIN_DIST]:
+            continue
+        for j in range(n_obstacles):
+            obstacles[i, shuffle[2 + j] // width, shuffle[2 + j] % width] = True
+        if not is_reachable_with(obstacles[i], start_row, start_col, goal_row, goal_col, seen, queue):
+            continue
+        agent[i, 0], agent[i, 1] = start_row, start_col
+        goal[i, 0], goal[i, 1] = goal_row, goal_col
+        for j in range(k):
+            cell = shuffle[2 + n_obstacles + j]
             others[i, j, 0], others[i, j, 1] = cell // width, cell % width
         return True
     return False
@@ -298,19 +365,19 @@ def _scratch(obstacles):
 
 
 @njit(cache=True, nogil=True)
-def _reset_kernel(ip, pair_cumulative, mask, seed, episode, steps, agent, goal, others, obstacles,
+def _reset_kernel(ip, pair_cumulative, doors, mask, seed, episode, steps, agent, goal, others, obstacles,
                   t_agent, t_goal, t_others, t_obstacles):
     """Reset the envs where `mask`; returns the first env whose map could not be laid out, or -1."""
     shuffle, seen, queue = _scratch(obstacles)
     for i in range(seed.shape[0]):
-        if mask[i] and not _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others,
+        if mask[i] and not _reset_env(i, ip, pair_cumulative, doors, seed, episode, steps, agent, goal, others,
                                       obstacles, t_agent, t_goal, t_others, t_obstacles, shuffle, seen, queue):
             return i
     return -1
 
 
 @njit(cache=True, nogil=True)
-def _step_kernel(ip, fp, pair_cumulative, actions, autoreset, seed, episode, steps, agent, goal, others,
+def _step_kernel(ip, fp, pair_cumulative, doors, actions, autoreset, seed, episode, steps, agent, goal, others,
                  obstacles, t_agent, t_goal, t_others, t_obstacles, reward, terminated, truncated, success,
                  cause):
     """Step every env; those in `autoreset` start their next episode instead (reward 0, not done).
@@ -324,7 +391,7 @@ def _step_kernel(ip, fp, pair_cumulative, actions, autoreset, seed, episode, ste
     for i in range(seed.shape[0]):
         if autoreset[i]:
             episode[i] += 1
-            if not _reset_env(i, ip, pair_cumulative, seed, episode, steps, agent, goal, others, obstacles,
+            if not _reset_env(i, ip, pair_cumulative, doors, seed, episode, steps, agent, goal, others, obstacles,
                               t_agent, t_goal, t_others, t_obstacles, shuffle, seen, queue):
                 return i
             reward[i] = 0.0
@@ -451,7 +518,7 @@ def reset(world: GridNavConfig | EnvParams, seeds: np.ndarray | list[int],
 def reset_inplace(state: EnvState, mask: np.ndarray) -> None:
     """Lay out the current episode (`state.episode`) of the envs where `mask`, in place."""
     params = state.params
-    failed = _reset_kernel(params.iparams, params.pair_cumulative, mask, *state.arrays(), *params.template)
+    failed = _reset_kernel(params.iparams, params.pair_cumulative, params.doors, mask, *state.arrays(), *params.template)
     _raise_map_failure(state, failed)
 
 
@@ -510,7 +577,7 @@ def step_inplace(state: EnvState, actions: np.ndarray, autoreset: np.ndarray | N
         collision_cause=np.empty(batch, dtype=np.int8),
     )
     params = state.params
-    failed = _step_kernel(params.iparams, params.fparams, params.pair_cumulative, actions, autoreset,
+    failed = _step_kernel(params.iparams, params.fparams, params.pair_cumulative, params.doors, actions, autoreset,
                           *state.arrays(), *params.template, result.reward, result.terminated, result.truncated,
                           result.success, result.collision_cause)
     if failed <= -2:

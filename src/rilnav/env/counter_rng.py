@@ -28,6 +28,11 @@ def _mix(z: np.uint64) -> np.uint64:
     return z ^ (z >> _S31)
 
 
+mix = _mix
+"""The mixer, callable from Python on uint64 scalars or arrays (the noisy demonstrator draws with it)."""
+GOLDEN = _GOLDEN
+
+
 @njit(cache=True, nogil=True, inline="always")
 def draw_key(seed: np.uint64, stream: int, episode: int, counter: int) -> np.uint64:
     """The key of one (seed, stream, episode, counter): draws for several indices share it."""

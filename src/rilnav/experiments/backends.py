@@ -36,15 +36,16 @@ def check_backend(backend: str, address: str | None = None) -> None:
 
 
 def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Callable[[Any], None],
-              backend: str = "process", workers: int = 0, address: str | None = None) -> None:
+              backend: str = "process", workers: int = 0, address: str | None = None, retries: int = 0) -> None:
     """Call `on_result(function(*task))` for every task, in the order they finish, in this process.
 
     process: `workers` processes (0: one per core; 1: in this process). ray: a local Ray with `workers` CPUs
     (0: every core) when `address` is None, else the cluster at `address` ("auto", "ray://host:port").
-    Ctrl-C, a failed task or an error in `on_result` stops every other task at once (not when they finish)."""
+    Ctrl-C, a failed task or an error in `on_result` stops every other task at once (not when they finish).
+    `retries` (ray): times Ray runs a task again when the worker running it dies (for idempotent tasks only)."""
     check_backend(backend, address)
     if backend == "ray":
-        _run_ray(function, tasks, on_result, workers, address)
+        _run_ray(function, tasks, on_result, workers, address, retries)
         return
     workers = min(len(tasks), workers or cores())
     if workers <= 1:
@@ -120,11 +121,11 @@ def backend_session(backend: str, workers: int = 0, address: str | None = None) 
 
 
 def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Callable[[Any], None], workers: int,
-             address: str | None) -> None:
+             address: str | None, retries: int = 0) -> None:
     import ray
 
     with backend_session("ray", workers, address):
-        remote = ray.remote(num_cpus=1, max_retries=0)(function)
+        remote = ray.remote(num_cpus=1, max_retries=retries)(function)
         pending = [remote.remote(*task) for task in tasks]
         try:
             while pending:

@@ -110,7 +110,9 @@ class CompareConfig:
         return cls(**{"seeds": 1, "episodes": 150, "num_demos": 300, "quick": True, **overrides})
 
 
-def _ril_config(config: CompareConfig):
+def ril_config(config: CompareConfig):
+    """RIL's config in a comparison: these budgets, and the small validation budgets with `quick` or
+    `small_validation`."""
     from rilnav.agents.gate_training import GateConfig
     from rilnav.agents.il import BCConfig
     from rilnav.agents.ril import DEFAULT_VARIANT, RILConfig
@@ -131,7 +133,7 @@ def check_memory(world: World, config: CompareConfig) -> None:
     from rilnav.agents import limits, registry
     from rilnav.memory import require_memory
 
-    ril = _ril_config(config)
+    ril = ril_config(config)
     runs = [limits.training_needs(registry.get(name), world, matched_config(name, ril), num_demos=config.num_demos)
             for name in config.trained]
     peak = max(runs, key=lambda needs: sum(need.bytes for need in needs))
@@ -147,20 +149,18 @@ def matched_config(name: str, ril) -> object:
     return entry.matched(ril) if entry.matched is not None else entry.config_type()
 
 
-def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
-    """Train every learner of the registry with one seed and evaluate them on the test maps (runs in a worker
-    process)."""
+def train_learners(world: World, config: CompareConfig, seed: int) -> tuple[dict[str, object], dict[str, float]]:
+    """Every learner of `config.trained`, trained with one seed on the same demonstrations, and each one's
+    training seconds (the suite calls this too)."""
     import torch
 
     from rilnav.agents import registry
     from rilnav.agents.api import train
-    from rilnav.agents.gate import IntegratedPolicy
     from rilnav.expert.collect import collect_demonstrations
-    from rilnav.evaluate import run_episodes
 
     torch.set_num_threads(1)
-    start, seconds = time.perf_counter(), {}
-    ril_config = _ril_config(config)
+    seconds: dict[str, float] = {}
+    ril = ril_config(config)
     demos = collect_demonstrations(world, config.num_demos, seed=seed)
     # An algorithm that reuses others (RIL: the seed's IL and, in the paper variant, RL; JSRL: IL as its guide;
     # DAgger: IL, and RIL's label counts) starts from them: its extra cost is its own work, which the report lists.
@@ -168,11 +168,21 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
     for name in config.trained:
         entry = registry.get(name)
         clock = time.perf_counter()
-        policies[name] = train(name, world, seed=seed, algo_config=matched_config(name, ril_config),
+        policies[name] = train(name, world, seed=seed, algo_config=matched_config(name, ril),
                                demos=demos if entry.demonstrations else None,
                                parts={part: policies[part] for part in entry.reuses if part in policies})
         seconds[name] = time.perf_counter() - clock
+    return policies, seconds
 
+
+def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
+    """Train every learner of the registry with one seed and evaluate them on the test maps (runs in a worker
+    process)."""
+    from rilnav.agents.gate import IntegratedPolicy
+    from rilnav.evaluate import run_episodes
+
+    start = time.perf_counter()
+    policies, seconds = train_learners(world, config, seed)
     maps = world.seeds.test(config.test_maps)
     extra, ril = {}, policies.get("ril")
     if ril is not None:  # where RIL's gain comes from: its fine-tuned parts alone, and its mixture at w = 0.5
@@ -240,15 +250,15 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
 
     maps = world.seeds.test(config.test_maps)
     references = {}
-    expert = world.expert()
+    expert = world.planner()
     if expert is not None:
         references["expert"] = [evaluate(expert, world, maps).to_dict()]
     references["random"] = [evaluate(RandomPolicy(seed, world.n_actions), world, maps).to_dict()
                             for seed in range(config.seeds)]
-    ril_config = _ril_config(config)
+    ril = ril_config(config)
     return {
         **statistics(per_seed, references),
-        "config": {"world": world.to_dict(), "compare": asdict(config), "ril": ril_config.to_dict(),
+        "config": {"world": world.to_dict(), "compare": asdict(config), "ril": ril.to_dict(),
                    "workers": workers, "rilnav": __version__},
         "per_seed": per_seed,
         "seconds": time.perf_counter() - start,

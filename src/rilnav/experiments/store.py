@@ -136,6 +136,11 @@ class ResultsStore:
                 connection.execute("UPDATE sweeps SET config = ? WHERE sweep = ?",
                                    (json.dumps(config, sort_keys=True), sweep))
 
+    def sweep_hashes(self) -> dict[str, str]:
+        """Each recorded sweep's config hash."""
+        with _connect(self.path, False) as connection:
+            return {row["sweep"]: row["config_hash"] for row in connection.execute("SELECT * FROM sweeps")}
+
     def sweep_configs(self) -> dict[str, dict]:
         with _connect(self.path, False) as connection:
             return {row["sweep"]: json.loads(row["config"]) for row in connection.execute("SELECT * FROM sweeps")}

@@ -520,7 +520,7 @@ def record_references(store: ResultsStore, world: World, test_maps: int, seeds: 
     rows = []
     for algo, seed in wanted:
         started, clock = _now(), time.perf_counter()
-        policy = world.require_expert("the expert reference") if algo == "expert" \
+        policy = (world.planner() or world.require_expert("the expert reference")) if algo == "expert" \
             else RandomPolicy(seed, world.n_actions)
         metrics = evaluate(policy, world, test_seeds(test_maps)).to_dict()
         rows.append({"sweep": REFERENCE, "algo": algo, "x": 0, "seed": seed, **metrics, "config_hash": config_hash,

@@ -63,7 +63,9 @@ def from_dict(data: dict[str, Any]) -> World:
     if kind is None:
         from rilnav.worlds.gridnav import GridNavWorld
 
-        return GridNavWorld(GridNavConfig.from_dict(data))
+        fields = dict(data)
+        demonstrator = {key: fields.pop(key) for key in ("demonstrator", "demo_noise") if key in fields}
+        return GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
     if kind in ("gymnasium", "minigrid") and isinstance(data.get("id"), str) and isinstance(data.get("kwargs"), dict):
         return make(data["id"], **data["kwargs"])
     raise WorldError(f"unknown world description {data!r}: expected GridNav fields, or kind gymnasium/minigrid "

@@ -120,8 +120,14 @@ class World(ABC):
         """JSON-ready description; `rilnav.worlds.from_dict` rebuilds the world from it."""
 
     def expert(self) -> StatePolicy | None:
-        """A planner that labels the states of a running batch (demonstrations, DAgger); None if there is none."""
+        """The demonstrator: a planner that labels the states of a running batch (demonstrations, DAgger labels);
+        None if there is none."""
         return None
+
+    def planner(self) -> StatePolicy | None:
+        """The world's best planner, the expert reference line of reports. The same as `expert()` unless the
+        world's demonstrator is imperfect (a GridNav world with a blind or noisy demonstrator)."""
+        return self.expert()
 
     def vector_state(self, envs: VectorEnv) -> Any:
         """What the expert reads of a running `vector_env` (so it can label the states a learner is in)."""

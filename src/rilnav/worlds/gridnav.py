@@ -41,13 +41,23 @@ class GridNavEpisodes:
         self._fresh = False
 
 
-class GridNavWorld(World):
-    """rilnav's grid world (docs/environment.md) in the configuration `config`."""
+DEMONSTRATORS = ("expert", "blind", "noisy")
+"""Who gives a GridNav world's demonstrations and DAgger labels: the expert planner, the planner blind to the
+moving agents (`ShortestPathPolicy`), or the expert with a share `demo_noise` of random actions."""
 
-    def __init__(self, config: GridNavConfig) -> None:
+
+class GridNavWorld(World):
+    """rilnav's grid world (docs/environment.md) in the configuration `config`, with its demonstrator."""
+
+    def __init__(self, config: GridNavConfig, demonstrator: str = "expert", demo_noise: float = 0.25) -> None:
         if not isinstance(config, GridNavConfig):
             raise ValueError(f"config must be a GridNavConfig, got {type(config).__name__}")
+        if demonstrator not in DEMONSTRATORS:
+            raise ValueError(f"demonstrator={demonstrator!r} is unknown: allowed {', '.join(DEMONSTRATORS)}")
+        if isinstance(demo_noise, bool) or not isinstance(demo_noise, (int, float)) or not 0 <= demo_noise <= 1:
+            raise ValueError(f"demo_noise={demo_noise!r} must be a number between 0 and 1")
         self.config = config
+        self.demonstrator, self.demo_noise = demonstrator, float(demo_noise)
         self.name = "gridnav" if config.layout is None else "gridnav (fixed map)"
         self.encoder = "recentred-planes" if config.obs_mode == "grid" else "auto"
         self.collision_ends_episode = config.collision_ends_episode
@@ -74,6 +84,16 @@ class GridNavWorld(World):
         return envs.state
 
     def expert(self):
+        from rilnav.expert.noisy import NoisyPolicy
+        from rilnav.expert.planner import ExpertPolicy, ShortestPathPolicy
+
+        if self.demonstrator == "blind":
+            return ShortestPathPolicy(self.config)
+        if self.demonstrator == "noisy":
+            return NoisyPolicy(ExpertPolicy(self.config), self.demo_noise)
+        return ExpertPolicy(self.config)
+
+    def planner(self):
         from rilnav.expert.planner import ExpertPolicy
 
         return ExpertPolicy(self.config)
@@ -104,14 +124,25 @@ class GridNavWorld(World):
         return f"{self.config.obs_mode} observations"
 
     def to_dict(self) -> dict[str, Any]:
-        return self.config.to_dict()
+        """The config's fields, and the demonstrator where it is not the expert (so an expert world's identity is
+        its config alone, as before demonstrators existed)."""
+        values = self.config.to_dict()
+        if self.demonstrator != "expert":
+            values["demonstrator"] = self.demonstrator
+        if self.demonstrator == "noisy":
+            values["demo_noise"] = self.demo_noise
+        return values
 
     def describe(self) -> str:
         c = self.config
-        return f"GridNav {c.height}x{c.width}, {c.n_obstacles} obstacles, {c.n_agents} moving agents, {c.obs_mode}"
+        rooms = f", rooms of {c.room_size}" if c.generator == "rooms" and c.layout is None else ""
+        demos = {"expert": "", "blind": ", mover-blind demonstrator",
+                 "noisy": f", demonstrator {self.demo_noise:.0%} random"}[self.demonstrator]
+        return (f"GridNav {c.height}x{c.width}{rooms}, {c.n_obstacles} obstacles, {c.n_agents} moving agents, "
+                f"{c.obs_mode}{demos}")
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, GridNavWorld) and other.config == self.config
+        return isinstance(other, GridNavWorld) and other.to_dict() == self.to_dict()
 
     def __hash__(self) -> int:
-        return hash(self.config)
+        return hash((self.config, self.demonstrator, self.demo_noise))

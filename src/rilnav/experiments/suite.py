@@ -1,0 +1,258 @@
+"""`rilnav suite`: every learner of the registry on every named world (`rilnav.worlds.catalog`), several seeds,
+the same test maps per world, the expert (the world's true planner), its demonstrator where that is another
+policy, and a random policy as references; every row in the results database (`store`), resumable.
+
+Rows: sweep `suite:WORLD`, x = 0, one per (algorithm, seed), each with its per-map outcomes (the leaderboard's
+paired comparisons need them). The world's identity (its train and test worlds) and the budgets are the sweep's
+recorded configuration: resuming with another one is refused. The algorithms and seeds may grow on a resume.
+
+A task is one (training world, seed): it trains every learner still missing there (and what they reuse, which is
+trained again: training is deterministic per seed) and tests each one in every named world that trains in the same
+world, so `default` and `transfer` share their training. The references are one task per world.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+from rilnav.checks import require_bools, require_ints
+from rilnav.experiments.backends import run_tasks
+from rilnav.experiments.compare import CompareConfig, algorithms, ril_config, train_learners
+from rilnav.experiments.store import ResultsStore, StoreError
+from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
+from rilnav.worlds.catalog import NamedWorld
+
+PREFIX = "suite:"
+REFERENCES = ("expert", "demonstrator", "random")
+RAY_RETRIES = 3
+QUICK_WORLDS = ("default", "crowded", "rooms-blind", "transfer")
+"""`--quick`'s worlds (all GridNav, so it fits its 5 minutes): one of each kind of difficulty and the transfer."""
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    """What the suite runs; invalid values raise `ValueError` naming the field."""
+
+    worlds: tuple[str, ...] = ()
+    """Named worlds or world files; empty: every shipped world (`--quick`: `QUICK_WORLDS`)."""
+    algos: tuple[str, ...] = ()
+    """Learners; empty: every learner of the registry."""
+    seeds: int = 5
+    test_maps: int = 500
+    episodes: int = 1000
+    """DQN training episodes (RL and the DQN of every hybrid)."""
+    num_demos: int = 2000
+    """Demonstrations from each world's demonstrator."""
+    quick: bool = False
+    """`rilnav compare --quick`'s budgets in every world (a smoke run of the whole suite)."""
+
+    def __post_init__(self) -> None:
+        require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)
+        require_ints(self, ("test_maps",), high=RANGE_SIZE)
+        require_ints(self, ("episodes",))
+        require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)
+        require_bools(self, ("quick",))
+        for field in ("worlds", "algos"):
+            value = getattr(self, field)
+            if isinstance(value, str) or not all(isinstance(name, str) for name in value):
+                raise ValueError(f"{field}={value!r} must be a list of names")
+            object.__setattr__(self, field, tuple(dict.fromkeys(value)))
+        algorithms(self.algos)  # an unknown learner is refused here
+
+    @classmethod
+    def for_quick(cls, **overrides: object) -> SuiteConfig:
+        """`--quick`: 1 seed, 200 test maps, compare's quick budgets (150 episodes, 300 demonstrations)."""
+        return cls(**{"seeds": 1, "test_maps": 200, "episodes": 150, "num_demos": 300, "quick": True, **overrides})
+
+    @property
+    def trained(self) -> tuple[str, ...]:
+        return algorithms(self.algos)
+
+    def world_names(self) -> tuple[str, ...]:
+        from rilnav.worlds import catalog
+
+        return self.worlds or (QUICK_WORLDS if self.quick else catalog.names())
+
+    def compare_config(self, named: NamedWorld, algos: Sequence[str]) -> CompareConfig:
+        """The comparison each (world, seed) runs: these budgets, the learning checks off (a learner that stays at
+        chance in a hard world is a row of the leaderboard, flagged there, not an abort), and RIL's small
+        validation budgets where the world is a Python Gymnasium env (slow to play)."""
+        from rilnav.worlds.gridnav import GridNavWorld
+
+        return CompareConfig(seeds=self.seeds, episodes=self.episodes, num_demos=self.num_demos,
+                             test_maps=self.test_maps, quick=self.quick, check_learning=False, algos=tuple(algos),
+                             small_validation=not isinstance(named.world, GridNavWorld))
+
+    def identity(self, named: NamedWorld) -> dict:
+        """What a world's rows depend on (not the algorithms or seeds, which a resume may add to)."""
+        return {"world": named.identity(), "test_maps": self.test_maps, "episodes": self.episodes,
+                "num_demos": self.num_demos, "quick": self.quick,
+                "ril": ril_config(self.compare_config(named, ())).to_dict()}
+
+    def config_hash(self, named: NamedWorld) -> str:
+        return hashlib.sha256(json.dumps(self.identity(named), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def load_worlds(config: SuiteConfig) -> list[NamedWorld]:
+    """The named worlds of `config`, each checked (it can make an episode); a bad name or file is a ValueError."""
+    from rilnav.worlds import catalog
+
+    worlds = [catalog.get(name) for name in config.world_names()]
+    for named in worlds:
+        named.world.check()
+        named.test_world.check()
+    from rilnav.agents import registry
+
+    needing = [name for name in config.trained if registry.get(name).demonstrations]
+    for named in worlds if needing else ():
+        named.world.require_expert(f"{', '.join(needing)} in world {named.name}")
+    return worlds
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+def _closure(names: Sequence[str]) -> tuple[str, ...]:
+    """`names` and what they reuse, in registry order."""
+    from rilnav.agents import registry
+
+    wanted, stack = set(), list(names)
+    while stack:
+        name = stack.pop()
+        if name not in wanted:
+            wanted.add(name)
+            stack.extend(part for part in registry.get(name).reuses if part in algorithms())
+    return tuple(name for name in algorithms() if name in wanted)
+
+
+def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, missing: dict[str, tuple[str, ...]]
+                      ) -> list[dict]:
+    """Train the learners missing in any world of `group` (which all train in the same world) with one seed, and
+    test each in every world of the group that misses it. Rows without `config_hash` (the coordinator adds it)."""
+    from rilnav._version import __version__
+    from rilnav.evaluate import run_episodes
+
+    wanted = sorted({name for names in missing.values() for name in names})
+    train_world = group[0].world
+    started = _now()
+    policies, seconds = train_learners(train_world, config.compare_config(group[0], _closure(wanted)), seed)
+    rows = []
+    for named in group:
+        maps = named.test_world.seeds.test(config.test_maps)
+        for name in missing.get(named.name, ()):
+            clock = time.perf_counter()
+            outcomes = run_episodes(policies[name], named.test_world, maps)
+            metrics = outcomes.summary().to_dict()
+            rows.append({"sweep": PREFIX + named.name, "algo": name, "x": 0, "seed": seed, **metrics,
+                         "outcomes": outcomes.to_dict(), "version": __version__,
+                         "duration_seconds": seconds[name] + time.perf_counter() - clock, "started_at": started,
+                         "finished_at": _now(), "details": {"train_seconds": round(seconds[name], 3)}})
+    return rows
+
+
+def run_reference_task(named: NamedWorld, config: SuiteConfig, missing: tuple[tuple[str, int], ...]) -> list[dict]:
+    """The reference rows of one world: the expert once, its demonstrator once (where it is another policy), a
+    random policy per seed, on the world's test maps."""
+    from rilnav._version import __version__
+    from rilnav.evaluate import run_episodes
+    from rilnav.policy import RandomPolicy
+
+    world = named.test_world
+    maps = world.seeds.test(config.test_maps)
+    rows = []
+    for algo, seed in missing:
+        clock, started = time.perf_counter(), _now()
+        policy = {"expert": world.planner, "demonstrator": named.world.expert,
+                  "random": lambda: RandomPolicy(seed, world.n_actions)}[algo]()
+        outcomes = run_episodes(policy, world, maps)
+        rows.append({"sweep": PREFIX + named.name, "algo": algo, "x": 0, "seed": seed,
+                     **outcomes.summary().to_dict(), "outcomes": outcomes.to_dict(), "version": __version__,
+                     "duration_seconds": time.perf_counter() - clock, "started_at": started, "finished_at": _now(),
+                     "details": {}})
+    return rows
+
+
+def _references(named: NamedWorld, seeds: int) -> list[tuple[str, int]]:
+    wanted = [("expert", 0)] if named.test_world.planner() is not None else []
+    if not named.is_transfer and getattr(named.world, "demonstrator", "expert") != "expert":
+        wanted.append(("demonstrator", 0))
+    return wanted + [("random", seed) for seed in range(seeds)]
+
+
+def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> list[tuple[Callable, tuple]]:
+    """The tasks still to run: (function, arguments), references first, then (training world, seed) groups."""
+    done = {named.name: store.done(PREFIX + named.name) for named in worlds}
+    tasks: list[tuple[Callable, tuple]] = []
+    for named in worlds:
+        missing = tuple((algo, seed) for algo, seed in _references(named, config.seeds)
+                        if (algo, 0, seed) not in done[named.name])
+        if missing:
+            tasks.append((run_reference_task, (named, config, missing)))
+    groups: dict[str, list[NamedWorld]] = {}
+    for named in worlds:
+        groups.setdefault(json.dumps(named.world.to_dict(), sort_keys=True), []).append(named)
+    for seed in range(config.seeds):
+        for group in groups.values():
+            missing = {named.name: tuple(name for name in config.trained if (name, 0, seed) not in done[named.name])
+                       for named in group}
+            missing = {name: algos for name, algos in missing.items() if algos}
+            if missing:
+                tasks.append((run_training_task, (group, config, seed, missing)))
+    return tasks
+
+
+def _call(function: Callable, arguments: tuple) -> list[dict]:
+    return function(*arguments)
+
+
+def run_suite(config: SuiteConfig, db: str | Path, backend: str = "process", workers: int = 0,
+              address: str | None = None, progress: Callable[[int, int, list[dict]], None] | None = None) -> int:
+    """Run what the database still lacks; returns the number of rows written. Refuses (before any task) a
+    database holding one of these worlds with another configuration."""
+    from rilnav.experiments.compare import warm_up
+
+    worlds = load_worlds(config)
+    store = ResultsStore(db)
+    hashes = {named.name: config.config_hash(named) for named in worlds}
+    known = store.sweep_hashes()
+    for named in worlds:  # every world checked before any is recorded
+        if known.get(PREFIX + named.name, hashes[named.name]) != hashes[named.name]:
+            raise StoreError(f"results database {db} holds sweep {PREFIX + named.name!r} run with another "
+                             f"configuration (hash {known[PREFIX + named.name]}, now {hashes[named.name]}); use "
+                             "another --db")
+    for named in worlds:
+        store.register_sweep(PREFIX + named.name, {**config.identity(named), "description": named.description,
+                                                   "seeds": config.seeds, "algos": list(config.trained)},
+                             hashes[named.name], _now())
+    tasks = plan(config, worlds, store)
+    for named in worlds:
+        warm_up(named.test_world)
+    written, finished = 0, 0
+
+    def on_result(rows: list[dict]) -> None:
+        nonlocal written, finished
+        for row in rows:
+            row["config_hash"] = hashes[row["sweep"].removeprefix(PREFIX)]
+        written += store.add(rows)
+        finished += 1
+        if progress is not None:
+            progress(finished, len(tasks), rows)
+
+    # A task only returns rows (the coordinator writes them, each once), so running it again after its worker died
+    # is safe: Ray does, up to RAY_RETRIES times (a killed node or worker costs that task's time, not the suite).
+    run_tasks(_call, tasks, on_result, backend, workers, address, retries=RAY_RETRIES)
+    return written
+
+
+def suite_worlds(store: ResultsStore) -> dict[str, dict]:
+    """World name -> its recorded configuration, for the suite's sweeps of a database (empty if it has none)."""
+    return {sweep.removeprefix(PREFIX): config for sweep, config in store.sweep_configs().items()
+            if sweep.startswith(PREFIX)}
+

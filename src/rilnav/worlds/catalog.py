@@ -1,0 +1,139 @@
+"""Named worlds: the suite's worlds shipped as TOML files with the package (`rilnav worlds` lists them), or any
+world file a user writes in the same format.
+
+A world file holds a one-line `description`, its expert's measured success (`expert_success`, on 1,000 test maps,
+`benchmarks/suite_experts.py`), and one of:
+- `[world]`: GridNav config fields (docs/environment.md), with `demonstrator` ("expert", "blind" or "noisy") and
+  `demo_noise` beside them;
+- `env = "ID"`: a registered Gymnasium env (MiniGrid's Dynamic-Obstacles);
+- `train = "NAME"` and `test = "NAME"`: learners are trained in one named world and tested in another
+  (generalisation, e.g. `transfer`).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from rilnav.env.config import GridNavConfig
+from rilnav.worlds.base import World, WorldError
+
+_KEYS = {"description", "expert_success", "order", "world", "env", "train", "test"}
+_WORLD_KEYS = ("demonstrator", "demo_noise")
+
+
+@dataclass(frozen=True)
+class NamedWorld:
+    """A world of the suite: learners train in `world` and are tested in `test_world` (the same one, but for a
+    transfer world)."""
+
+    name: str
+    description: str
+    world: World
+    test_world: World
+    expert_success: float | None = None
+    """The expert's success on 1,000 test maps of `test_world`, as measured when the file was written."""
+
+    @property
+    def is_transfer(self) -> bool:
+        return self.test_world != self.world
+
+    def identity(self) -> dict[str, Any]:
+        """What results in this world depend on: the two worlds' descriptions."""
+        return {"name": self.name, "train": self.world.to_dict(), "test": self.test_world.to_dict()}
+
+
+def _named_folder():
+    return resources.files("rilnav.worlds") / "named"
+
+
+def names() -> tuple[str, ...]:
+    """The shipped worlds in the suite's order (each file's `order`, then its name)."""
+    files = [entry for entry in _named_folder().iterdir() if entry.name.endswith(".toml")]
+    ranked = sorted((_read(entry, entry.name).get("order", 99), entry.name.removesuffix(".toml")) for entry in files)
+    return tuple(name for _, name in ranked)
+
+
+def get(name: str) -> NamedWorld:
+    """A shipped world by name, or a world file by path; a `WorldError` naming the choices otherwise."""
+    if not isinstance(name, str) or not name:
+        raise WorldError(f"world name must be a non-empty string, got {name!r}")
+    entry = _named_folder() / f"{name}.toml"
+    if "/" not in name and not name.endswith(".toml") and entry.is_file():
+        return _parse(name, _read(entry, f"world {name}"), (name,))
+    path = Path(name)
+    if path.suffix == ".toml" and path.is_file():
+        return _parse(path.stem, _read(path, f"world file {path}"), (path.stem,))
+    raise WorldError(f"world {name!r} is unknown: allowed {', '.join(names())}, or a world file (.toml)")
+
+
+def _read(entry, label: str) -> dict[str, Any]:
+    try:
+        data = tomllib.loads(entry.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as error:
+        raise WorldError(f"{label} cannot be read: {error}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise WorldError(f"{label} is not valid TOML: {error}") from None
+    return data
+
+
+def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...]) -> NamedWorld:
+    label = f"world {name}"
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise WorldError(f"{label}: unknown key(s) {', '.join(unknown)}: allowed {', '.join(sorted(_KEYS))}")
+    description = data.get("description")
+    if not isinstance(description, str) or not description.strip():
+        raise WorldError(f"{label}: description must be a non-empty string")
+    expert = data.get("expert_success")
+    if expert is not None and (isinstance(expert, bool) or not isinstance(expert, (int, float))
+                               or not 0 <= expert <= 1):
+        raise WorldError(f"{label}: expert_success={expert!r} must be a number between 0 and 1")
+    kinds = [key for key in ("world", "env", "train") if key in data]
+    if len(kinds) != 1 or ("test" in data) != ("train" in data):
+        raise WorldError(f"{label}: give exactly one of [world], env = \"ID\", or train = \"NAME\" with "
+                         "test = \"NAME\"")
+    if "train" in data:
+        parts = []
+        for key in ("train", "test"):
+            other = data[key]
+            if not isinstance(other, str) or other in resolving:
+                raise WorldError(f"{label}: {key}={other!r} must name another world")
+            parts.append(_shipped(other, (*resolving, other)))
+        if any(part.is_transfer for part in parts):
+            raise WorldError(f"{label}: train and test must name worlds that are not transfer worlds themselves")
+        return NamedWorld(name, description, parts[0].world, parts[1].world, expert)
+    world = _env_world(label, data["env"]) if "env" in data else _grid_world(label, data["world"])
+    return NamedWorld(name, description, world, world, expert)
+
+
+def _shipped(name: str, resolving: tuple[str, ...]) -> NamedWorld:
+    """A shipped world named inside another world's file (`resolving`: the chain of names, against cycles)."""
+    entry = _named_folder() / f"{name}.toml"
+    if not entry.is_file():
+        raise WorldError(f"world {resolving[0]}: {name!r} is not a shipped world: allowed {', '.join(names())}")
+    return _parse(name, _read(entry, f"world {name}"), resolving)
+
+
+def _env_world(label: str, env_id: Any) -> World:
+    from rilnav.worlds import make
+
+    if not isinstance(env_id, str):
+        raise WorldError(f"{label}: env={env_id!r} must be a Gymnasium env id")
+    return make(env_id)
+
+
+def _grid_world(label: str, table: Any) -> World:
+    from rilnav.worlds.gridnav import GridNavWorld
+
+    if not isinstance(table, dict):
+        raise WorldError(f"{label}: [world] must be a table of GridNav fields")
+    fields = dict(table)
+    demonstrator = {key: fields.pop(key) for key in _WORLD_KEYS if key in fields}
+    try:
+        return GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
+    except ValueError as error:
+        raise WorldError(f"{label}: {error}") from None

@@ -1,0 +1,276 @@
+"""The suite's worlds (rooms generator, demonstrators, named worlds), `rilnav suite` and its leaderboard."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pytest
+
+from rilnav.cli.main import main
+from rilnav.env import core
+from rilnav.env.config import GridNavConfig, wall_lines
+from rilnav.expert.planner import ExpertPolicy, ShortestPathPolicy
+from rilnav.experiments.leaderboard import build_leaderboard, load_boards
+from rilnav.experiments.store import ResultsStore
+from rilnav.experiments.suite import PREFIX, SuiteConfig, run_suite
+from rilnav.worlds import WorldError, catalog, from_dict
+from rilnav.worlds.gridnav import GridNavWorld
+
+ROOMS = GridNavConfig(height=14, width=14, generator="rooms", room_size=4, n_obstacles=6, n_agents=6,
+                      min_goal_distance=8)
+
+
+# ------------------------------------------------------------------------------------------------ rooms
+
+
+def _reachable(obstacles: np.ndarray, start, goal) -> bool:
+    seen, queue = {tuple(start)}, deque([tuple(start)])
+    while queue:
+        row, col = queue.popleft()
+        if (row, col) == tuple(goal):
+            return True
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            r, c = row + dr, col + dc
+            if 0 <= r < obstacles.shape[0] and 0 <= c < obstacles.shape[1] and not obstacles[r, c] \
+                    and (r, c) not in seen:
+                seen.add((r, c))
+                queue.append((r, c))
+    return False
+
+
+def test_rooms_maps_have_walls_with_one_door_per_wall_and_a_reachable_goal():
+    state = core.reset(ROOMS.replace(n_obstacles=0), np.arange(50))
+    rows = cols = wall_lines(14, 4)
+    assert rows == (4, 9)
+    bands = [(0, 4), (5, 9), (10, 14)]
+    for i in range(50):
+        obstacles = state.obstacles[i]
+        for line in rows:  # a wall along a row: exactly one open cell per band of columns
+            for first, end in bands:
+                assert (~obstacles[line, first:end]).sum() == 1
+        for line in cols:
+            for first, end in bands:
+                assert (~obstacles[first:end, line]).sum() == 1
+        for line in rows:  # wall crossings stay closed
+            for other in cols:
+                assert obstacles[line, other]
+        assert _reachable(obstacles, state.agent[i], state.goal[i])
+        assert abs(state.agent[i] - state.goal[i]).sum() >= 8
+        assert not obstacles[tuple(state.agent[i])] and not obstacles[tuple(state.goal[i])]
+        for mover in state.others[i]:
+            assert not obstacles[tuple(mover)]
+
+
+def test_rooms_maps_are_a_function_of_the_seed_alone():
+    together = core.reset(ROOMS, np.arange(20))
+    alone = core.reset(ROOMS, [13])
+    np.testing.assert_array_equal(together.obstacles[13], alone.obstacles[0])
+    np.testing.assert_array_equal(together.others[13], alone.others[0])
+    assert not np.array_equal(together.obstacles[0], together.obstacles[1])
+
+
+def test_rooms_fields_are_validated_and_random_worlds_keep_their_identity():
+    with pytest.raises(ValueError, match="generator='mazes' is unknown"):
+        GridNavConfig(generator="mazes")
+    with pytest.raises(ValueError, match="room_size=5 leaves one room"):
+        GridNavConfig(generator="rooms", room_size=5)
+    with pytest.raises(ValueError, match="room_size=1"):
+        GridNavConfig(generator="rooms", room_size=1)
+    assert "generator" not in GridNavConfig().to_dict()  # results keyed by a random world's config are unchanged
+    assert GridNavConfig.from_dict(ROOMS.to_dict()) == ROOMS
+    assert GridNavConfig().replace(generator="rooms", room_size=3).generator == "rooms"
+
+
+# ------------------------------------------------------------------------------------------------ demonstrators
+
+
+def test_a_world_gives_its_demonstrator_to_learners_and_its_planner_as_the_reference():
+    config = GridNavConfig(obs_mode="egocentric")
+    blind = GridNavWorld(config, demonstrator="blind")
+    assert type(blind.expert()) is ShortestPathPolicy and type(blind.planner()) is ExpertPolicy
+    assert type(GridNavWorld(config).expert()) is ExpertPolicy
+    assert from_dict(blind.to_dict()) == blind and blind != GridNavWorld(config)
+    assert GridNavWorld(config).to_dict() == config.to_dict()
+    with pytest.raises(ValueError, match="demonstrator='oracle' is unknown"):
+        GridNavWorld(config, demonstrator="oracle")
+    with pytest.raises(ValueError, match="demo_noise=1.5"):
+        GridNavWorld(config, demonstrator="noisy", demo_noise=1.5)
+
+
+def test_the_noisy_demonstrator_takes_random_actions_at_its_rate_and_per_env_state():
+    config = GridNavConfig(height=20, width=20, n_obstacles=0, n_agents=0)
+    noisy = GridNavWorld(config, demonstrator="noisy", demo_noise=0.25).expert()
+    state = core.reset(config, np.arange(4000))
+    planned, taken = ExpertPolicy(config).act_state(state), noisy.act_state(state)
+    # a random action equals the planned one a quarter of the time: 0.25 * 3/4 of the actions differ
+    assert abs((planned != taken).mean() - 0.25 * 0.75) < 0.02
+    np.testing.assert_array_equal(noisy.act_state(state.select(slice(10, 20))), taken[10:20])
+    state.steps[:] = 5  # another step of the same episodes draws anew
+    assert (noisy.act_state(state) != taken).any()
+
+
+def test_demonstrations_keep_the_world_they_were_recorded_with(tmp_path):
+    from rilnav import demos
+    from rilnav.expert.collect import collect_demonstrations
+
+    world = catalog.get("blind-demos").world
+    recorded = collect_demonstrations(world, 20, seed=0)
+    path = tmp_path / "blind.npz"
+    demos.save(recorded, path)
+    assert demos.load(path).world == world
+
+
+# ------------------------------------------------------------------------------------------------ named worlds
+
+
+def test_every_shipped_world_loads_and_its_expert_reaches_the_target():
+    names = catalog.names()
+    assert names[:9] == ("default", "crowded", "large", "rooms", "blind-demos", "noisy-demos", "rooms-blind",
+                         "large-blind", "transfer")
+    for name in names:
+        named = catalog.get(name)
+        assert named.description and named.expert_success >= 0.95
+    transfer = catalog.get("transfer")
+    assert transfer.is_transfer and transfer.world == catalog.get("default").world
+    assert transfer.test_world == catalog.get("large").world
+
+
+@pytest.mark.parametrize("text, message", [
+    ('description = "x"\n[world]\nheight = -3\n', "height=-3"),
+    ('description = "x"\n[world]\ncolour = 1\n', "unknown config field"),
+    ('description = "x"\nflavour = 1\n[world]\n', "unknown key"),
+    ('[world]\n', "description"),
+    ('description = "x"\ntrain = "default"\n', "exactly one of"),
+    ('description = "x"\ntrain = "default"\ntest = "nowhere"\n', "'nowhere' is not a shipped world"),
+    ('description = "x"\n[world]\ndemonstrator = "oracle"\n', "demonstrator='oracle'"),
+])
+def test_a_bad_world_file_is_refused_naming_the_field(tmp_path, text, message):
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    with pytest.raises(WorldError, match=message):
+        catalog.get(str(path))
+
+
+def test_an_unknown_world_names_the_choices():
+    with pytest.raises(WorldError, match="world 'nowhere' is unknown: allowed default, crowded"):
+        catalog.get("nowhere")
+
+
+# ------------------------------------------------------------------------------------------------ suite
+
+
+TINY = {"seeds": 1, "test_maps": 12, "episodes": 12, "num_demos": 12, "algos": ("rl", "il")}
+
+
+@pytest.fixture(scope="module")
+def tiny_db(tmp_path_factory):
+    db = tmp_path_factory.mktemp("suite") / "suite.db"
+    written = run_suite(SuiteConfig(worlds=("default", "transfer", "blind-demos"), **TINY), db, workers=1)
+    return db, written
+
+
+def test_the_suite_stores_every_row_once_and_resumes_with_nothing_to_do(tiny_db):
+    db, written = tiny_db
+    store = ResultsStore(db, create=False)
+    rows = store.rows()
+    keys = [(r["sweep"], r["algo"], r["seed"]) for r in rows]
+    assert written == len(rows) == len(set(keys))
+    assert {k for k in keys if k[0] == PREFIX + "blind-demos"} == {
+        (PREFIX + "blind-demos", algo, 0) for algo in ("expert", "demonstrator", "random", "rl", "il")}
+    assert {k for k in keys if k[0] == PREFIX + "transfer"} == {
+        (PREFIX + "transfer", algo, 0) for algo in ("expert", "random", "rl", "il")}
+    assert len(store.episodes()) == len(rows)  # every row keeps its per-map outcomes
+    assert run_suite(SuiteConfig(worlds=("default", "transfer", "blind-demos"), **TINY), db, workers=1) == 0
+
+
+def test_transfer_shares_its_training_with_default_and_tests_in_large(tiny_db):
+    db, _ = tiny_db
+    store = ResultsStore(db, create=False)
+    default = {r["algo"]: r for r in store.rows(PREFIX + "default")}
+    transfer = {r["algo"]: r for r in store.rows(PREFIX + "transfer")}
+    assert transfer["rl"]["details"]["train_seconds"] == default["rl"]["details"]["train_seconds"]
+    # the same policy on other maps (20x20) gives other outcomes
+    episodes = store.episodes()
+    assert episodes[(PREFIX + "default", "rl", 0, 0)] != episodes[(PREFIX + "transfer", "rl", 0, 0)]
+
+
+def test_a_suite_database_made_with_another_configuration_is_refused(tiny_db, tmp_path):
+    db, _ = tiny_db
+    before = ResultsStore(db, create=False).rows()
+    with pytest.raises(ValueError, match="holds sweep 'suite:blind-demos' run with another configuration"):
+        run_suite(SuiteConfig(worlds=("blind-demos", "default"), **{**TINY, "episodes": 13}), db, workers=1)
+    assert ResultsStore(db, create=False).rows() == before
+    assert set(ResultsStore(db, create=False).sweep_hashes()) == {PREFIX + n for n in ("default", "transfer",
+                                                                                      "blind-demos")}
+    # a world whose file changed is another configuration too (its identity is in the hash)
+    assert SuiteConfig(**TINY).config_hash(catalog.get("default")) != \
+        SuiteConfig(**TINY).config_hash(catalog.get("blind-demos"))
+
+
+def test_the_leaderboard_ranks_learners_per_world_and_says_where_ril_is_absent(tiny_db, tmp_path):
+    db, _ = tiny_db
+    boards = {b.name: b for b in load_boards(db)}
+    assert list(boards) == ["default", "blind-demos", "transfer"]  # the shipped order
+    board = boards["blind-demos"]
+    assert set(board.learners) == {"rl", "il"} and set(board.references) == {"expert", "demonstrator", "random"}
+    best = board.ranked[0]
+    assert board.learners[best]["success_rate"]["mean"] >= board.learners[board.ranked[1]]["success_rate"]["mean"]
+    paths = build_leaderboard(db, tmp_path / "board")
+    text = (tmp_path / "board" / "LEADERBOARD.md").read_text()
+    assert [p.name for p in paths] == ["leaderboard_success_rate.png", "leaderboard_collision_rate.png",
+                                       "LEADERBOARD.md"]
+    assert "| blind-demos |" in text and "**" in text and "expert − best" in text
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+
+
+def test_rilnav_worlds_lists_every_named_world(capsys):
+    assert main(["worlds"]) == 0
+    out = capsys.readouterr().out
+    for name in catalog.names():
+        assert f"\n{name} " in out
+    assert "0.998" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--worlds", "nowhere"], "world 'nowhere' is unknown"),
+    (["--algos", "ppo"], "'ppo' cannot be compared"),
+    (["--seeds", "0"], "--seeds 0 must be >= 1"),
+])
+def test_rilnav_suite_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, capsys, argv, message):
+    db = tmp_path / "out" / "suite.db"
+    assert main(["suite", "--db", str(db), *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not db.exists() and not db.parent.exists()
+
+
+def test_rilnav_report_on_a_suite_database_writes_the_leaderboard(tiny_db, tmp_path, capsys):
+    db, _ = tiny_db
+    assert main(["report", str(db), "--out", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "LEADERBOARD.md").is_file()
+    assert not (tmp_path / "r" / "REPORT.md").exists()
+
+
+def test_rilnav_suite_runs_from_the_command_line_and_resumes(tmp_path, capsys):
+    db = tmp_path / "cli.db"
+    argv = ["suite", "--worlds", "crowded", "--algos", "rl", "--seeds", "1", "--test-maps", "10", "--episodes",
+            "10", "--num-demos", "10", "--workers", "1", "--db", str(db)]
+    assert main(argv) == 0
+    assert "wrote 3 row(s)" in capsys.readouterr().err  # rl, the expert and random
+    assert main(argv) == 0
+    assert "wrote 0 row(s)" in capsys.readouterr().err
+
+
+def test_learning_commands_take_a_named_world(tmp_path, capsys):
+    out = tmp_path / "blind.npz"
+    assert main(["demos", "collect", "--world", "blind-demos", "--episodes", "5", "--out", str(out),
+                 "--no-progress"]) == 0
+    from rilnav import demos
+
+    assert demos.load(out).world == catalog.get("blind-demos").world
+    assert main(["demos", "collect", "--world", "default", "--config", "x.toml", "--episodes", "5", "--out",
+                 str(tmp_path / "x.npz")]) == 2
+    assert "drop --config" in capsys.readouterr().err
