@@ -101,14 +101,13 @@ class SuiteConfig:
 
 def load_worlds(config: SuiteConfig) -> list[NamedWorld]:
     """The named worlds of `config`, each checked (it can make an episode); a bad name or file is a ValueError."""
+    from rilnav.agents import registry
     from rilnav.worlds import catalog
 
     worlds = [catalog.get(name) for name in config.world_names()]
     for named in worlds:
         named.world.check()
         named.test_world.check()
-    from rilnav.agents import registry
-
     needing = [name for name in config.trained if registry.get(name).demonstrations]
     for named in worlds if needing else ():
         named.world.require_expert(f"{', '.join(needing)} in world {named.name}")
