@@ -61,6 +61,10 @@ def run_suite_command(args: argparse.Namespace) -> int:
     config = SuiteConfig.for_quick(**extra) if args.quick else SuiteConfig(**extra)
     check_backend(args.backend, args.address)
     worlds = load_worlds(config)
+    from rilnav.experiments.compare import check_memory
+
+    for named in worlds:  # a world too large for this machine is refused before anything is written
+        check_memory(named.world, config.compare_config(named, config.trained))
     db = Path(args.db)
     make_folder(db.parent, "--db's folder")
     check_writable(db)
