@@ -25,8 +25,7 @@ def main() -> None:
         world = named.test_world
         maps = world.seeds.test(args.maps)
         policies = {"expert": world.planner()}
-        if named.world.expert() is not None and type(named.world.expert()) is not type(world.planner()) \
-                or getattr(named.world, "demonstrator", "expert") != "expert":
+        if getattr(named.world, "demonstrator", "expert") != "expert":
             policies["demonstrator"] = named.world.expert()
         policies["random"] = RandomPolicy(0, world.n_actions)
         for label, policy in policies.items():

@@ -79,6 +79,7 @@ def test_rooms_fields_are_validated_and_random_worlds_keep_their_identity():
         GridNavConfig(generator="rooms", room_size=1)
     assert "generator" not in GridNavConfig().to_dict()  # results keyed by a random world's config are unchanged
     assert GridNavConfig.from_dict(ROOMS.to_dict()) == ROOMS
+    assert GridNavConfig.from_dict(GridNavConfig(room_size=3).to_dict()).room_size == 3
     assert GridNavConfig().replace(generator="rooms", room_size=3).generator == "rooms"
 
 

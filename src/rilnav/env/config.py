@@ -148,8 +148,9 @@ class GridNavConfig:
         """The fields as plain JSON/TOML values (without the derived `parsed_layout`)."""
         values = asdict(self)
         values.pop("parsed_layout")
-        if values["generator"] == "random":  # the rooms fields only where they apply, so that every random-map
-            del values["generator"], values["room_size"]  # world keeps the identity (and hash) it had before them
+        for name in ("generator", "room_size"):  # at their defaults they are left out, so that every random-map
+            if values[name] == _ROOMS_DEFAULTS[name]:  # world keeps the identity (and hash) it had before them
+                del values[name]
         return values
 
     @classmethod
@@ -195,6 +196,10 @@ class GridNavConfig:
             return cls.from_dict(data)
         except ValueError as error:
             raise ValueError(f"config file {path}: {error}") from None
+
+
+_ROOMS_DEFAULTS = {"generator": "random", "room_size": 4}
+"""The rooms fields' defaults (`GridNavConfig.to_dict` leaves them out)."""
 
 
 def wall_lines(side: int, room_size: int) -> tuple[int, ...]:

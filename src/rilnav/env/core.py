@@ -518,7 +518,8 @@ def reset(world: GridNavConfig | EnvParams, seeds: np.ndarray | list[int],
 def reset_inplace(state: EnvState, mask: np.ndarray) -> None:
     """Lay out the current episode (`state.episode`) of the envs where `mask`, in place."""
     params = state.params
-    failed = _reset_kernel(params.iparams, params.pair_cumulative, params.doors, mask, *state.arrays(), *params.template)
+    failed = _reset_kernel(params.iparams, params.pair_cumulative, params.doors, mask, *state.arrays(),
+                           *params.template)
     _raise_map_failure(state, failed)
 
 

@@ -163,8 +163,8 @@ def heatmap(path: Path, boards: list[WorldBoard], algos: list[str], metric: str)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    values = np.array([[b.learners.get(a, {}).get(metric, {}).get("mean", np.nan) if a in b.learners else np.nan
-                        for a in algos] for b in boards], dtype=float)
+    values = np.array([[b.learners[a][metric]["mean"] if a in b.learners else np.nan for a in algos]
+                       for b in boards], dtype=float)
     figure, axes = plt.subplots(figsize=(1.1 * len(algos) + 2.5, 0.45 * len(boards) + 1.6))
     image = axes.imshow(values, cmap="viridis" if metric == "success_rate" else "magma_r", vmin=0, vmax=1,
                         aspect="auto")

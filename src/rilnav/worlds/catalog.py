@@ -61,9 +61,8 @@ def get(name: str) -> NamedWorld:
     """A shipped world by name, or a world file by path; a `WorldError` naming the choices otherwise."""
     if not isinstance(name, str) or not name:
         raise WorldError(f"world name must be a non-empty string, got {name!r}")
-    entry = _named_folder() / f"{name}.toml"
-    if "/" not in name and not name.endswith(".toml") and entry.is_file():
-        return _parse(name, _read(entry, f"world {name}"), (name,))
+    if "/" not in name and not name.endswith(".toml") and (_named_folder() / f"{name}.toml").is_file():
+        return _shipped(name, (name,))
     path = Path(name)
     if path.suffix == ".toml" and path.is_file():
         return _parse(path.stem, _read(path, f"world file {path}"), (path.stem,))

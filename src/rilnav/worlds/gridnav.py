@@ -141,8 +141,3 @@ class GridNavWorld(World):
         return (f"GridNav {c.height}x{c.width}{rooms}, {c.n_obstacles} obstacles, {c.n_agents} moving agents, "
                 f"{c.obs_mode}{demos}")
 
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, GridNavWorld) and other.to_dict() == self.to_dict()
-
-    def __hash__(self) -> int:
-        return hash((self.config, self.demonstrator, self.demo_noise))
