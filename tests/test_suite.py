@@ -137,6 +137,19 @@ def test_every_shipped_world_loads_and_its_expert_reaches_the_target():
     assert transfer.test_world == catalog.get("large").world
 
 
+def test_each_grid_world_file_states_its_experts_measured_success():
+    from rilnav.evaluate import evaluate
+    from rilnav.worlds.gridnav import GridNavWorld
+
+    for name in catalog.names():
+        named = catalog.get(name)
+        if not isinstance(named.test_world, GridNavWorld):
+            continue
+        world = named.test_world
+        measured = evaluate(world.planner(), world, world.seeds.test(200)).success_rate
+        assert measured >= 0.93 and abs(measured - named.expert_success) <= 0.04, (name, measured)
+
+
 @pytest.mark.parametrize("text, message", [
     ('description = "x"\n[world]\nheight = -3\n', "height=-3"),
     ('description = "x"\n[world]\ncolour = 1\n', "unknown config field"),
@@ -196,6 +209,24 @@ def test_transfer_shares_its_training_with_default_and_tests_in_large(tiny_db):
     assert episodes[(PREFIX + "default", "rl", 0, 0)] != episodes[(PREFIX + "transfer", "rl", 0, 0)]
 
 
+def test_worlds_that_differ_in_their_demonstrator_share_rl_and_sharing_changes_no_row(tiny_db, tmp_path):
+    db, _ = tiny_db
+    store = ResultsStore(db, create=False)
+    episodes = store.episodes()
+    default = {r["algo"]: r for r in store.rows(PREFIX + "default")}
+    blind = {r["algo"]: r for r in store.rows(PREFIX + "blind-demos")}
+    assert blind["rl"]["details"] == default["rl"]["details"] and blind["rl"]["details"]["shared"]
+    assert episodes[(PREFIX + "blind-demos", "rl", 0, 0)] == episodes[(PREFIX + "default", "rl", 0, 0)]
+    assert "shared" not in blind["il"]["details"]  # IL learns from each world's own demonstrator
+    assert episodes[(PREFIX + "blind-demos", "il", 0, 0)] != episodes[(PREFIX + "default", "il", 0, 0)]
+    alone = tmp_path / "alone.db"
+    run_suite(SuiteConfig(worlds=("blind-demos",), **TINY), alone, workers=1)
+    alone_episodes = ResultsStore(alone, create=False).episodes()
+    for algo in ("rl", "il"):
+        key = (PREFIX + "blind-demos", algo, 0, 0)
+        assert alone_episodes[key] == episodes[key]
+
+
 def test_a_suite_database_made_with_another_configuration_is_refused(tiny_db, tmp_path):
     db, _ = tiny_db
     before = ResultsStore(db, create=False).rows()
@@ -227,6 +258,21 @@ def test_the_leaderboard_ranks_learners_per_world_and_says_where_ril_is_absent(t
 # ------------------------------------------------------------------------------------------------ CLI
 
 
+def test_the_update_cap_stops_every_dqn_learner_at_the_same_compute():
+    from rilnav.experiments.compare import train_learners
+
+    config = SuiteConfig(worlds=("default",), episodes=1000, updates=120, num_demos=20, test_maps=5,
+                         algos=("rl", "sqil"))
+    named = catalog.get("default")
+    policies, _ = train_learners(named.world, config.compare_config(named, ("rl", "sqil")), seed=0)
+    assert policies["rl"].metrics["updates"] == 120 and policies["rl"].metrics["episodes"] < 1000
+    assert policies["sqil"].metrics["updates"] == 120
+    assert "updates" not in SuiteConfig(updates=None).identity(named)
+    assert SuiteConfig().config_hash(named) != SuiteConfig(updates=20_000).config_hash(named)
+    with pytest.raises(ValueError, match="updates=0 must be an integer >= 1 or None"):
+        SuiteConfig(updates=0)
+
+
 def test_rilnav_worlds_lists_every_named_world(capsys):
     assert main(["worlds"]) == 0
     out = capsys.readouterr().out
@@ -239,6 +285,7 @@ def test_rilnav_worlds_lists_every_named_world(capsys):
     (["--worlds", "nowhere"], "world 'nowhere' is unknown"),
     (["--algos", "ppo"], "'ppo' cannot be compared"),
     (["--seeds", "0"], "--seeds 0 must be >= 1"),
+    (["--updates", "0"], "--updates 0 must be >= 1"),
 ])
 def test_rilnav_suite_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, capsys, argv, message):
     db = tmp_path / "out" / "suite.db"

@@ -17,6 +17,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--quick", action="store_true", help="1 seed, small budgets (a smoke run, about 30 s)")
     compare.add_argument("--seeds", type=int, help="training seeds (default 5; --quick: 1)")
     compare.add_argument("--episodes", type=int, help="RL training episodes (default 1000; --quick: 150)")
+    compare.add_argument("--updates", type=int,
+                         help="cap on every DQN's gradient updates (training stops at whichever of it and --episodes "
+                              "comes first; default: none)")
     compare.add_argument("--num-demos", type=int, help="expert demonstrations for IL (default 2000; --quick: 300)")
     compare.add_argument("--test-maps", type=int, default=500, help="fixed test maps (default 500)")
     compare.add_argument("--variant", choices=("paper", "guided"), help="RIL variant (default: the better measured)")
@@ -36,7 +39,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run_compare_command(args: argparse.Namespace) -> int:
     from rilnav.experiments.compare import CompareConfig, check_memory, run_compare, write_outputs
 
-    given = {name: getattr(args, name) for name in ("seeds", "episodes", "num_demos")
+    given = {name: getattr(args, name) for name in ("seeds", "episodes", "updates", "num_demos")
              if getattr(args, name) is not None}
     for name, value in given.items():
         if value < 1:

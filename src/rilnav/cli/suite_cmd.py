@@ -26,6 +26,9 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     suite.add_argument("--seeds", type=int, help="training seeds per world (default 5; --quick: 1)")
     suite.add_argument("--test-maps", type=int, help="fixed test maps per world (default 500; --quick: 200)")
     suite.add_argument("--episodes", type=int, help="DQN training episodes (default 1000; --quick: 150)")
+    suite.add_argument("--updates", type=int,
+                       help="cap on every DQN's gradient updates, whichever of it and --episodes comes first "
+                            "(default 8000; --quick: none)")
     suite.add_argument("--num-demos", type=int, help="demonstrations per seed (default 2000; --quick: 300)")
     suite.add_argument("--quick", action="store_true",
                        help="1 seed, 200 test maps, compare --quick's budgets, 4 worlds (a smoke run)")
@@ -52,7 +55,7 @@ def run_suite_command(args: argparse.Namespace) -> int:
     from rilnav.experiments.backends import backend_session, check_backend
     from rilnav.experiments.suite import SuiteConfig, load_worlds, run_suite
 
-    given = {name: getattr(args, name) for name in ("seeds", "test_maps", "episodes", "num_demos")
+    given = {name: getattr(args, name) for name in ("seeds", "test_maps", "episodes", "updates", "num_demos")
              if getattr(args, name) is not None}
     for name, value in given.items():
         if value < 1:

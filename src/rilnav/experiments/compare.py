@@ -64,6 +64,9 @@ class CompareConfig:
     """Training seeds (each trains RL, IL and RIL on its own training maps and demonstrations)."""
     episodes: int = 1000
     """RL training episodes (RL alone and RIL's RL part)."""
+    updates: int | None = None
+    """A cap on the gradient updates of every DQN (RL and the DQN of each hybrid): training stops at whichever of
+    `episodes` and `updates` comes first. None: episodes only."""
     num_demos: int = 2000
     """Expert demonstrations (IL alone and RIL's IL part)."""
     test_maps: int = 500
@@ -85,6 +88,7 @@ class CompareConfig:
 
     def __post_init__(self) -> None:
         require_ints(self, ("episodes",))
+        require_ints(self, ("updates",), optional=True)
         require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)  # dataset seeds 0 .. seeds - 1
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)  # one dataset's training maps
@@ -119,7 +123,8 @@ def ril_config(config: CompareConfig):
     from rilnav.agents.rl import DQNConfig
 
     ril = RILConfig(variant=config.variant or DEFAULT_VARIANT,
-                    dqn=DQNConfig(episodes=config.episodes, check_learning=config.check_learning),
+                    dqn=DQNConfig(episodes=config.episodes, iterations=config.updates,
+                                   check_learning=config.check_learning),
                     bc=BCConfig(check_learning=config.check_learning))
     if config.quick or config.small_validation:
         ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
@@ -149,9 +154,12 @@ def matched_config(name: str, ril) -> object:
     return entry.matched(ril) if entry.matched is not None else entry.config_type()
 
 
-def train_learners(world: World, config: CompareConfig, seed: int) -> tuple[dict[str, object], dict[str, float]]:
-    """Every learner of `config.trained`, trained with one seed on the same demonstrations, and each one's
-    training seconds (the suite calls this too)."""
+def train_learners(world: World, config: CompareConfig, seed: int, given: dict[str, object] | None = None
+                   ) -> tuple[dict[str, object], dict[str, float]]:
+    """Every learner of `config.trained` not in `given`, trained with one seed on the same demonstrations, and
+    each one's training seconds (the suite calls this too). `given`: policies already trained with this seed in the
+    same environment (the suite's demonstration-free learners, shared by worlds that differ in their demonstrator),
+    which the others reuse as if trained here; they are returned with the rest, without seconds."""
     import torch
 
     from rilnav.agents import registry
@@ -161,11 +169,13 @@ def train_learners(world: World, config: CompareConfig, seed: int) -> tuple[dict
     torch.set_num_threads(1)
     seconds: dict[str, float] = {}
     ril = ril_config(config)
-    demos = collect_demonstrations(world, config.num_demos, seed=seed)
+    policies: dict[str, object] = dict(given or {})
+    to_train = [name for name in config.trained if name not in policies]
+    needs_demos = any(registry.get(name).demonstrations for name in to_train)
+    demos = collect_demonstrations(world, config.num_demos, seed=seed) if needs_demos else None
     # An algorithm that reuses others (RIL: the seed's IL and, in the paper variant, RL; JSRL: IL as its guide;
     # DAgger: IL, and RIL's label counts) starts from them: its extra cost is its own work, which the report lists.
-    policies: dict[str, object] = {}
-    for name in config.trained:
+    for name in to_train:
         entry = registry.get(name)
         clock = time.perf_counter()
         policies[name] = train(name, world, seed=seed, algo_config=matched_config(name, ril),

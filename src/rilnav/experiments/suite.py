@@ -6,9 +6,11 @@ Rows: sweep `suite:WORLD`, x = 0, one per (algorithm, seed), each with its per-m
 paired comparisons need them). The world's identity (its train and test worlds) and the budgets are the sweep's
 recorded configuration: resuming with another one is refused. The algorithms and seeds may grow on a resume.
 
-A task is one (training world, seed): it trains every learner still missing there (and what they reuse, which is
-trained again: training is deterministic per seed) and tests each one in every named world that trains in the same
-world, so `default` and `transfer` share their training. The references are one task per world.
+A task is one (training environment, seed): it trains every learner still missing there (and what they reuse, which
+is trained again: training is deterministic per seed) and tests each one in every named world that trains in that
+environment. So `default` and `transfer` share their training, and the learners without demonstrations (RL) are
+trained once for all the worlds that differ only in their demonstrator (`default`, `blind-demos`, `noisy-demos`).
+The references are one task per world.
 """
 
 from __future__ import annotations
@@ -26,11 +28,15 @@ from rilnav.experiments.backends import run_tasks
 from rilnav.experiments.compare import CompareConfig, algorithms, ril_config, train_learners
 from rilnav.experiments.store import ResultsStore, StoreError
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
+from rilnav.worlds import World
 from rilnav.worlds.catalog import NamedWorld
+from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS
 
 PREFIX = "suite:"
 REFERENCES = ("expert", "demonstrator", "random")
 RAY_RETRIES = 3
+SUITE_UPDATES = 8_000
+"""The suite's cap on each DQN's gradient updates (docs/BENCHMARKS.md: what makes the suite fit its time)."""
 QUICK_WORLDS = ("default", "crowded", "rooms-blind", "transfer")
 """`--quick`'s worlds (all GridNav, so it fits its 5 minutes): one of each kind of difficulty and the transfer."""
 
@@ -47,6 +53,10 @@ class SuiteConfig:
     test_maps: int = 500
     episodes: int = 1000
     """DQN training episodes (RL and the DQN of every hybrid)."""
+    updates: int | None = SUITE_UPDATES
+    """A cap on every DQN's gradient updates (training stops at whichever of it and `episodes` comes first): equal
+    compute for every DQN learner, and what keeps the suite's cost bounded in worlds where an agent that does not
+    find the goal plays every episode to its step limit. None: episodes only, as `rilnav compare`."""
     num_demos: int = 2000
     """Demonstrations from each world's demonstrator."""
     quick: bool = False
@@ -56,6 +66,7 @@ class SuiteConfig:
         require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("episodes",))
+        require_ints(self, ("updates",), optional=True)
         require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)
         require_bools(self, ("quick",))
         for field in ("worlds", "algos"):
@@ -68,7 +79,8 @@ class SuiteConfig:
     @classmethod
     def for_quick(cls, **overrides: object) -> SuiteConfig:
         """`--quick`: 1 seed, 200 test maps, compare's quick budgets (150 episodes, 300 demonstrations)."""
-        return cls(**{"seeds": 1, "test_maps": 200, "episodes": 150, "num_demos": 300, "quick": True, **overrides})
+        return cls(**{"seeds": 1, "test_maps": 200, "episodes": 150, "updates": None, "num_demos": 300, "quick": True,
+                      **overrides})
 
     @property
     def trained(self) -> tuple[str, ...]:
@@ -82,18 +94,22 @@ class SuiteConfig:
     def compare_config(self, named: NamedWorld, algos: Sequence[str]) -> CompareConfig:
         """The comparison each (world, seed) runs: these budgets, the learning checks off (a learner that stays at
         chance in a hard world is a row of the leaderboard, flagged there, not an abort), and RIL's small
-        validation budgets where the world is a Python Gymnasium env (slow to play)."""
+        validation budgets (`CompareConfig.small_validation`) under the update cap, so that RIL's work beyond the
+        DQN it shares with the others (fine-tuning, DAgger rounds, the gate fit) stays small too; without the cap,
+        only where the world is a Python Gymnasium env (slow to play)."""
         from rilnav.worlds.gridnav import GridNavWorld
 
-        return CompareConfig(seeds=self.seeds, episodes=self.episodes, num_demos=self.num_demos,
+        small = self.updates is not None or not isinstance(named.world, GridNavWorld)
+        return CompareConfig(seeds=self.seeds, episodes=self.episodes, updates=self.updates, num_demos=self.num_demos,
                              test_maps=self.test_maps, quick=self.quick, check_learning=False, algos=tuple(algos),
-                             small_validation=not isinstance(named.world, GridNavWorld))
+                             small_validation=small)
 
     def identity(self, named: NamedWorld) -> dict:
         """What a world's rows depend on (not the algorithms or seeds, which a resume may add to)."""
         return {"world": named.identity(), "test_maps": self.test_maps, "episodes": self.episodes,
                 "num_demos": self.num_demos, "quick": self.quick,
-                "ril": ril_config(self.compare_config(named, ())).to_dict()}
+                "ril": ril_config(self.compare_config(named, ())).to_dict()} | \
+            ({} if self.updates is None else {"updates": self.updates})
 
     def config_hash(self, named: NamedWorld) -> str:
         return hashlib.sha256(json.dumps(self.identity(named), sort_keys=True).encode()).hexdigest()[:16]
@@ -131,28 +147,53 @@ def _closure(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(name for name in algorithms() if name in wanted)
 
 
+def environment_key(world: World) -> str:
+    """A world's identity without its demonstrator: worlds with the same key give a learner that takes no
+    demonstrations the same training (RL's rows are identical in `rooms` and `rooms-blind`), so it is trained once."""
+    return json.dumps({key: value for key, value in world.to_dict().items() if key not in DEMONSTRATOR_FIELDS},
+                      sort_keys=True)
+
+
+def _demonstration_free(names: Sequence[str]) -> tuple[str, ...]:
+    from rilnav.agents import registry
+
+    return tuple(name for name in names if not registry.get(name).demonstrations)
+
+
 def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, missing: dict[str, tuple[str, ...]]
                       ) -> list[dict]:
-    """Train the learners missing in any world of `group` (which all train in the same world) with one seed, and
-    test each in every world of the group that misses it. Rows without `config_hash` (the coordinator adds it)."""
+    """Train the learners missing in any world of `group` (which all train in the same environment) with one seed,
+    and test each in every world of the group that misses it. The learners without demonstrations are trained once
+    for the group; the others once per demonstrator. Rows without `config_hash` (the coordinator adds it)."""
     from rilnav._version import __version__
     from rilnav.evaluate import run_episodes
 
-    wanted = sorted({name for names in missing.values() for name in names})
-    train_world = group[0].world
     started = _now()
-    policies, seconds = train_learners(train_world, config.compare_config(group[0], _closure(wanted)), seed)
+    wanted = _closure(sorted({name for names in missing.values() for name in names}))
+    shared = _demonstration_free(wanted)
+    policies, seconds = train_learners(group[0].world, config.compare_config(group[0], shared), seed)
+    trained = {}
+    for named in group:
+        key = json.dumps(named.world.to_dict(), sort_keys=True)
+        if key not in trained:
+            algos = _closure([name for other in group if json.dumps(other.world.to_dict(), sort_keys=True) == key
+                              for name in missing.get(other.name, ())])
+            trained[key] = train_learners(named.world, config.compare_config(named, algos), seed,
+                                          given={name: policies[name] for name in shared if name in algos})
     rows = []
     for named in group:
+        own, own_seconds = trained[json.dumps(named.world.to_dict(), sort_keys=True)]
         maps = named.test_world.seeds.test(config.test_maps)
         for name in missing.get(named.name, ()):
             clock = time.perf_counter()
-            outcomes = run_episodes(policies[name], named.test_world, maps)
+            outcomes = run_episodes(own[name], named.test_world, maps)
             metrics = outcomes.summary().to_dict()
+            train_seconds = seconds[name] if name in shared else own_seconds[name]
+            details = {"train_seconds": round(train_seconds, 3)} | ({"shared": True} if name in shared else {})
             rows.append({"sweep": PREFIX + named.name, "algo": name, "x": 0, "seed": seed, **metrics,
                          "outcomes": outcomes.to_dict(), "version": __version__,
-                         "duration_seconds": seconds[name] + time.perf_counter() - clock, "started_at": started,
-                         "finished_at": _now(), "details": {"train_seconds": round(seconds[name], 3)}})
+                         "duration_seconds": train_seconds + time.perf_counter() - clock, "started_at": started,
+                         "finished_at": _now(), "details": details})
     return rows
 
 
@@ -196,7 +237,7 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
             tasks.append((run_reference_task, (named, config, missing)))
     groups: dict[str, list[NamedWorld]] = {}
     for named in worlds:
-        groups.setdefault(json.dumps(named.world.to_dict(), sort_keys=True), []).append(named)
+        groups.setdefault(environment_key(named.world), []).append(named)
     for seed in range(config.seeds):
         for group in groups.values():
             missing = {named.name: tuple(name for name in config.trained if (name, 0, seed) not in done[named.name])

@@ -61,10 +61,10 @@ def from_dict(data: dict[str, Any]) -> World:
         raise WorldError(f"a world description must be a JSON object, got {type(data).__name__}")
     kind = data.get("kind")
     if kind is None:
-        from rilnav.worlds.gridnav import GridNavWorld
+        from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS, GridNavWorld
 
         fields = dict(data)
-        demonstrator = {key: fields.pop(key) for key in ("demonstrator", "demo_noise") if key in fields}
+        demonstrator = {key: fields.pop(key) for key in DEMONSTRATOR_FIELDS if key in fields}
         return GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
     if kind in ("gymnasium", "minigrid") and isinstance(data.get("id"), str) and isinstance(data.get("kwargs"), dict):
         return make(data["id"], **data["kwargs"])

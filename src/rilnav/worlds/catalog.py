@@ -22,7 +22,6 @@ from rilnav.env.config import GridNavConfig
 from rilnav.worlds.base import World, WorldError
 
 _KEYS = {"description", "expert_success", "order", "world", "env", "train", "test"}
-_WORLD_KEYS = ("demonstrator", "demo_noise")
 
 
 @dataclass(frozen=True)
@@ -126,12 +125,12 @@ def _env_world(label: str, env_id: Any) -> World:
 
 
 def _grid_world(label: str, table: Any) -> World:
-    from rilnav.worlds.gridnav import GridNavWorld
+    from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS, GridNavWorld
 
     if not isinstance(table, dict):
         raise WorldError(f"{label}: [world] must be a table of GridNav fields")
     fields = dict(table)
-    demonstrator = {key: fields.pop(key) for key in _WORLD_KEYS if key in fields}
+    demonstrator = {key: fields.pop(key) for key in DEMONSTRATOR_FIELDS if key in fields}
     try:
         return GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
     except ValueError as error:

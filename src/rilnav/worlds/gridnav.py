@@ -44,6 +44,8 @@ class GridNavEpisodes:
 DEMONSTRATORS = ("expert", "blind", "noisy")
 """Who gives a GridNav world's demonstrations and DAgger labels: the expert planner, the planner blind to the
 moving agents (`ShortestPathPolicy`), or the expert with a share `demo_noise` of random actions."""
+DEMONSTRATOR_FIELDS = ("demonstrator", "demo_noise")
+"""The keys a GridNav world's description adds to its config's fields."""
 
 
 class GridNavWorld(World):
