@@ -308,6 +308,8 @@ def test_rilnav_suite_runs_from_the_command_line_and_resumes(tmp_path, capsys):
             "10", "--num-demos", "10", "--workers", "1", "--db", str(db)]
     assert main(argv) == 0
     assert "wrote 3 row(s)" in capsys.readouterr().err  # rl, the expert and random
+    rl = next(row for row in ResultsStore(db, create=False).rows(PREFIX + "crowded") if row["algo"] == "rl")
+    assert "train_seconds" in rl["details"] and "shared" not in rl["details"]  # a world alone shares nothing
     assert main(argv) == 0
     assert "wrote 0 row(s)" in capsys.readouterr().err
 

@@ -180,6 +180,7 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, m
                               for name in missing.get(other.name, ())])
             trained[key] = train_learners(named.world, config.compare_config(named, algos), seed,
                                           given={name: policies[name] for name in shared if name in algos})
+    sharing = len(trained) > 1  # several demonstrators: the shared learners' rows say so
     rows = []
     for named in group:
         own, own_seconds = trained[json.dumps(named.world.to_dict(), sort_keys=True)]
@@ -189,7 +190,9 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, m
             outcomes = run_episodes(own[name], named.test_world, maps)
             metrics = outcomes.summary().to_dict()
             train_seconds = seconds[name] if name in shared else own_seconds[name]
-            details = {"train_seconds": round(train_seconds, 3)} | ({"shared": True} if name in shared else {})
+            details = {"train_seconds": round(train_seconds, 3)}
+            if sharing and name in shared:
+                details["shared"] = True
             rows.append({"sweep": PREFIX + named.name, "algo": name, "x": 0, "seed": seed, **metrics,
                          "outcomes": outcomes.to_dict(), "version": __version__,
                          "duration_seconds": train_seconds + time.perf_counter() - clock, "started_at": started,
