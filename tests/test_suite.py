@@ -227,6 +227,26 @@ def test_worlds_that_differ_in_their_demonstrator_share_rl_and_sharing_changes_n
         assert alone_episodes[key] == episodes[key]
 
 
+def test_a_task_trains_only_the_missing_learners_of_each_demonstrator(tmp_path, monkeypatch):
+    from rilnav.experiments import suite
+
+    calls, real = [], suite.train_learners
+
+    def recording(world, config, seed, given=None):
+        fresh = tuple(name for name in config.trained if name not in (given or {}))
+        if fresh:  # what this call really trains
+            calls.append((getattr(world, "demonstrator", None), fresh))
+        return real(world, config, seed, given)
+
+    monkeypatch.setattr(suite, "train_learners", recording)
+    db = tmp_path / "s.db"
+    run_suite(SuiteConfig(worlds=("default", "blind-demos"), **{**TINY, "algos": ("il",)}), db, workers=1)
+    assert calls == [("expert", ("il",)), ("blind", ("il",))]  # no RL, nothing else
+    calls.clear()
+    run_suite(SuiteConfig(worlds=("default", "blind-demos"), **TINY), db, workers=1)  # adds rl only
+    assert calls == [("expert", ("rl",))]  # once, for both demonstrators
+
+
 def test_a_suite_database_made_with_another_configuration_is_refused(tiny_db, tmp_path):
     db, _ = tiny_db
     before = ResultsStore(db, create=False).rows()

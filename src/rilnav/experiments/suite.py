@@ -171,13 +171,15 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, m
     started = _now()
     wanted = _closure(sorted({name for names in missing.values() for name in names}))
     shared = _demonstration_free(wanted)
-    policies, seconds = train_learners(group[0].world, config.compare_config(group[0], shared), seed)
+    # (an empty `algos` would mean every learner to compare: only what is wanted is trained)
+    policies, seconds = train_learners(group[0].world, config.compare_config(group[0], shared), seed) if shared \
+        else ({}, {})
     trained = {}
     for named in group:
         key = json.dumps(named.world.to_dict(), sort_keys=True)
-        if key not in trained:
-            algos = _closure([name for other in group if json.dumps(other.world.to_dict(), sort_keys=True) == key
-                              for name in missing.get(other.name, ())])
+        algos = _closure([name for other in group if json.dumps(other.world.to_dict(), sort_keys=True) == key
+                          for name in missing.get(other.name, ())])
+        if algos and key not in trained:
             trained[key] = train_learners(named.world, config.compare_config(named, algos), seed,
                                           given={name: policies[name] for name in shared if name in algos})
     sharing = len(trained) > 1  # several demonstrators: the shared learners' rows say so
