@@ -203,7 +203,7 @@ def test_episode_steps_count_each_envs_steps_and_restart_with_its_episode():
 def test_dagger_takes_exactly_as_many_expert_labels_as_rils_il_part(demos):
     ril = train("ril", SMALL, demos=demos, seed=1, algo_config=RILConfig(
         dqn=TINY_DQN, bc=BCConfig(check_learning=False), fine_tune_episodes=0, dagger_rounds=2, dagger_maps=20,
-        gate=GateConfig(generations=1, population=4, elites=2, train_maps=20, selection_maps=20)))
+        gate=GateConfig(generations=1, population=4, elites=2, train_maps=20, rounds=1, states=40, rollouts=2, selection_maps=20)))
     policy = train("dagger", SMALL, demos=demos, seed=1, parts={"ril": ril},
                    algo_config=dagger.DAggerConfig(bc=BCConfig(check_learning=False), maps=20))
     assert policy.metrics["dagger_labels"] == ril.metrics["dagger_transitions"]
@@ -345,7 +345,7 @@ def test_compare_trains_only_the_chosen_algorithms(tmp_path):
 
 
 @pytest.mark.parametrize("algos, message", [
-    (("qtable",), "'qtable' cannot be compared: allowed rl, il, ril, dqfd, jsrl, sqil, dagger"),
+    (("qtable",), "'qtable' cannot be compared: allowed rl, il, ril, dqfd, jsrl, sqil, dagger, threshold"),
     (("nope", "rl"), "'nope' cannot be compared"),
     ("rl", "must be a list of algorithm names"),
 ])

@@ -141,7 +141,7 @@ def test_rils_gate_batch_is_counted(little_memory):
     from rilnav.agents.gate_training import GateConfig
     from rilnav.agents.ril import RILConfig
 
-    config = RILConfig(gate=GateConfig(population=5_000, elites=2, train_maps=100_000))
+    config = RILConfig(gate=GateConfig(method="cem", population=5_000, elites=2, train_maps=100_000))
     with pytest.raises(ValueError, match=r"500000000 episodes at once .* \(gate.population x gate.train_maps\)"):
         rilnav.train("ril", SMALL, algo_config=config, num_demos=5)
 
@@ -224,3 +224,12 @@ def test_the_tightest_limit_is_named_and_shared_limits_count_every_worker(monkey
     memory.require_memory([memory.Need("a", 2 * GIB, "f")], "x", processes=4)  # 8 GiB of RAM, 2 GiB a process
     with pytest.raises(ValueError, match=r"needs about 12.0 GiB \(2.0 GiB in each of 6 worker processes\)"):
         memory.require_memory([memory.Need("a", 2 * GIB, "f")], "x", processes=6)
+
+
+def test_rils_counterfactual_gate_states_are_counted(little_memory):
+    from rilnav.agents.gate_training import GateConfig
+    from rilnav.agents.ril import RILConfig
+
+    config = RILConfig(gate=GateConfig(rounds=10, states=50_000_000))
+    with pytest.raises(ValueError, match=r"saved disagreement states .* \(gate.rounds x gate.states\)"):
+        rilnav.train("ril", SMALL, algo_config=config, num_demos=5)

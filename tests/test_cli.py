@@ -171,7 +171,7 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["train", "il", "--out", "r", "--num-demos", "0"], "--num-demos 0"),
         (["train", "il", "--out", "r", "--demos", "missing.npz"], "does not exist"),
         (["train", "il", "--out", "r", "--demos", "bad.toml"], "not a readable demonstrations file"),
-        (["train", "rl", "--out", "r", "--demos", "bad.toml"], "does not apply to rl (only to il, ril, dqfd, jsrl, sqil and dagger)"),
+        (["train", "rl", "--out", "r", "--demos", "bad.toml"], "does not apply to rl (only to il, ril, dqfd, jsrl, sqil, dagger and threshold)"),
         (["train", "qtable", "--out", "r"], "fixed text map"),
         (["train", "rl", "--out", "no/such/dir/r"], "does not exist"),
         (["train", "rl", "--out", "r", "--config", "bad.toml"], "n_obstacles=500"),
@@ -264,7 +264,8 @@ def test_compare_quick_writes_every_output(tmp_path, capsys):
     assert "RIL" in printed and "expert" in printed and "random" in printed
     document = json.loads((tmp_path / "results.json").read_text())
     assert (out / "compare.json").read_text() == (tmp_path / "results.json").read_text()
-    assert set(document["results"]) == {"rl", "il", "ril", "dqfd", "jsrl", "sqil", "dagger", "expert", "random"}
+    assert set(document["results"]) == {"rl", "il", "ril", "dqfd", "jsrl", "sqil", "dagger", "threshold", "expert",
+                                        "random"}
     assert "config" in document
     for algo, metrics in document["results"].items():
         assert set(metrics) >= {"success_rate", "collision_rate", "average_reward", "time_to_goal_steps"}
@@ -276,7 +277,7 @@ def test_compare_quick_writes_every_output(tmp_path, capsys):
     assert results["ril"]["success_rate"]["mean"] > results["random"]["success_rate"]["mean"]
     assert [(pair["subject"], pair["other"]) for pair in document["paired"]] == [
         ("ril", "rl"), ("ril", "il"), ("ril", "dqfd"), ("ril", "jsrl"), ("ril", "sqil"), ("ril", "dagger"),
-        ("ril", "ril_fixed_0.5"), ("ril_il_part", "il"),
+        ("ril", "threshold"), ("ril", "ril_fixed_0.5"), ("ril_il_part", "il"),
         ("ril_fixed_0.5", "ril_il_part"), ("ril_rl_part", "rl")]
     assert "RIL's IL part (after DAgger) vs" not in printed  # the terminal shows RIL's own pairs
     assert document["paired"][0]["differences"]["success_rate"]["verdict"] == "one seed"
@@ -287,7 +288,13 @@ def test_compare_quick_writes_every_output(tmp_path, capsys):
     assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
     with Image.open(out / "ril.gif") as gif:
         assert gif.format == "GIF" and gif.n_frames >= 2
-    for algo in ("rl", "il", "ril", "dqfd", "jsrl", "sqil", "dagger"):
+    assert "gate_map.png" in markdown and (out / "gate_map.png").read_bytes()[:4] == b"\x89PNG"
+    gate = document["gate"]  # the learned gate against the best fixed policy between RIL's parts
+    assert gate["best_fixed"] in ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
+    assert set(gate["against_best_fixed"]) == {"ril", "threshold"} and "headroom" not in gate  # no --gate-study
+    assert 0 <= gate["analysis"]["disagreement_share"]["mean"] <= 1
+    assert "Gates against the best fixed policy" in markdown
+    for algo in ("rl", "il", "ril", "dqfd", "jsrl", "sqil", "dagger", "threshold"):
         assert (out / "runs" / "seed0" / algo / "model.safetensors").is_file()
     assert document["per_seed"][0]["dagger_labels"] == document["per_seed"][0]["dagger_transitions"]
     assert not [p for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]

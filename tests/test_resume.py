@@ -182,7 +182,7 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_130(tmp_path):
                                               "--no-progress"), cwd=tmp_path, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(6)
+    time.sleep(12)  # past the start-up (imports, Numba's cache: 6-8 s here), well before 5,000 episodes end
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
@@ -223,7 +223,7 @@ def test_a_resumed_ril_equals_the_uninterrupted_one(tmp_path):
 
     ril = RILConfig(variant="guided", dqn=DQNConfig(episodes=70, learning_starts=100, batch_size=32),
                     fine_tune_episodes=10, dagger_rounds=1, dagger_maps=30,
-                    gate=GateConfig(generations=2, population=4, elites=2, train_maps=30, selection_maps=30))
+                    gate=GateConfig(generations=2, population=4, elites=2, train_maps=30, rounds=1, states=40, rollouts=2, selection_maps=30))
     demos = collect_demonstrations(SMALL, 60, seed=3)
     whole = train_ril_policy(SMALL, ril, demos, 3, torch.device("cpu"))
     saver = Checkpointer(tmp_path / CHECKPOINT_FILE, SMALL, ril.dqn, 3, job={"algo": "ril"})

@@ -23,7 +23,8 @@ from rilnav.seeds import validation_seeds
 
 torch.set_num_threads(1)
 SMALL = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30)
-TINY_GATE = GateConfig(generations=2, population=6, elites=2, train_maps=48, selection_maps=64)
+TINY_GATE = GateConfig(generations=2, population=6, elites=2, train_maps=48, selection_maps=64, rounds=2, states=100,
+                       rollouts=2)
 TINY_RIL = RILConfig(dqn=DQNConfig(episodes=60, learning_starts=200, batch_size=32), fine_tune_episodes=20,
                      dagger_rounds=1, dagger_maps=40, gate=TINY_GATE)
 
@@ -91,7 +92,8 @@ def test_gate_fitting_changes_only_w_and_b(good_and_random):
         for parameter in net.parameters():
             parameter.requires_grad_(True)
             parameter.grad = None  # BC training leaves its last gradients behind
-    config = GateConfig(generations=2, population=6, elites=2, train_maps=32, selection_maps=64, temperature=0.002)
+    config = GateConfig(method="cem", generations=2, population=6, elites=2, train_maps=32, selection_maps=64,
+                        temperature=0.002)
     log = train_gate(policy, SMALL, validation_seeds(32), validation_seeds(64, 1000), config, seed=0)
     for net, before in zip(networks, frozen, strict=True):
         for name, t in net.named_parameters():
@@ -103,7 +105,8 @@ def test_gate_fitting_changes_only_w_and_b(good_and_random):
 
 def test_gate_fitting_improves_the_return_on_held_out_validation_maps(good_and_random):
     policy = _harmful_rl_setup(good_and_random)
-    config = GateConfig(generations=4, population=12, elites=3, train_maps=128, selection_maps=200, temperature=0.002)
+    config = GateConfig(method="cem", generations=4, population=12, elites=3, train_maps=128, selection_maps=200,
+                        temperature=0.002)
     log = train_gate(policy, SMALL, validation_seeds(128), validation_seeds(200, 10_000), config, seed=0)
     assert log.kept == "fitted"
     assert log.selection_return["fitted"] > log.selection_return["untrained"] + 0.2, log.selection_return
@@ -116,7 +119,7 @@ def test_a_fitted_gate_that_does_not_help_on_held_out_maps_is_not_kept(good_and_
     """With one map to fit on, whatever CEM finds is noise; the untrained gate stays unless it loses."""
     good, bad = good_and_random
     policy = IntegratedPolicy(bad, good, Gate(2 * HIDDEN), 0.05)
-    config = GateConfig(generations=1, population=4, elites=1, train_maps=1, selection_maps=100)
+    config = GateConfig(method="cem", generations=1, population=4, elites=1, train_maps=1, selection_maps=100)
     log = train_gate(policy, SMALL, validation_seeds(1), validation_seeds(100, 5000), config, seed=0)
     untrained = log.kept == "untrained"
     assert untrained == (log.selection_return["fitted"] <= log.selection_return["untrained"])

@@ -29,7 +29,7 @@ torch.set_num_threads(1)
 SMALL = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30)
 TINY_RIL = RILConfig(dqn=DQNConfig(episodes=60, learning_starts=100, batch_size=32), fine_tune_episodes=10,
                      dagger_rounds=1, dagger_maps=40,
-                     gate=GateConfig(generations=2, population=4, elites=2, train_maps=40, selection_maps=40))
+                     gate=GateConfig(generations=2, population=4, elites=2, train_maps=40, rounds=1, states=40, rollouts=2, selection_maps=40))
 SMALL_TOML = 'height = 6\nwidth = 6\nn_obstacles = 3\nn_agents = 2\nmax_steps = 30\nobs_mode = "egocentric"\n'
 COMPARED = ("sweep", "algo", "x", "seed", *(m for m in METRICS if m != "time_to_goal_seconds"), "config_hash")
 """Row columns that must not depend on how or when a cell ran (durations and wall-clock seconds do)."""
@@ -251,14 +251,14 @@ def test_the_report_renders_a_database_with_added_algorithms(added_db, tmp_path)
 def test_an_algorithm_is_refused_on_a_sweep_its_entry_does_not_list():
     with pytest.raises(ValueError, match=r"'dagger' does not apply to the iterations sweep \(it runs on the episodes "
                                          r"and demos sweeps only\): the iterations sweep allows rl, ril, dqfd, jsrl, "
-                                         r"sqil$"):
+                                         r"sqil, threshold$"):
         SweepConfig("iterations", algos=("dagger",))
     with pytest.raises(ValueError, match="'rl' does not apply to the demos sweep"):
         SweepConfig("demos", algos=("rl", "ril"))
     with pytest.raises(ValueError, match="'qtable' does not apply to the episodes sweep .it runs on no sweep."):
         SweepConfig("episodes", algos=("qtable",))
     with pytest.raises(ValueError, match="'ppo' is unknown: the episodes sweep allows rl, il, ril, dqfd, jsrl, "
-                                         "sqil, dagger"):
+                                         "sqil, dagger, threshold"):
         SweepConfig("episodes", algos=("ril", "ppo"))
     with pytest.raises(ValueError, match="must be a list of algorithm names"):
         SweepConfig("episodes", algos="ril")
@@ -266,11 +266,12 @@ def test_an_algorithm_is_refused_on_a_sweep_its_entry_does_not_list():
 
 
 def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
-    """The hashes of the paper's sweeps (and --quick's) before sweeps could run other algorithms: a database of
-    a default sweep made then must still be resumable."""
+    """The hashes of the paper's sweeps (and --quick's), which naming the paper's algorithms must not change: a
+    database of a default sweep must stay resumable. (They changed once, with RIL's default gate fit: the
+    counterfactual gate makes other RIL rows, so a CEM-era database is rightly refused.)"""
     world = GridNavConfig()
-    before = {"episodes": ("4a5673f1c3789117", "21c1fede163fb366"),
-              "iterations": ("56627a694d8fc291", "d94df8469e39575e"), "demos": ("ce98278d8de253e3", "926eb85287d53770")}
+    before = {"episodes": ("0c377995b3f15134", "19f19e732c475af6"),
+              "iterations": ("59862932c8439f2f", "7408f1ff6823d0ff"), "demos": ("63e48d5a14fac12f", "7224b29f48674e08")}
     for sweep, (paper, quick) in before.items():
         assert "algos" not in SweepConfig(sweep).identity(world)
         assert SweepConfig(sweep).config_hash(world) == paper

@@ -74,7 +74,7 @@ class LineWorld(GymWorld):
 
 TINY_DQN = DQNConfig(episodes=60, learning_starts=200, epsilon_decay_steps=400, num_envs=8, augment=False)
 TINY_RIL = RILConfig(dqn=TINY_DQN, fine_tune_episodes=10, dagger_rounds=1, dagger_maps=20,
-                     gate=GateConfig(generations=2, population=4, elites=2, train_maps=20, selection_maps=20))
+                     gate=GateConfig(generations=2, population=4, elites=2, train_maps=20, rounds=1, states=40, rollouts=2, selection_maps=20))
 
 
 def test_a_world_is_what_a_learner_sees():
@@ -243,7 +243,8 @@ def test_rilnav_compare_runs_in_minigrid(tmp_path, capsys):
                  "--num-demos", "30", "--test-maps", "20", "--workers", "1", "--no-learning-check", "--out",
                  str(out)]) == 0
     document = json.loads((out / "compare.json").read_text())
-    assert set(document["results"]) == {"rl", "il", "ril", "dqfd", "jsrl", "sqil", "dagger", "expert", "random"}
+    assert set(document["results"]) == {"rl", "il", "ril", "dqfd", "jsrl", "sqil", "dagger", "threshold", "expert",
+                                        "random"}
     assert document["results"]["expert"]["success_rate"]["mean"] >= 0.95
     assert document["config"]["world"] == {"kind": "minigrid", "id": "MiniGrid-Dynamic-Obstacles-5x5-v0",
                                            "kwargs": {}}

@@ -129,12 +129,20 @@ def rollout(world: World | GridNavConfig, seeds: np.ndarray, choose: Choose, rec
     A batch too large for this machine is refused in one line (`ValueError`) before it is made."""
     world = as_world(world)
     require_memory([batch_need(world, len(seeds))], "a rollout")
-    batch = world.episodes(seeds)
+    return play(world, world.episodes(seeds), choose, recorder)
+
+
+def play(world: World, batch: EpisodeBatch, choose: Choose, recorder: Recorder | None = None,
+         steps_taken: np.ndarray | None = None) -> EpisodeOutcomes:
+    """Play the episodes of an already made `batch` to their ends (`rollout`'s loop; a batch branched from
+    saved states, `World.branch`, starts mid-episode). `steps_taken`: the steps each episode had already
+    taken, so the cut at `max_steps` falls where it would have; the outcomes count from here on."""
     size = batch.size
     active = np.ones(size, dtype=np.bool_)
     returns, seconds = np.zeros(size), np.zeros(size)
     collided, success, truncated = (np.zeros(size, dtype=np.bool_) for _ in range(3))
     steps = np.zeros(size, dtype=np.int64)
+    already = np.zeros(size, dtype=np.int64) if steps_taken is None else np.asarray(steps_taken, dtype=np.int64)
     actions = np.zeros(size, dtype=np.int64)
     limit = world.max_steps
     while active.any():
@@ -150,7 +158,7 @@ def rollout(world: World | GridNavConfig, seeds: np.ndarray, choose: Choose, rec
         returns[rows] += outcome.reward[rows]
         collided[rows] |= outcome.collision[rows]
         steps[rows] += 1
-        cut = active & (steps >= limit) & ~(outcome.terminated | outcome.truncated)
+        cut = active & (steps + already >= limit) & ~(outcome.terminated | outcome.truncated)
         ended = active & (outcome.terminated | outcome.truncated | cut)
         success[ended] = outcome.success[ended]
         truncated[ended] = outcome.truncated[ended] | cut[ended]

@@ -1,4 +1,6 @@
-"""Fitting the gate's W and b on validation maps: a cross-entropy method (CEM) on the greedy return.
+"""Fitting the gate's W and b on validation maps. Two methods: counterfactual training (the default,
+`gate_counterfactual`: logistic regression on what each decision is worth), and a cross-entropy method (CEM) on
+the greedy return, described here.
 
 Why CEM and not a policy gradient: the tested policy is greedy, argmax_a pi(a|s), a piecewise-constant function
 of W and b with no useful gradient, and a policy gradient on the sampled mixture optimises another policy
@@ -29,12 +31,27 @@ from rilnav.rollout import rollout
 from rilnav.worlds import World
 
 
+GATE_METHODS = ("counterfactual", "cem")
+
+
 @dataclass(frozen=True)
 class GateConfig:
     """Gate-fitting hyper-parameters; invalid values raise `ValueError` naming the field."""
 
     temperature: float = 0.05
     """tau of softmax(Q / tau): Q-values of neighbouring actions differ by a few hundredths here."""
+    method: str = "counterfactual"
+    """"counterfactual" (labels from both actions' returns, `gate_counterfactual`) or "cem" (search on the
+    greedy return)."""
+    rounds: int = 3
+    """Counterfactual: rounds of labelling the states the current gate visits, then refitting."""
+    states: int = 2000
+    """Counterfactual: disagreement states labelled per round (a random sample of those visited)."""
+    rollouts: int = 8
+    """Counterfactual: re-seeded rollouts per action and state (paired across the two actions)."""
+    l2: tuple[float, ...] = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
+    """Counterfactual: the L2 strengths tried each round; the one whose gate has the best greedy return on the
+    fitting maps is kept."""
     generations: int = 6
     """CEM rounds."""
     population: int = 16
@@ -53,7 +70,14 @@ class GateConfig:
     """Other validation maps on which the fitted gate must beat the untrained one (w = 0.5) to be kept."""
 
     def __post_init__(self) -> None:
-        require_ints(self, ("generations", "population", "elites", "directions", "train_maps", "selection_maps"))
+        if self.method not in GATE_METHODS:
+            raise ValueError(f"method={self.method!r} is unknown: allowed {' or '.join(map(repr, GATE_METHODS))}")
+        require_ints(self, ("generations", "population", "elites", "directions", "train_maps", "selection_maps",
+                            "rounds", "states", "rollouts"))
+        strengths = self.l2 if isinstance(self.l2, (list, tuple)) else None
+        if not strengths or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 for v in strengths):
+            raise ValueError(f"l2={self.l2!r} must be a non-empty list of positive numbers")
+        object.__setattr__(self, "l2", tuple(float(v) for v in strengths))
         if self.elites > self.population:
             raise ValueError(f"elites={self.elites} cannot exceed population={self.population}")
         require_numbers(self, ("temperature", "initial_std", "initial_bias_std"), 0, 100, low_open=True)
@@ -74,15 +98,30 @@ class GateLog:
     references: dict[str, dict] = field(default_factory=dict)
     """Greedy metrics on the selection maps of "rl", "il", "fixed_0.5" and "gate" (the kept one)."""
     seconds: float = 0.0
+    method: str = "cem"
+    rounds: list[dict] = field(default_factory=list)
+    """Counterfactual: per round, the states visited, disagreeing and labelled, the share where RL's action was
+    worth more, the L2 strength chosen and the share of the labels' weight the fit decides right."""
+    kept_round: str | None = None
+    """Counterfactual: which round's gate was kept ("round2"...), if a fitted one was."""
 
 
 def train_gate(policy: IntegratedPolicy, world: World, train_seeds: np.ndarray, selection_seeds: np.ndarray,
                config: GateConfig, seed: int = 0) -> GateLog:
-    """Fit `policy.gate` in place to maximise the integrated policy's greedy return on validation maps."""
+    """Fit `policy.gate` in place to raise the integrated policy's greedy return on validation maps, by
+    `config.method`."""
     start = time.perf_counter()
+    train_seeds = np.asarray(train_seeds, dtype=np.uint64)
+    if config.method == "counterfactual":
+        from rilnav.agents.gate_counterfactual import train_counterfactual
+
+        log = GateLog(method="counterfactual")
+        train_counterfactual(policy, world, train_seeds, selection_seeds, config, log, seed=seed)
+        log.references = _references(policy, world, selection_seeds)
+        log.seconds = time.perf_counter() - start
+        return log
     rng = np.random.default_rng(seed)
     gate, log = policy.gate, GateLog()
-    train_seeds = np.asarray(train_seeds, dtype=np.uint64)
     untrained = {name: t.clone() for name, t in gate.state_dict().items()}
 
     with torch.no_grad():

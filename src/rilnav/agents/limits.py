@@ -197,24 +197,38 @@ def bc_needs(world: World, config: BCConfig, transitions: int) -> list[Need]:
 
 
 def ril_needs(world: World, config: RILConfig, transitions: int) -> list[Need]:
-    """RIL: the networks it keeps, plus its largest phase (RL training, fine-tuning, BC, DAgger, the gate's
-    batch of every candidate on every map, the selection maps)."""
-    from rilnav.agents.networks import HIDDEN
-
+    """RIL: the networks it keeps, plus its largest phase (RL training, fine-tuning, BC, DAgger, the gate's fit,
+    the selection maps)."""
     obs, steps, gate = world.observation_bytes, typical_steps(world), config.gate
     dagger_rows = transitions + config.dagger_rounds * config.dagger_maps * steps
     phases = [dqn_needs(world, config.dqn, prefill=transitions if config.variant == "guided" else 0),
               bc_needs(world, config.bc, transitions),
               [*played_need(world, config.dagger_maps, 2, "dagger_maps"),
                Need("DAgger's labelled states", 3 * dagger_rows * (obs + _ROW), "dagger_rounds, dagger_maps")],
-              [*played_need(world, gate.population * gate.train_maps, 2, "gate.population x gate.train_maps"),
-               Need("the gate's features", gate.train_maps * steps * 2 * HIDDEN * FLOAT, "gate.train_maps")],
+              gate_needs(world, gate, steps),
               played_need(world, gate.selection_maps, 2, "gate.selection_maps")]
     if config.fine_tune_episodes:  # (its replay buffer holds what the fine-tuning episodes collect)
         phases.append(dqn_needs(world, replace(config.dqn, episodes=config.fine_tune_episodes, iterations=None,
                                                learning_starts=min(config.dqn.learning_starts, 500))))
     peak = max(phases, key=lambda needs: sum(need.bytes for need in needs))
     return [networks_need(world, 2, "the trained parts' networks"), *peak]
+
+
+def gate_needs(world: World, gate: Any, steps: int) -> list[Need]:
+    """The gate's fit: CEM plays every candidate on every map at once; counterfactual training keeps the saved
+    disagreement states and their labels' features, and plays a chunk of branched episodes at a time."""
+    from rilnav.agents.counterfactual import CHUNK
+    from rilnav.agents.networks import HIDDEN
+
+    features = Need("the gate's features", gate.train_maps * steps * 2 * HIDDEN * FLOAT, "gate.train_maps")
+    if gate.method == "cem":
+        return [*played_need(world, gate.population * gate.train_maps, 2, "gate.population x gate.train_maps"),
+                features]
+    branched = min(CHUNK, gate.states * 2 * gate.rollouts)
+    labelled = gate.rounds * gate.states
+    return [*played_need(world, branched, 2, "gate.states x gate.rollouts"), features,
+            Need("the saved disagreement states", labelled * (world.episode_bytes + 2 * HIDDEN * FLOAT),
+                 "gate.rounds x gate.states")]
 
 
 def qtable_needs(world: World, config: Any, transitions: int = 0) -> list[Need]:
@@ -247,8 +261,10 @@ def check_training(entry: Algorithm, world: World, settings: Any, demos: Demonst
 
 def evaluation_needs(policy: object, world: World, maps: int, fields: str = "n_maps") -> list[Need]:
     """Evaluating `policy` on `maps` maps at once: the batch, and its networks' forward pass on every map."""
+    from rilnav.agents.arbitration import ThresholdPolicy
     from rilnav.agents.gate import IntegratedPolicy
     from rilnav.agents.policies import NetworkPolicy
 
-    networks = 2 if isinstance(policy, IntegratedPolicy) else 1 if isinstance(policy, NetworkPolicy) else 0
+    two = isinstance(policy, (IntegratedPolicy, ThresholdPolicy))
+    networks = 2 if two else 1 if isinstance(policy, NetworkPolicy) else 0
     return played_need(world, maps, networks, fields)

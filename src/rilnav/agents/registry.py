@@ -163,7 +163,7 @@ def _register_builtins() -> None:
     _BUILTINS_DONE = True
     from dataclasses import replace
 
-    from rilnav.agents import dagger, dqfd, il, jsrl, limits, qtable, ril, rl, sqil
+    from rilnav.agents import arbitration, dagger, dqfd, il, jsrl, limits, qtable, ril, rl, sqil
     from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, TablePolicy
 
     def check_off(config: Any) -> Any:
@@ -207,3 +207,9 @@ def _register_builtins() -> None:
                        "as many as RIL's IL part gets", dagger.DAggerConfig, dagger.train_dagger, dagger.DAggerPolicy,
                        (), dagger.with_budget, demonstrations=True, reuses=("il", "ril"), memory=dagger.memory,
                        matched=dagger.matched, unchecked=dagger.unchecked, sweep_axes=("episodes", "demos")))
+    register(Algorithm("threshold", "Q-threshold", "Q-threshold (after Nair et al. 2018's Q-filter, and IBRL): RIL's "
+                       "RL action where its Q-advantage over IL's exceeds a threshold fitted on validation maps",
+                       arbitration.ThresholdConfig, arbitration.train_threshold, arbitration.ThresholdPolicy,
+                       ("episodes", "iterations"), arbitration.with_budget, demonstrations=True, reuses=("ril",),
+                       memory=arbitration.memory, matched=arbitration.matched, unchecked=arbitration.unchecked,
+                       sweep_axes=("episodes", "iterations", "demos")))

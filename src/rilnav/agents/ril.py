@@ -236,8 +236,9 @@ def train_ril_policy(world: World | GridNavConfig, ril: RILConfig, demos: Demons
                "fine_tune": log.fine_tune, "dagger_transitions": log.dagger_transitions,
                "validation_before": log.validation_before,
                "validation_after": log.gate["references"],
-               "gate_training": {key: log.gate[key] for key in ("mean_return", "best_return", "selection_return",
-                                                                 "kept", "seconds")}}
+               "gate_training": {key: log.gate[key] for key in ("method", "mean_return", "best_return",
+                                                                 "selection_return", "kept", "kept_round",
+                                                                 "rounds", "seconds")}}
     return RILPolicy(parts.rl, parts.il, parts.gate, world, ril.to_dict(), seed, metrics)
 
 

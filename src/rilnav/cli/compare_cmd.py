@@ -12,7 +12,7 @@ from rilnav.cli.world import add_world_options, load_learning_world
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare = subparsers.add_parser("compare", help="train RIL and the other learners (RL, IL, DQfD, JSRL, SQIL, "
-                                                   "DAgger) over seeds and compare them (main job)")
+                                                   "DAgger, Q-threshold) over seeds and compare them (main job)")
     add_world_options(compare)
     compare.add_argument("--quick", action="store_true", help="1 seed, small budgets (a smoke run, about 30 s)")
     compare.add_argument("--seeds", type=int, help="training seeds (default 5; --quick: 1)")
@@ -26,10 +26,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--small-validation", action="store_true",
                          help="RIL's validation-map work (fine-tuning, DAgger, gate) at --quick's sizes, for slow "
                               "worlds (docs/cli.md)")
+    compare.add_argument("--gate-study", action="store_true",
+                         help="also play the oracle gate between RIL's parts and the parts with a gate fitted by the "
+                              "other method (CEM) on the test maps (analysis; costly: docs/algorithms.md)")
     compare.add_argument("--no-learning-check", action="store_true",
                          help="keep a DQN or BC that learned nothing as a row (by default an error, exit 2)")
     compare.add_argument("--algos", nargs="+", metavar="ALGO",
-                         help="the learners to train (default: all of the registry: rl il ril dqfd jsrl sqil dagger)")
+                         help="the learners to train (default: all of the registry: rl il ril dqfd jsrl sqil dagger "
+                              "threshold)")
     compare.add_argument("--workers", type=int, default=0, help="processes for the seeds (default: one per core)")
     compare.add_argument("--out", default="out/compare", metavar="DIR", help="output folder (default out/compare)")
     compare.add_argument("--json", metavar="FILE", help="also write the JSON results here")
@@ -46,6 +50,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
     extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers,
              "small_validation": args.small_validation, "check_learning": not args.no_learning_check,
+             "gate_study": args.gate_study,
              "algos": tuple(args.algos or ()), **given}
     config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
     world = load_learning_world(args)

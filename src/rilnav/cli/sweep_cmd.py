@@ -52,8 +52,8 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--test-maps", type=int, help="fixed test maps (default 500; --quick: 200)")
     parser.add_argument("--algos", nargs="+", metavar="ALGO",
                         help="the algorithms to run, each on a sweep its registry entry allows (episodes: rl il ril "
-                             "dqfd jsrl sqil dagger; iterations: rl ril dqfd jsrl sqil; demos: il ril dqfd jsrl "
-                             "sqil dagger); default: the paper's (episodes rl il ril, iterations rl ril, demos il "
+                             "dqfd jsrl sqil dagger threshold; iterations: rl ril dqfd jsrl sqil threshold; demos: "
+                             "il ril dqfd jsrl sqil dagger threshold); default: the paper's (episodes rl il ril, iterations rl ril, demos il "
                              "ril)")
     parser.add_argument("--backend", default="process", choices=("process", "ray"),
                         help="process: a local process pool (default); ray: Ray tasks")

@@ -19,17 +19,19 @@ from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser("train", help="train a registered algorithm: rl (DQN), il (behaviour cloning), "
-                                                "ril, dqfd, jsrl, sqil, dagger, qtable")
+                                                "ril, dqfd, jsrl, sqil, dagger, threshold, qtable")
     train.add_argument("algo", metavar="ALGO", help="a registered algorithm (rilnav.agents.registry): rl, il, ril, "
-                                                    "dqfd, jsrl, sqil, dagger, qtable; an unknown name is refused "
+                                                    "dqfd, jsrl, sqil, dagger, threshold, qtable; an unknown name is "
+                                                    "refused "
                                                     "listing them")
     train.add_argument("--out", metavar="RUN_DIR", help="run directory to write (required unless --resume)")
     add_world_options(train)
-    train.add_argument("--episodes", type=int, help="training episodes (rl, ril, dqfd, jsrl, sqil, qtable)")
+    train.add_argument("--episodes", type=int, help="training episodes (rl, ril, dqfd, jsrl, sqil, threshold, qtable)")
     train.add_argument("--iterations", type=int, help="gradient updates (rl, il, dqfd, jsrl, sqil; ril: its RL part)")
     demos = train.add_mutually_exclusive_group()
-    demos.add_argument("--demos", metavar="FILE", help="demonstrations file for il, ril, dqfd, jsrl, sqil, dagger")
-    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for il, ril, dqfd, jsrl, sqil, dagger "
+    demos.add_argument("--demos", metavar="FILE", help="demonstrations file for il, ril, dqfd, jsrl, sqil, dagger, threshold")
+    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for il, ril, dqfd, jsrl, sqil, dagger, "
+                                                        "threshold "
                                                         "(default 2000)")
     train.add_argument("--variant", choices=("paper", "guided"),
                        help="ril only: RL and IL trained apart (paper) or IL guiding RL (guided); default: the "

@@ -1,7 +1,8 @@
-"""`rilnav compare`, the main job: RIL and every other learner of the registry (RL, IL, DQfD, JSRL, SQIL, DAgger)
-trained on the same world with the same budgets, over several seeds, evaluated with the expert and a random
-policy on the same fixed test maps; mean and 95% t-interval over seeds per metric, paired comparisons of RIL with
-each baseline on the shared maps (`paired`); a JSON file, a markdown report, a bar chart and a GIF of RIL.
+"""`rilnav compare`, the main job: RIL and every other learner of the registry (RL, IL, DQfD, JSRL, SQIL, DAgger,
+Q-threshold) trained on the same world with the same budgets, over several seeds, evaluated with the expert and a
+random policy on the same fixed test maps; mean and 95% t-interval over seeds per metric, paired comparisons of
+RIL with each baseline on the shared maps (`paired`), the gate table (`gate_study`); a JSON file, a markdown
+report, a bar chart, a GIF of RIL and its gate's map.
 
 Seeds run in a process pool (one torch thread each), so on a machine with more cores they spread out.
 """
@@ -19,7 +20,7 @@ import numpy as np
 from rilnav.atomic import atomic_write
 from rilnav.checks import require_bools, require_ints
 from rilnav.worlds import World, as_world
-from rilnav.experiments import compare_report
+from rilnav.experiments import compare_report, gate_study
 from rilnav.experiments.backends import cores, run_tasks
 from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import metric_bounds, summarise
@@ -78,11 +79,15 @@ class CompareConfig:
     quick: bool = False
     """Small budgets everywhere (a smoke run of the whole pipeline, about 30 s)."""
     small_validation: bool = False
-    """RIL's validation-map work at `quick`'s sizes (RL fine-tuning 30 episodes, 1 DAgger round of 200 maps, 3
-    CEM rounds of 8 gates on 100 maps, selection on 200), the training budgets unchanged: for worlds whose
-    episodes are slow to play (a Gymnasium env stepped in Python), where the full gate fit takes hours."""
+    """RIL's validation-map work at small sizes (RL fine-tuning 30 episodes, 1 DAgger round of 200 maps, the gate
+    fitted on 300 maps in 3 counterfactual rounds of 1,000 states x 4 rollouts, or 3 CEM rounds of 8 gates, and
+    selected on 200), the training budgets unchanged: for worlds whose episodes are slow to play (a Gymnasium env
+    stepped in Python), where the full gate fit takes hours."""
     check_learning: bool = True
     """A DQN or BC that learned nothing is an error (`rilnav.agents.quality`), not a row at chance."""
+    gate_study: bool = False
+    """Also play, on the test maps, the oracle gate between RIL's parts (analysis only: `experiments.oracle`) and
+    the parts with a gate fitted by the other method (`experiments.gate_study`)."""
     algos: tuple[str, ...] = ()
     """The learners to train (`--algos`); empty: every learner of the registry."""
 
@@ -93,7 +98,7 @@ class CompareConfig:
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)  # one dataset's training maps
         require_ints(self, ("workers",), low=0)
-        require_bools(self, ("quick", "small_validation", "check_learning"))
+        require_bools(self, ("quick", "small_validation", "check_learning", "gate_study"))
         from rilnav.agents.ril import VARIANTS
 
         if self.variant is not None and self.variant not in VARIANTS:
@@ -126,9 +131,14 @@ def ril_config(config: CompareConfig):
                     dqn=DQNConfig(episodes=config.episodes, iterations=config.updates,
                                    check_learning=config.check_learning),
                     bc=BCConfig(check_learning=config.check_learning))
-    if config.quick or config.small_validation:
+    if config.quick:
         ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
-                      gate=GateConfig(generations=3, population=8, elites=2, train_maps=100, selection_maps=200))
+                      gate=GateConfig(generations=3, population=8, elites=2, train_maps=100, selection_maps=200,
+                                      rounds=2, states=300, rollouts=4))
+    elif config.small_validation:
+        ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
+                      gate=GateConfig(generations=3, population=8, elites=2, train_maps=300, selection_maps=200,
+                                      rounds=3, states=1000, rollouts=4))
     return ril
 
 
@@ -200,8 +210,14 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
         extra = {"ril_rl_part": ril.rl, "ril_il_part": ril.il, "ril_fixed_0.5": even}
     # Every policy's per-map outcomes are kept: the report's paired comparisons use them (the maps are shared).
     episodes = {name: run_episodes(policy, world, maps) for name, policy in {**policies, **extra}.items()}
+    gate_details: dict = {}
+    if ril is not None:
+        clock = time.perf_counter()
+        studied, gate_details = gate_study.seed_extras(ril, world, maps, config.gate_study, seed)
+        episodes |= studied
+        seconds["gate_study"] = time.perf_counter() - clock
     metrics = {name: episodes[name].summary().to_dict() for name in policies}
-    ablations = {name: episodes[name].summary().to_dict() for name in extra}
+    ablations = {name: episodes[name].summary().to_dict() for name in episodes if name not in policies}
     if runs_dir is not None:
         (Path(runs_dir) / f"seed{seed}").mkdir(parents=True, exist_ok=True)
         for name, policy in policies.items():
@@ -213,7 +229,7 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
         row |= {"validation": ril.metrics["validation_after"], "validation_before": ril.metrics["validation_before"],
                 "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
                 "dagger_transitions": ril.metrics["dagger_transitions"],
-                "gate_kept": ril.metrics["gate_training"]["kept"]}
+                "gate_kept": ril.metrics["gate_training"]["kept"], **gate_details}
     if "dagger" in policies:
         row["dagger_labels"] = policies["dagger"].metrics["dagger_labels"]
     return row
@@ -280,8 +296,9 @@ def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
     same for RIL's parts) and `paired` (the comparisons of `compared_pairs` on the per-map outcomes)."""
     trained = tuple(name for name in algorithms() if name in per_seed[0]["metrics"])
     by_algo = {**{name: [row["metrics"][name] for row in per_seed] for name in trained}, **references}
-    ablations = ABLATIONS if "ril" in trained else ()
-    return {
+    ablations = [name for name in (*ABLATIONS, gate_study.OTHER_METHOD, gate_study.ORACLE)
+                 if name in per_seed[0].get("ablations", {})]
+    document = {
         "results": {name: {key: summarise([m[key] for m in rows], metric_bounds(key)) for key in compare_report.METRICS}
                     for name, rows in by_algo.items()},
         "ablations": {name: {key: summarise([row["ablations"][name][key] for row in per_seed],
@@ -291,10 +308,14 @@ def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
                                 [row["outcomes"][other] for row in per_seed]).to_dict()
                    for subject, other in compared_pairs(trained)],
     }
+    if "ril" in trained:
+        document["gate"] = gate_study.summary(per_seed, document["results"], document["ablations"])
+    return document
 
 
 def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | None = None) -> dict[str, Path]:
-    """compare.json (and `json_path`), compare.md, compare.png and ril.gif of RIL seed 0 on test map 0."""
+    """compare.json (and `json_path`), compare.md, compare.png, and for RIL seed 0 on test map 0 ril.gif and
+    gate_map.png (the gate's w where the agent went; GridNav only)."""
     out_dir = Path(out_dir)
     paths = {"json": out_dir / "compare.json", "markdown": out_dir / "compare.md",
              "chart": out_dir / "compare.png", "gif": out_dir / "ril.gif"}
@@ -306,12 +327,28 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
     ril_run = out_dir / "runs" / "seed0" / "ril"
     if not ril_run.is_dir() or not _ril_gif(ril_run, paths["gif"]):  # (no RIL in `--algos`, or a world not drawn)
         del paths["gif"]
+    if ril_run.is_dir() and _gate_map(ril_run, out_dir / "gate_map.png"):
+        paths["gate_map"] = out_dir / "gate_map.png"
     compare_report.write_markdown(paths["markdown"], document["results"],
                                   title="rilnav compare: RIL and the other learners",
                                   config=document["config"], notes=report_notes(document),
                                   chart=paths["chart"].name, gif=paths["gif"].name if "gif" in paths else None,
+                                  gate_map=paths["gate_map"].name if "gate_map" in paths else None,
                                   ablations=document.get("ablations"), paired=document.get("paired"))
     return paths
+
+
+def _gate_map(run_dir: Path, path: Path) -> bool:
+    """The gate's w over the map of test map 0 for RIL seed 0 (False, and none written, outside GridNav)."""
+    from rilnav.agents.policies import load
+    from rilnav.experiments.gate_analysis import gate_map_figure
+    from rilnav.worlds.gridnav import GridNavWorld
+
+    policy = load(run_dir)
+    if not isinstance(policy.world, GridNavWorld):
+        return False
+    gate_map_figure(path, policy, policy.world, int(policy.world.seeds.test(1)[0]))
+    return True
 
 
 def report_notes(document: dict) -> list[str]:
@@ -340,6 +377,8 @@ def report_notes(document: dict) -> list[str]:
                      f"rounds (per seed: {', '.join(map(str, labels))}).")
     notes.append(f"Test maps: the same {compare['test_maps']} fixed maps for every policy; wall time "
                  f"{document['seconds']:.0f} s with {config['workers']} worker process(es).")
+    if "gate" in document:
+        notes += gate_study.lines(document["gate"])
     for row in per_seed if "ril" in trained else ():
         val = row["validation"]
         shown = ", ".join(f"{name} {val[name]['success_rate']:.3f}/{val[name]['average_reward']:.3f}"

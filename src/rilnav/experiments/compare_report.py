@@ -19,7 +19,9 @@ Results = Mapping[str, Mapping[str, Summary]]
 """Algorithm name -> metric name -> summary (as made by `stats.summarise`)."""
 
 REFERENCE_LABELS = {"expert": "expert", "random": "random", "ril_rl_part": "RIL's RL part (fine-tuned)",
-                    "ril_il_part": "RIL's IL part (after DAgger)", "ril_fixed_0.5": "RIL with w fixed at 0.5"}
+                    "ril_il_part": "RIL's IL part (after DAgger)", "ril_fixed_0.5": "RIL with w fixed at 0.5",
+                    "ril_other_gate": "RIL's parts, gate fitted by the other method",
+                    "ril_oracle": "oracle gate (analysis, first 100 test maps)"}
 """Display labels of the reference policies and RIL's ablations (the algorithms' own come from the registry)."""
 
 
@@ -174,6 +176,7 @@ def write_markdown(
     notes: Sequence[str] = (),
     chart: str | None = None,
     gif: str | None = None,
+    gate_map: str | None = None,
     ablations: Results | None = None,
     paired: Sequence[Mapping[str, Any]] | None = None,
 ) -> Path:
@@ -193,13 +196,16 @@ def write_markdown(
     if ablations:
         parts += ["## Where RIL's gain comes from",
                   "RIL's parts on the same test maps: its RL and IL policies alone after their validation-map "
-                  "fine-tuning, and its mixture with the gate replaced by w = 0.5.", markdown_table(ablations)]
+                  "fine-tuning, its mixture with the gate replaced by w = 0.5, and (with `--gate-study`) the two with a gate "
+                  "fitted by the other method and with the oracle gate.", markdown_table(ablations)]
     if notes:
         parts += ["## Notes", "\n".join(f"- {note}" for note in notes)]
     if chart is not None:
         parts.append(f"![Metrics by algorithm]({chart})")
     if gif is not None:
         parts.append(f"![An episode]({gif})")
+    if gate_map is not None:
+        parts.append(f"![The gate's weight on RL where the agent went, one test episode]({gate_map})")
     parts += ["## Config", "```json\n" + json.dumps(config, indent=2) + "\n```"]
     with atomic_write(path) as file:
         file.write(("\n\n".join(parts) + "\n").encode("utf-8"))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -150,6 +151,16 @@ class World(ABC):
 
     def restore(self, batch: EpisodeBatch, snapshot: Any) -> None:
         raise WorldError(f"world {self.name} cannot restore a batch's state")
+
+    def save_envs(self, batch: EpisodeBatch, rows: np.ndarray) -> list[Any]:
+        """A copy of the state of each env `rows` of a running batch, one item per row, for `branch`."""
+        raise WorldError(f"world {self.name} cannot copy a running episode (counterfactual rollouts need it)")
+
+    def branch(self, saved: Sequence[Any], reseed: np.ndarray) -> EpisodeBatch:
+        """A batch whose env j continues the episode saved in `saved[j]` (items may repeat). Its randomness from
+        here on is drawn afresh from `reseed[j]`: two envs with the same saved state and the same reseed see the
+        same future (common random numbers); reseed 0 keeps the episode's own future."""
+        raise WorldError(f"world {self.name} cannot continue a saved episode (counterfactual rollouts need it)")
 
     def frame(self, batch: EpisodeBatch, index: int) -> np.ndarray | None:
         """An RGB picture of env `index` of a batch (for GIFs); None if the world cannot draw."""

@@ -9,6 +9,7 @@ from gymnasium import spaces as gym_spaces
 
 from rilnav.env import core, spaces
 from rilnav.env.config import GridNavConfig
+from rilnav.env.counter_rng import GOLDEN, mix
 from rilnav.env.symmetry import Symmetries, mirror_symmetries
 from rilnav.env.vector import GridNavVectorEnv
 from rilnav.worlds.base import StepOutcome, World
@@ -17,8 +18,8 @@ from rilnav.worlds.base import StepOutcome, World
 class GridNavEpisodes:
     """A batch of GridNav episodes on the core state; observations are computed once per step, when asked."""
 
-    def __init__(self, config: GridNavConfig, seeds: np.ndarray) -> None:
-        self.state = core.reset(config, seeds)
+    def __init__(self, config: GridNavConfig, seeds: np.ndarray, state: core.EnvState | None = None) -> None:
+        self.state = core.reset(config, seeds) if state is None else state
         self.size = self.state.batch_size
         self._obs = np.empty((self.size, *core.observation_shape(config)), dtype=core.observation_dtype(config))
         self._fresh = False
@@ -108,6 +109,22 @@ class GridNavWorld(World):
 
     def restore(self, batch: GridNavEpisodes, snapshot: core.EnvState) -> None:
         batch.restore(snapshot)
+
+    def save_envs(self, batch: GridNavEpisodes, rows: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+        arrays = batch.state.arrays()
+        return [tuple(array[row].copy() for array in arrays) for row in np.asarray(rows)]
+
+    def branch(self, saved: list[tuple[np.ndarray, ...]], reseed: np.ndarray) -> GridNavEpisodes:
+        """The saved envs, stacked; a nonzero reseed replaces an env's seed by a mix of it and the reseed, which
+        re-draws the moving agents' steps from here on (the map is already laid out; nothing else reads it)."""
+        if not len(saved):
+            raise ValueError("branch needs at least one saved env")
+        arrays = [np.stack(column) for column in zip(*saved, strict=True)]
+        reseed = np.asarray(reseed, dtype=np.uint64)
+        fresh = reseed != 0
+        arrays[0][fresh] = mix(arrays[0][fresh] ^ mix(reseed[fresh] * GOLDEN))
+        state = core.EnvState(core.make_params(self.config), *arrays)
+        return GridNavEpisodes(self.config, arrays[0], state=state)
 
     def frame(self, batch: GridNavEpisodes, index: int) -> np.ndarray:
         from rilnav.env.render import rgb_frame

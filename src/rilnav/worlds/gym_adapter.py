@@ -79,6 +79,13 @@ class GymEpisodes:
         for i, (env, seed) in enumerate(zip(self.state, seeds, strict=True)):
             self._obs[i] = env.reset(seed=int(seed))[0]
 
+    @classmethod
+    def of_envs(cls, world: GymWorld, envs: list[gymnasium.Env], observations: np.ndarray) -> GymEpisodes:
+        """A batch of running envs, as they are (a branch of saved episodes)."""
+        batch = cls.__new__(cls)
+        batch.world, batch.state, batch.size, batch._obs = world, envs, len(envs), observations
+        return batch
+
     def observations(self) -> np.ndarray:
         return self._obs
 
@@ -162,6 +169,19 @@ class GymWorld(World):
     def restore(self, batch: GymEpisodes, snapshot: StateSnapshot) -> None:
         batch.state = copy.deepcopy(snapshot.state)
         batch._obs[...] = snapshot.observations
+
+    def save_envs(self, batch: GymEpisodes, rows: np.ndarray) -> list[tuple[gymnasium.Env, np.ndarray]]:
+        return [(copy.deepcopy(batch.state[row]), batch.observations()[row].copy()) for row in np.asarray(rows)]
+
+    def branch(self, saved: list[tuple[gymnasium.Env, np.ndarray]], reseed: np.ndarray) -> GymEpisodes:
+        """Deep copies of the saved envs; a nonzero reseed gives an env a fresh generator seeded by it (the same
+        for every env with that reseed, so equal draws where the env consumes them equally)."""
+        envs = [copy.deepcopy(env) for env, _ in saved]
+        for env, value in zip(envs, np.asarray(reseed), strict=True):
+            if value:
+                env.unwrapped.np_random = np.random.default_rng(int(value))
+        observations = np.stack([obs for _, obs in saved]) if saved else np.empty((0, *self.observation_shape))
+        return GymEpisodes.of_envs(self, envs, observations.astype(self.observation_dtype, copy=False))
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "gymnasium", "id": self.env_id, "kwargs": self.kwargs}

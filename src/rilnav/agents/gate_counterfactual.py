@@ -1,0 +1,256 @@
+"""Counterfactual gate training: fit Eq. 6's W and b on what each of the gate's decisions is worth.
+
+Each round, the integrated policy plays the gate-fitting maps greedily. At a sample of the states where RL's and
+IL's greedy actions differ, both actions are played out from the saved state, each followed by the current
+integrated policy, under the same re-seeded movers (`counterfactual.action_returns`). The label is "RL's action
+is worth more", the weight by how much (the mean paired difference of returns); states where the two are worth
+the same carry no weight. W and b come from weighted logistic regression on the standardised [h_rl; h_il], with
+each state's switch point as offset: the mixture's greedy action turns from IL's to RL's where w crosses
+w* = (p_il(a_il) - p_il(a_rl)) / (p_rl(a_rl) - p_rl(a_il) + p_il(a_il) - p_il(a_rl)), which is far from 0.5 when one
+side's distribution is flatter (softmax(Q / tau) often is), so "RL is better" must mean W h + b > logit(w*). The
+L2 strength is chosen on the states of held-out maps by the share of the weight decided right (the return a
+gate's decisions would recover there), and the intercept then moved to where the decisions are best. Labels of all rounds are pooled (DAgger's aggregation, for decisions); the
+untrained gate and each round's gate compete on the selection maps.
+
+Cost per round: the fitting maps played once to find the disagreements and once more to save the sampled ones,
+then `states x 2 x rollouts` episodes from those states to their ends.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from rilnav.agents.counterfactual import action_returns, return_difference
+from rilnav.agents.gate import IntegratedPolicy, mixture
+from rilnav.evaluate import run_episodes
+from rilnav.rollout import rollout
+from rilnav.worlds import World
+
+
+@dataclass(frozen=True)
+class Labels:
+    """Counterfactual labels at states where RL and IL disagree."""
+
+    features: torch.Tensor
+    """(N, features) [h_rl; h_il] of the labelled states."""
+    rl_better: np.ndarray
+    """(N,) bool: RL's greedy action is worth more than IL's there."""
+    weight: np.ndarray
+    """(N,) |mean return of RL's action - mean return of IL's|."""
+    error: np.ndarray
+    """(N,) the standard error of that mean difference."""
+    episode: np.ndarray
+    """(N,) the index of the fitting map each state was seen on (held-out maps are split by it)."""
+    offset: np.ndarray
+    """(N,) logit(w*): the gate's logit above which the mixture takes RL's action there."""
+
+
+def disagreements(policy: IntegratedPolicy, world: World, seeds: np.ndarray
+                  ) -> tuple[torch.Tensor, list[tuple[int, int]]]:
+    """[h_rl; h_il] of every state `policy` visits greedily (one episode per map), and the (episode, step) of each
+    state where RL's and IL's greedy actions differ."""
+    seen, found = [], []
+    steps = np.zeros(len(seeds), dtype=np.int64)
+
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        h, q_values, il_logits = policy.parts(batch.observations()[rows])
+        seen.append(h)
+        differ = q_values.argmax(dim=1).numpy() != il_logits.argmax(dim=1).numpy()
+        found.extend(zip(rows[differ].tolist(), steps[rows[differ]].tolist(), strict=True))
+        steps[rows] += 1
+        return mixture(policy._weights(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+
+    rollout(world, seeds, choose)
+    return torch.cat(seen), found
+
+
+def label_states(policy: IntegratedPolicy, world: World, seeds: np.ndarray, wanted: set[tuple[int, int]],
+                 rollouts: int) -> Labels:
+    """Replay `policy` on the maps (it is greedy and the worlds deterministic per seed, so it visits the same
+    states), save the `wanted` (episode, step) states, and label each by both actions' counterfactual returns."""
+    saved, steps_taken, features, pairs, episodes, offsets = [], [], [], [], [], []
+    steps = np.zeros(len(seeds), dtype=np.int64)
+
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        h, q_values, il_logits = policy.parts(batch.observations()[rows])
+        here = np.array([(int(row), int(steps[row])) in wanted for row in rows], dtype=np.bool_)
+        if here.any():
+            picked = rows[here]
+            saved.extend(world.save_envs(batch, picked))
+            steps_taken.append(steps[picked].copy())
+            features.append(h[torch.as_tensor(here)])
+            pair = np.stack([q_values.argmax(dim=1).numpy()[here], il_logits.argmax(dim=1).numpy()[here]], 1)
+            pairs.append(pair)
+            offsets.append(switch_logit(q_values[torch.as_tensor(here)], il_logits[torch.as_tensor(here)], pair,
+                                        policy.temperature))
+            episodes.append(picked)
+        steps[rows] += 1
+        return mixture(policy._weights(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+
+    rollout(world, seeds, choose)
+    if not saved:
+        return Labels(torch.zeros((0, 0)), np.zeros(0, bool), np.zeros(0), np.zeros(0), np.zeros(0, np.int64),
+                      np.zeros(0))
+    returns = action_returns(world, saved, np.concatenate(steps_taken), np.concatenate(pairs), policy.act, rollouts)
+    difference, error = return_difference(returns)
+    return Labels(torch.cat(features), difference > 0, np.abs(difference), error, np.concatenate(episodes),
+                  np.concatenate(offsets))
+
+
+def switch_logit(q_values: torch.Tensor, il_logits: torch.Tensor, pairs: np.ndarray, temperature: float
+                 ) -> np.ndarray:
+    """logit(w*) per state: where the mixture's mass on RL's action `pairs[:, 0]` overtakes that on IL's
+    `pairs[:, 1]` (module docstring), clipped to w* in [0.001, 0.999]."""
+    rows = np.arange(len(pairs))
+    p_rl = torch.softmax(q_values / temperature, dim=1).double().numpy()
+    p_il = torch.softmax(il_logits, dim=1).double().numpy()
+    il_lead = p_il[rows, pairs[:, 1]] - p_il[rows, pairs[:, 0]]
+    rl_lead = p_rl[rows, pairs[:, 0]] - p_rl[rows, pairs[:, 1]]
+    w = np.clip(il_lead / np.maximum(rl_lead + il_lead, 1e-12), 0.001, 0.999)
+    return np.log(w / (1 - w))
+
+
+def fit_logistic(x: torch.Tensor, rl_better: np.ndarray, weight: np.ndarray, offset: np.ndarray, l2: float
+                 ) -> tuple[torch.Tensor, float]:
+    """Weighted logistic regression with offsets (L-BFGS, float64): P(RL better) = sigmoid(x c + b - offset); the
+    coefficients c and intercept b minimise the weighted mean log-loss plus l2 * |c|^2 (b is not penalised)."""
+    x64 = x.double()
+    shift = torch.as_tensor(offset, dtype=torch.float64)
+    y = torch.as_tensor(rl_better, dtype=torch.float64)
+    share = torch.as_tensor(weight / weight.sum(), dtype=torch.float64)
+    coef = torch.zeros(x64.shape[1], dtype=torch.float64, requires_grad=True)
+    bias = torch.zeros(1, dtype=torch.float64, requires_grad=True)
+    optimiser = torch.optim.LBFGS([coef, bias], max_iter=200, line_search_fn="strong_wolfe")
+
+    def loss() -> torch.Tensor:
+        optimiser.zero_grad()
+        logits = x64 @ coef + bias - shift
+        value = (share * torch.nn.functional.binary_cross_entropy_with_logits(logits, y, reduction="none")).sum()
+        value = value + l2 * (coef * coef).sum()
+        value.backward()
+        return value
+
+    optimiser.step(loss)
+    return coef.detach().float(), float(bias.detach())
+
+
+def decided_right(x: torch.Tensor, rl_better: np.ndarray, weight: np.ndarray, offset: np.ndarray,
+                  coef: torch.Tensor, bias: float) -> float:
+    """The share of the labels' weight that the gate decides the right way (RL's action where its logit passes
+    the state's switch point)."""
+    picks_rl = ((x @ coef + bias).numpy() > offset)
+    return float((weight * (picks_rl == rl_better)).sum() / weight.sum())
+
+
+def best_intercept(scores: np.ndarray, rl_better: np.ndarray, weight: np.ndarray, offset: np.ndarray) -> float:
+    """The intercept b that decides the most weight right, given each state's fitted score x c: RL's action where
+    x c + b > offset. The log-loss fit calibrates probabilities, not decisions; this moves its threshold to where
+    the decisions are best (threshold moving), which may be "RL everywhere" or "IL everywhere"."""
+    need = offset - scores  # RL's action wherever b exceeds this
+    order = np.argsort(need, kind="stable")
+    need, right_if_rl, right_if_il = need[order], (weight * rl_better)[order], (weight * ~rl_better)[order]
+    # b between need[k - 1] and need[k]: RL for the first k states, IL for the rest
+    value = np.concatenate([[0.0], np.cumsum(right_if_rl)]) + \
+        np.concatenate([np.cumsum(right_if_il[::-1])[::-1], [0.0]])
+    k = int(np.argmax(value))
+    if k == 0:
+        return float(need[0] - 1.0)
+    if k == len(need):
+        return float(need[-1] + 1.0)
+    return float((need[k - 1] + need[k]) / 2)
+
+
+def fit_by_return(policy: IntegratedPolicy, world: World, seeds: np.ndarray, x: torch.Tensor, labels: Labels,
+                  strengths: tuple[float, ...]) -> tuple[str, dict[str, float]]:
+    """Fit gates for each L2 strength, each with the log-loss intercept and with the intercept moved to where
+    the labels' decisions are best, and keep in `policy.gate` the one whose integrated policy has the best greedy
+    return on the fitting maps (ties: the earlier, stronger L2 first); returns its name and every gate's return.
+    Chosen by return, not by the labels alone: a rule scored state by state is myopic (one step of RL is often
+    worth more than one of IL, and RL at every step far less), and the maps' return is what the gate is for."""
+    gate, returns, fits = policy.gate, {}, {}
+    for l2 in sorted(strengths, reverse=True):
+        coef, fitted = fit_logistic(x, labels.rl_better, labels.weight, labels.offset, l2)
+        moved = best_intercept((x.double() @ coef.double()).numpy(), labels.rl_better, labels.weight, labels.offset)
+        for name, bias in ((f"l2={l2:g}", fitted), (f"l2={l2:g}, moved", moved)):
+            with torch.no_grad():
+                gate.linear.weight.copy_(coef[None, :])
+                gate.linear.bias.fill_(bias)
+            fits[name] = {key: t.clone() for key, t in gate.state_dict().items()}
+            returns[name] = run_episodes(policy, world, seeds).summary().average_reward
+    chosen = max(returns, key=lambda name: returns[name])  # first of the best, in the order tried
+    gate.load_state_dict(fits[chosen])
+    return chosen, returns
+
+
+def _subset(labels: Labels, mask: np.ndarray) -> Labels:
+    return Labels(labels.features[torch.as_tensor(mask)], labels.rl_better[mask], labels.weight[mask],
+                  labels.error[mask], labels.episode[mask], labels.offset[mask])
+
+
+def pooled(parts: list[Labels]) -> Labels:
+    kept = [part for part in parts if len(part.weight)]
+    return Labels(torch.cat([p.features for p in kept]), np.concatenate([p.rl_better for p in kept]),
+                  np.concatenate([p.weight for p in kept]), np.concatenate([p.error for p in kept]),
+                  np.concatenate([p.episode for p in kept]), np.concatenate([p.offset for p in kept]))
+
+
+def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np.ndarray,
+                         selection_seeds: np.ndarray, config, log, seed: int = 0) -> None:
+    """Fit `policy.gate` in place by counterfactual rounds (module docstring); fills `log` (a `GateLog`)."""
+    rng = np.random.default_rng(seed)
+    gate = policy.gate
+    candidates: list[tuple[str, dict]] = []
+    parts: list[Labels] = []
+    with torch.no_grad():
+        features, _ = disagreements(policy, world, train_seeds)
+        gate.standardise_with(features)
+    untrained = {name: t.clone() for name, t in gate.state_dict().items()}
+    for round_ in range(config.rounds):
+        clock = time.perf_counter()
+        with torch.no_grad():
+            visited, found = disagreements(policy, world, train_seeds)
+            order = rng.permutation(len(found))[:config.states]
+            wanted = {found[i] for i in order}
+            labels = label_states(policy, world, train_seeds, wanted, config.rollouts)
+        parts.append(labels)
+        everything = pooled(parts) if any(len(p.weight) for p in parts) else labels
+        record = {"round": round_ + 1, "visited": len(visited), "disagreements": len(found),
+                  "labelled": len(labels.weight), "decisive": int((labels.weight > 0).sum()),
+                  "rl_better": _share(labels.rl_better, labels.weight > 0), "pooled": len(everything.weight)}
+        decisive = everything.weight > 0
+        if decisive.sum() >= 2 and len(np.unique(everything.rl_better[decisive])) == 2:
+            used = _subset(everything, decisive)
+            x = (used.features - gate.mean) / gate.scale
+            chosen, returns = fit_by_return(policy, world, train_seeds, x, used, config.l2)
+            record |= {"gate": chosen, "fitting_returns": returns,
+                       "decided_right": decided_right(x, used.rl_better, used.weight, used.offset,
+                                                      gate.linear.weight[0].detach(), float(gate.linear.bias.detach()))}
+            candidates.append((f"round{round_ + 1}", {name: t.clone() for name, t in gate.state_dict().items()}))
+        record["seconds"] = time.perf_counter() - clock
+        log.rounds.append(record)
+    _select(policy, world, selection_seeds, untrained, candidates, log)
+
+
+def _select(policy: IntegratedPolicy, world: World, seeds: np.ndarray, untrained: dict,
+            candidates: list[tuple[str, dict]], log) -> None:
+    """Keep the round's gate with the best greedy return on the selection maps if it beats the untrained one."""
+    gate = policy.gate
+    scores = {}
+    for name, state in [("untrained", untrained), *candidates]:
+        gate.load_state_dict(state)
+        scores[name] = run_episodes(policy, world, seeds).summary().average_reward
+    log.selection_return = dict(scores)
+    best = max(scores, key=lambda name: (scores[name], name == "untrained"))
+    if best != "untrained" and candidates:
+        log.selection_return["fitted"] = scores[best]
+        log.kept = "fitted"
+        log.kept_round = best
+    gate.load_state_dict(dict(candidates)[best] if best != "untrained" else untrained)
+
+
+def _share(flags: np.ndarray, mask: np.ndarray) -> float | None:
+    return float(flags[mask].mean()) if mask.any() else None
