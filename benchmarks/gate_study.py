@@ -1,0 +1,86 @@
+"""The gate table of docs/results.md from `rilnav compare --gate-study` outputs: per world, the test success of RIL's
+parts (RL alone, IL alone, w = 0.5), the counterfactual gate (RIL), the CEM gate on the same parts, the Q-threshold
+arbitration and the oracle, each gate's paired difference from the best fixed policy, the oracle's headroom, the
+learned gate's crowding slope, and what each gate fit cost.
+
+    python benchmarks/gate_study.py out/gate/rooms-blind/compare.json out/gate/large-blind/compare.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+ROWS = (("ril_rl_part", "RL alone (RIL's part)"), ("ril_il_part", "IL alone (RIL's part)"),
+        ("ril_fixed_0.5", "w = 0.5"), ("ril_other_gate", "CEM gate"), ("ril", "counterfactual gate (RIL)"),
+        ("threshold", "Q-threshold"), ("ril_oracle", "oracle (first 100 maps)"))
+
+
+def cell(summary: dict) -> str:
+    return f"{summary['mean']:.3f} [{summary['ci_low']:.3f}, {summary['ci_high']:.3f}]"
+
+
+def signed(difference: dict) -> str:
+    if difference["ci_low"] is None:
+        return f"{difference['difference']:+.3f}"
+    return f"{difference['difference']:+.3f} [{difference['ci_low']:+.3f}, {difference['ci_high']:+.3f}]"
+
+
+def world_table(path: Path) -> list[str]:
+    document = json.loads(path.read_text())
+    gate = document["gate"]
+    seeds = len(document["per_seed"])
+    out = [f"### {path.parent.name} ({seeds} seeds)", "",
+           "| policy | success [95% CI over seeds] | minus the best fixed, paired | seed intervals disjoint above |",
+           "|---|---:|---:|:---:|"]
+    for key, label in ROWS:
+        if key not in gate["success"]:
+            continue
+        difference = gate["against_best_fixed"].get(key)
+        paired = signed(difference) if difference else ("(best fixed)" if key == gate["best_fixed"] else "")
+        disjoint = {True: "yes", False: "no"}.get(gate["disjoint_above_best_fixed"].get(key), "")
+        out.append(f"| {label} | {cell(gate['success'][key])} | {paired} | {disjoint} |")
+    if "headroom" in gate:
+        out += ["", f"Oracle headroom over {gate['best_fixed']} on its {gate['headroom']['maps']} maps: "
+                    f"{signed(gate['headroom'])}; the learned gate gains {gate['gained_on_oracle_maps']:+.3f} there"
+                    + (f" ({gate['closed_share']:.0%} of it)." if gate.get("closed_share") is not None else ".")]
+    analysis = gate.get("analysis", {})
+    if analysis:
+        slope = analysis["crowding_slope"]
+        intervals = ", ".join("n/a" if i is None else f"[{i[0]:+.3f}, {i[1]:+.3f}]"
+                              for i in analysis["crowding_intervals"])
+        out += ["", f"Learned gate: w per nearby moving agent {slope['mean']:+.4f} (seeds' slopes "
+                    f"{', '.join(f'{v:+.4f}' for v in slope['per_seed'])}; their bootstrap intervals {intervals}); "
+                    f"w per unit of IL's confidence {analysis['confidence_slope']['mean']:+.3f}; RL and IL disagree on "
+                    f"{analysis['disagreement_share']['mean']:.0%} of states, where the policy takes RL's action "
+                    f"{analysis['follows_rl_share']['mean']:.0%} and IL's {analysis['follows_il_share']['mean']:.0%} "
+                    "of the time."]
+    fits = [_ril_gate_seconds(path.parent / "runs" / f"seed{row['seed']}" / "ril") for row in document["per_seed"]]
+    cem = [row.get("other_method", {}).get("seconds") for row in document["per_seed"]]
+    oracle = [row.get("oracle", {}) for row in document["per_seed"]]
+    kept = [row["gate_kept"] for row in document["per_seed"]]
+    out += ["", f"Kept gate per seed: {', '.join(kept)}. Fit seconds per seed, counterfactual: "
+                f"{', '.join(f'{s:.0f}' for s in fits if s is not None)}; CEM: "
+                f"{', '.join(f'{s:.0f}' for s in cem if s is not None)}. Oracle per seed: "
+                + "; ".join(f"{o.get('disagreements', 0)} disagreements, {o.get('episodes_played', 0)} episodes, "
+                            f"{o.get('seconds', 0):.0f} s" for o in oracle) + "."]
+    return out
+
+
+def _ril_gate_seconds(run_dir: Path) -> float | None:
+    """The gate fit's seconds from a RIL run directory's metrics (None if the run was not saved)."""
+    metrics = run_dir / "metrics.json"
+    return json.loads(metrics.read_text())["gate_training"]["seconds"] if metrics.is_file() else None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("documents", nargs="+", type=Path, help="compare.json files of --gate-study runs")
+    args = parser.parse_args()
+    for path in args.documents:
+        print("\n".join(world_table(path)) + "\n")
+
+
+if __name__ == "__main__":
+    main()
