@@ -7,13 +7,14 @@ is worth more", the weight by how much (the mean paired difference of returns); 
 the same carry no weight. W and b come from weighted logistic regression on the standardised [h_rl; h_il], with
 each state's switch point as offset: the mixture's greedy action turns from IL's to RL's where w crosses
 w* = (p_il(a_il) - p_il(a_rl)) / (p_rl(a_rl) - p_rl(a_il) + p_il(a_il) - p_il(a_rl)), which is far from 0.5 when one
-side's distribution is flatter (softmax(Q / tau) often is), so "RL is better" must mean W h + b > logit(w*). The
-L2 strength is chosen on the states of held-out maps by the share of the weight decided right (the return a
-gate's decisions would recover there), and the intercept then moved to where the decisions are best. Labels of all rounds are pooled (DAgger's aggregation, for decisions); the
-untrained gate and each round's gate compete on the selection maps.
+side's distribution is flatter (softmax(Q / tau) often is), so "RL is better" must mean W h + b > logit(w*).
+Labels of all rounds are pooled (DAgger's aggregation, for decisions). Each round fits a small family (a few L2
+strengths, each with the log-loss intercept and with the intercept moved to where the labels' weighted decisions
+are best) and keeps the member with the best greedy return on the fitting maps: labels are myopic (`fit_by_return`).
+The untrained gate and each round's gate then compete on the selection maps.
 
 Cost per round: the fitting maps played once to find the disagreements and once more to save the sampled ones,
-then `states x 2 x rollouts` episodes from those states to their ends.
+then `states x 2 x rollouts` episodes from those states to their ends, then the family's gates on the fitting maps.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class Labels:
     error: np.ndarray
     """(N,) the standard error of that mean difference."""
     episode: np.ndarray
-    """(N,) the index of the fitting map each state was seen on (held-out maps are split by it)."""
+    """(N,) the index of the fitting map each state was seen on."""
     offset: np.ndarray
     """(N,) logit(w*): the gate's logit above which the mixture takes RL's action there."""
 
