@@ -78,16 +78,19 @@ def parse_range(text: str) -> tuple[int, ...]:
 
 def sweep_ril_config(quick: bool = False):
     """RIL's budgets in the sweeps: smaller validation-map work than `rilnav compare`'s (50 fine-tuning episodes,
-    one DAgger round of 500 maps, a gate fitted on 500 maps) so 150 RIL cells fit the time target. The learning
+    one DAgger round of 500 maps, a gate fitted on 500 maps in 3 counterfactual rounds of 1,000 states x 4 rollouts)
+    so 150 RIL cells fit the time target. The learning
     check is off (`unchecked`)."""
     from rilnav.agents.gate_training import GateConfig
     from rilnav.agents.ril import RILConfig
 
     if quick:
         return RILConfig(fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
-                         gate=GateConfig(generations=3, population=8, elites=2, train_maps=200, selection_maps=300))
+                         gate=GateConfig(generations=3, population=8, elites=2, train_maps=200, selection_maps=300,
+                                         rounds=2, states=300, rollouts=4))
     return RILConfig(fine_tune_episodes=50, dagger_rounds=1, dagger_maps=500,
-                     gate=GateConfig(generations=4, population=8, elites=2, train_maps=500, selection_maps=500))
+                     gate=GateConfig(generations=4, population=8, elites=2, train_maps=500, selection_maps=500,
+                                     rounds=3, states=1000, rollouts=4))
 
 
 def unchecked(ril):
