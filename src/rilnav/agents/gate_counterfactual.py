@@ -207,13 +207,13 @@ def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np
     candidates: list[tuple[str, dict]] = []
     parts: list[Labels] = []
     with torch.no_grad():
-        features, _ = disagreements(policy, world, train_seeds)
-        gate.standardise_with(features)
+        visit = disagreements(policy, world, train_seeds)  # the untrained gate's, which round 1 labels
+        gate.standardise_with(visit[0])
     untrained = {name: t.clone() for name, t in gate.state_dict().items()}
     for round_ in range(config.rounds):
         clock = time.perf_counter()
         with torch.no_grad():
-            visited, found = disagreements(policy, world, train_seeds)
+            visited, found = visit if round_ == 0 else disagreements(policy, world, train_seeds)
             order = rng.permutation(len(found))[:config.states]
             wanted = {found[i] for i in order}
             labels = label_states(policy, world, train_seeds, wanted, config.rollouts)
