@@ -135,6 +135,8 @@ def fitted():
 def test_the_fitted_gate_takes_rl_where_it_is_right_and_il_elsewhere(fitted):
     policy, log = fitted
     assert log.method == "counterfactual" and log.kept == "fitted" and len(log.rounds) == 2
+    # in this world the two actions' returns differ by far more than their noise at most labelled states
+    assert all(0.5 * r["decisive"] < r["significant"] <= r["decisive"] for r in log.rounds)
     core_state = as_world(WORLD).episodes(validation_seeds(300, 30_000))
     obs = core_state.observations()
     right = blocked(obs)
@@ -216,26 +218,27 @@ def _summary(values: list[float]) -> dict:
 def test_the_gate_table_measures_headroom_on_the_oracles_maps():
     from rilnav.experiments import gate_study
 
-    # 3 seeds, 10 test maps; the oracle played the first 4 of them
-    rows = [{"outcomes": {"ril_rl_part": _record("0000000000"), "ril_il_part": _record("1100110011"),
-                          "ril_fixed_0.5": _record("1000110011"), "ril": _record("1110110011"),
-                          "ril_oracle": _record("1111")},
+    # 3 seeds, 100 test maps; the oracle played the first 40 of them
+    rows = [{"outcomes": {"ril_rl_part": _record("0000000000" * 10), "ril_il_part": _record("1100110011" * 10),
+                          "ril_fixed_0.5": _record("1000110011" * 10), "ril": _record("1110110011" * 10),
+                          "ril_oracle": _record("1111" * 10)},
              "gate_analysis": {"mean_weight": 0.6, "disagreement_share": 0.3, "follows_rl_share": 0.5,
                                "follows_il_share": 0.5, "crowding_slope": 0.02 + 0.01 * seed,
                                "confidence_slope": -0.1, "crowding_interval": [0.01, 0.05]}}
             for seed in range(3)]
-    ablations = {name: _summary([rows[0]["outcomes"][name]["success"].count("1") / 10] * 3)
+    ablations = {name: _summary([rows[0]["outcomes"][name]["success"].count("1") / 100] * 3)
                  for name in gate_study.FIXED}
     ablations[gate_study.ORACLE] = _summary([1.0] * 3)
     results = {"ril": _summary([0.7] * 3)}
     gate = gate_study.summary(rows, results, ablations)
     assert gate["best_fixed"] == "ril_il_part"
-    assert gate["headroom"]["difference"] == pytest.approx(0.5) and gate["headroom"]["maps"] == 4
-    assert gate["gained_on_oracle_maps"] == pytest.approx(0.25) and gate["closed_share"] == pytest.approx(0.5)
+    assert gate["headroom"]["difference"] == pytest.approx(0.4) and gate["headroom"]["maps"] == 40
+    assert gate["headroom"]["ci_low"] > 0
+    assert gate["gained_on_oracle_maps"] == pytest.approx(0.1) and gate["closed_share"] == pytest.approx(0.25)
     assert gate["against_best_fixed"]["ril"]["difference"] == pytest.approx(0.1)
     assert gate["analysis"]["crowding_slope"]["mean"] == pytest.approx(0.03)
     text = " ".join(gate_study.lines(gate))
-    assert "headroom is +0.500 on its 4 maps" in text and "50% of it" in text
+    assert "headroom is +0.400 on its 40 maps" in text and "25% of it" in text
 
 
 def test_a_headroom_under_one_point_says_no_gate_can_matter():
@@ -248,3 +251,20 @@ def test_a_headroom_under_one_point_says_no_gate_can_matter():
     gate = gate_study.summary(rows, {"ril": _summary([0.75, 0.75])}, ablations)
     assert gate["headroom"]["difference"] == 0 and not gate["disjoint_above_best_fixed"]["ril"]
     assert "no gate between these two policies can matter here" in " ".join(gate_study.lines(gate))
+
+
+def test_a_headroom_within_the_noise_gets_no_closed_share():
+    from rilnav.experiments import gate_study
+
+    # the oracle wins one map and loses another against the best fixed policy: +1.5 points, interval across 0
+    rows = [{"outcomes": {"ril_rl_part": _record("1" * 60 + "0" * 4), "ril_il_part": _record("0" * 64),
+                          "ril_fixed_0.5": _record("0" * 64), "ril": _record("1" * 60 + "0" * 4),
+                          "ril_oracle": _record("0" + "1" * 59 + "1100")}} for _ in range(2)]
+    ablations = {name: _summary([0.9, 0.9]) for name in (*gate_study.FIXED, gate_study.ORACLE)}
+    ablations["ril_rl_part"] = _summary([0.95, 0.95])
+    gate = gate_study.summary(rows, {"ril": _summary([0.95, 0.95])}, ablations)
+    assert gate["best_fixed"] == "ril_rl_part"
+    assert gate["headroom"]["difference"] > 0.01 and gate["headroom"]["ci_low"] <= 0
+    assert gate["closed_share"] is None
+    text = " ".join(gate_study.lines(gate))
+    assert "not distinguishable from 0" in text and "of it." not in text

@@ -221,6 +221,8 @@ def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np
         everything = pooled(parts) if any(len(p.weight) for p in parts) else labels
         record = {"round": round_ + 1, "visited": len(visited), "disagreements": len(found),
                   "labelled": len(labels.weight), "decisive": int((labels.weight > 0).sum()),
+                  # labels whose return difference is more than 2 standard errors from 0: the signal in them
+                  "significant": int((labels.weight > 2 * labels.error).sum()),
                   "rl_better": _share(labels.rl_better, labels.weight > 0), "pooled": len(everything.weight)}
         decisive = everything.weight > 0
         if decisive.sum() >= 2 and len(np.unique(everything.rl_better[decisive])) == 2:

@@ -93,7 +93,9 @@ def summary(per_seed: list[dict], results: dict, ablations: dict) -> dict:
         gained = _paired(per_seed, "ril", best, maps)["difference"] if "ril" in paired else None
         out["headroom"] = paired[ORACLE]
         out["gained_on_oracle_maps"] = gained
-        out["closed_share"] = gained / headroom if headroom and headroom > 0 and gained is not None else None
+        # a share of a headroom whose interval reaches 0 is noise over noise (it read 200% on blind-demos)
+        significant = headroom is not None and paired[ORACLE]["ci_low"] is not None and paired[ORACLE]["ci_low"] > 0
+        out["closed_share"] = gained / headroom if significant and gained is not None else None
     analyses = [row["gate_analysis"] for row in per_seed if "gate_analysis" in row]
     if analyses:
         out["analysis"] = {key: summarise([a.get(key) for a in analyses]) for key in
@@ -120,7 +122,11 @@ def lines(gate: dict) -> list[str]:
         if headroom is not None and headroom < 0.01:
             out.append(f"The oracle's headroom is {headroom:+.3f}: under 1 point, so no gate between these two "
                        "policies can matter here.")
-        elif gate.get("closed_share") is not None:
+        elif gate.get("closed_share") is None:
+            low, high = gate["headroom"]["ci_low"], gate["headroom"]["ci_high"]
+            out.append(f"The oracle's headroom is {headroom:+.3f} [{_signed(low)}, {_signed(high)}] on its "
+                       f"{gate['headroom']['maps']} maps: not distinguishable from 0, so no share of it is given.")
+        else:
             out.append(f"The oracle's headroom is {headroom:+.3f} on its {gate['headroom']['maps']} maps; the learned "
                        f"gate gains {gate['gained_on_oracle_maps']:+.3f} there, {gate['closed_share']:.0%} of it.")
     analysis = gate.get("analysis")
