@@ -11,7 +11,7 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents.il import BCConfig, accuracy, learned, majority_share, train_bc
+from rilnav.agents.il import BCConfig, accuracy, fit_bc, learned, majority_share, train_bc
 from rilnav.agents.quality import FitFailed, check_beats_random
 from rilnav.agents.rl import DQNConfig
 from rilnav.expert.collect import collect_demonstrations
@@ -126,3 +126,22 @@ def test_accuracy_of_a_constant_network_is_the_majority_share():
     actions = np.array([1, 1, 0, 2, 1])
     assert accuracy(Constant(), np.zeros((5, 3), dtype=np.float32), actions, torch.device("cpu")) == \
         majority_share(actions)
+
+
+def test_fine_tuning_that_collapses_restarts_from_its_best_weights_and_never_ends_below_its_start():
+    """DAgger on MiniGrid 8x8 (suite seed 2) scored 0.000: its BC fine-tuning fell onto the majority action in
+    its first epoch, where the squared error of a saturated softmax has no gradient, and kept the best of its
+    collapsed epochs. Here a step size far too large does the same to a learned egocentric network: the fit
+    goes back to its best weights at half the step each time, and ends at or above where it started. On the old
+    code it ended at chance."""
+    demos = collect_demonstrations(EGO, 200, seed=0)
+    network, _ = train_bc(demos, BCConfig(max_epochs=10), seed=0)
+    train, validation = demos.split(0.1, seed=0)
+    cpu = torch.device("cpu")
+    start = accuracy(network, validation.observations, validation.actions, cpu)
+    assert learned(start, majority_share(validation.actions), 0.1)
+    log = fit_bc(network, (train.observations, train.actions), (validation.observations, validation.actions),
+                 BCConfig(learning_rate=5.0, max_epochs=6), seed=1)
+    assert log.collapses >= 1
+    assert min(log.validation_accuracy) < majority_share(validation.actions) + 0.02  # it did collapse
+    assert accuracy(network, validation.observations, validation.actions, cpu) >= start

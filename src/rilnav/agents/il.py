@@ -7,6 +7,11 @@ with Adam. The demonstrations are split by episode into training and validation;
 validation accuracy (agreement with the expert) has not improved for `patience` epochs, and the best
 epoch's weights are kept. Patience counts only once the fit beats the majority action (`min_gain`); a fit
 that never does raises `FitFailed` (docs/reliability.md).
+
+The network's starting weights compete too, so fine-tuning (DAgger, RIL's DAgger rounds) never ends below its
+start on validation. And a fit that had learned and falls back to the majority action (the softmax saturates on
+one action, where the squared error's gradient vanishes and SGD cannot climb out: seen with MiniGrid's
+unscaled observations) goes back to its best weights with half the learning rate, at most `MAX_COLLAPSES` times.
 """
 
 from __future__ import annotations
@@ -84,8 +89,15 @@ class BCLog:
     train_loss: list[float] = field(default_factory=list)
     validation_accuracy: list[float] = field(default_factory=list)
     best_epoch: int = -1
+    """The epoch whose weights were kept; -1: the starting weights."""
     samples_seen: int = 0
     seconds: float = 0.0
+    collapses: int = 0
+    """Times the fit fell back to the majority action after learning, and restarted from its best weights."""
+
+
+MAX_COLLAPSES = 3
+"""Restarts after a collapse (each at half the learning rate) before a fit stops with its best weights."""
 
 
 def _loss(logits: torch.Tensor, actions: torch.Tensor, kind: str) -> torch.Tensor:
@@ -158,10 +170,8 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
         raise ValueError("BC with augment=True needs the world (for its mirror symmetries)")
     device = torch.device(device)
     rng = np.random.default_rng(seed)
-    if config.loss == "mse":
-        optimizer = torch.optim.SGD(network.parameters(), lr=config.resolved_learning_rate, momentum=0.9)
-    else:
-        optimizer = torch.optim.Adam(network.parameters(), lr=config.resolved_learning_rate)
+    learning_rate = config.resolved_learning_rate
+    optimizer = _optimizer(network, config.loss, learning_rate)
     obs_all = torch.tensor(train[0], device=device)  # a copy: the dataset is read-only
     actions_all = torch.tensor(train[1], device=device)
     symmetries = as_world(world).symmetries() if config.augment else None
@@ -169,7 +179,9 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
         raise ValueError(f"BC with augment=True needs a world with symmetries; {as_world(world).describe()} has none")
     val_obs, val_actions = validation
     majority = majority_share(val_actions)
-    log, best_state, best_accuracy, stale, updates = BCLog(), None, -1.0, 0, 0
+    log, stale, updates = BCLog(), 0, 0
+    best_accuracy = accuracy(network, val_obs, val_actions, device)  # the starting weights compete
+    best_state = copy.deepcopy(network.state_dict())
     start = time.perf_counter()
     for epoch in range(config.max_epochs):
         order = torch.as_tensor(rng.permutation(len(actions_all)), device=device)
@@ -197,13 +209,19 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
             best_accuracy, stale, log.best_epoch = val_accuracy, 0, epoch
             best_state = copy.deepcopy(network.state_dict())
         elif learned(best_accuracy, majority, config.min_gain):  # no patience on a plateau at chance
+            if not learned(val_accuracy, majority, config.min_gain):  # collapsed onto the majority action
+                if log.collapses == MAX_COLLAPSES:
+                    break
+                log.collapses += 1
+                network.load_state_dict(best_state)
+                learning_rate /= 2
+                optimizer = _optimizer(network, config.loss, learning_rate)
             stale += 1
             if stale >= config.patience:
                 break
         if max_updates is not None and updates >= max_updates:
             break
-    if best_state is not None:
-        network.load_state_dict(best_state)
+    network.load_state_dict(best_state)
     log.seconds = time.perf_counter() - start
     if config.check_learning and not learned(best_accuracy, majority, config.min_gain):
         raise FitFailed(f"behaviour cloning did not learn: best validation accuracy {best_accuracy:.3f} after "
@@ -211,6 +229,13 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
                         f"taking the most common action (min_gain={config.min_gain} of the gap to 1 is needed); "
                         "give more demonstrations or updates, or another learning_rate")
     return log
+
+
+def _optimizer(network: nn.Module, loss: str, learning_rate: float) -> torch.optim.Optimizer:
+    """The paper's SGD with momentum for the squared error; Adam for cross-entropy."""
+    if loss == "mse":
+        return torch.optim.SGD(network.parameters(), lr=learning_rate, momentum=0.9)
+    return torch.optim.Adam(network.parameters(), lr=learning_rate)
 
 
 def majority_share(actions: np.ndarray) -> float:
