@@ -102,12 +102,14 @@ def _check_values(entry: registry.Algorithm, episodes: int | None, iterations: i
 
 
 def demonstrations(world: World, demos: Demonstrations | None, num_demos: int, seed: int) -> Demonstrations:
-    """The given demonstrations (checked to be of `world`), or `num_demos` collected from its expert."""
+    """The given demonstrations (checked to be of `world`'s environment), or `num_demos` collected from its expert
+    (or taken from its demonstrations file)."""
     if demos is None:
         from rilnav.expert.collect import collect_demonstrations
 
-        world.require_expert("collecting demonstrations")
+        if world.demonstrations is None:
+            world.require_expert("collecting demonstrations")
         return collect_demonstrations(world, num_demos, seed=seed)
-    if demos.world != world:
+    if demos.world.environment() != world.environment():
         raise ValueError("the demonstrations were recorded in another world than the one given")
     return demos

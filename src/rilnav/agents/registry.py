@@ -67,6 +67,9 @@ class Algorithm:
     """(config, episodes, iterations) -> the config with these budgets (None: unchanged)."""
     demonstrations: bool = False
     """Learns from demonstrations (`demos` or `num_demos`; default: 2,000 collected from the world's expert)."""
+    labels: bool = False
+    """Asks the world's expert to label the states it visits (DAgger; RIL's DAgger rounds), so it needs an expert
+    even where the demonstrations come from a file."""
     online: bool = False
     """Trains from interaction with a DQN run: progress callback, checkpoints and resume."""
     options: tuple[str, ...] = ()
@@ -182,7 +185,7 @@ def _register_builtins() -> None:
                        sweep_axes=("episodes", "demos")))
     register(Algorithm("ril", "RIL", "RIL (paper Alg. 4): DQN + BC + the learned gate", ril.RILConfig, ril.train_ril_request,
                        RILPolicy, ("episodes", "iterations"), ril.with_budget, demonstrations=True, online=True,
-                       options=("variant",), reuses=("rl", "il"), memory=limits.ril_needs, matched=same,
+                       labels=True, options=("variant",), reuses=("rl", "il"), memory=limits.ril_needs, matched=same,
                        unchecked=ril.unchecked, dqn_of=lambda config: config.dqn,
                        sweep_axes=("episodes", "iterations", "demos")))
     register(Algorithm("qtable", "Q-table", "tabular Q-learning on a fixed map without movers (a reference)",
@@ -205,7 +208,8 @@ def _register_builtins() -> None:
                        sweep_axes=("episodes", "iterations", "demos")))
     register(Algorithm("dagger", "DAgger", "DAgger (Ross et al. 2011): BC plus expert labels of the states it visits, "
                        "as many as RIL's IL part gets", dagger.DAggerConfig, dagger.train_dagger, dagger.DAggerPolicy,
-                       (), dagger.with_budget, demonstrations=True, reuses=("il", "ril"), memory=dagger.memory,
+                       (), dagger.with_budget, demonstrations=True, labels=True, reuses=("il", "ril"),
+                       memory=dagger.memory,
                        matched=dagger.matched, unchecked=dagger.unchecked, sweep_axes=("episodes", "demos")))
     register(Algorithm("threshold", "Q-threshold", "Q-threshold (after Nair et al. 2018's Q-filter, and IBRL): RIL's "
                        "RL action where its Q-advantage over IL's exceeds a threshold fitted on validation maps",

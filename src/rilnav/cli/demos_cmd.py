@@ -52,6 +52,9 @@ def run_collect(args: argparse.Namespace) -> int:
     if not 0 <= args.seed <= MAX_DATASET_SEED:
         raise ValueError(f"--seed {args.seed} is out of range: allowed 0..{MAX_DATASET_SEED}")
     config = load_learning_world(args)
+    if config.demonstrations is not None:
+        raise ValueError(f"--world {args.world} takes its demonstrations from {config.demonstrations.path}: there "
+                         "is nothing to collect (`rilnav demos info` summarises that file)")
     config.require_expert("collecting demonstrations")
     who = "expert" if getattr(config, "demonstrator", "expert") == "expert" else f"{config.demonstrator} demonstrator"
     demos.check_writable(args.out)

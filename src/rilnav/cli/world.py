@@ -80,6 +80,10 @@ def _named_world(args: argparse.Namespace) -> World:
         raise ValueError("--world names the whole world: drop --config, --layout and --env")
     world = catalog.get(args.world).world
     world.check()
+    if world.demonstrations is not None:
+        from rilnav.expert.collect import file_demonstrations
+
+        file_demonstrations(world)  # a changed, malformed or foreign file is refused before any output exists
     return world
 
 

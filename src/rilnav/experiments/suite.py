@@ -30,7 +30,6 @@ from rilnav.experiments.store import ResultsStore, StoreError
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
 from rilnav.worlds import World
 from rilnav.worlds.catalog import NamedWorld
-from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS
 
 PREFIX = "suite:"
 REFERENCES = ("expert", "demonstrator", "random")
@@ -120,13 +119,21 @@ def load_worlds(config: SuiteConfig) -> list[NamedWorld]:
     from rilnav.agents import registry
     from rilnav.worlds import catalog
 
+    from rilnav.expert.collect import file_demonstrations
+
     worlds = [catalog.get(name) for name in config.world_names()]
     for named in worlds:
         named.world.check()
         named.test_world.check()
-    needing = [name for name in config.trained if registry.get(name).demonstrations]
-    for named in worlds if needing else ():
-        named.world.require_expert(f"{', '.join(needing)} in world {named.name}")
+    trained = _closure(config.trained)
+    for named in worlds:
+        from_file = named.world.demonstrations is not None
+        if from_file:
+            file_demonstrations(named.world)  # a missing, changed or foreign file is refused before any row
+        needing = [name for name in trained
+                   if (registry.get(name).labels if from_file else registry.get(name).demonstrations)]
+        if needing:
+            named.world.require_expert(f"{', '.join(needing)} in world {named.name}")
     return worlds
 
 
@@ -150,8 +157,7 @@ def _closure(names: Sequence[str]) -> tuple[str, ...]:
 def environment_key(world: World) -> str:
     """A world's identity without its demonstrator: worlds with the same key give a learner that takes no
     demonstrations the same training (RL's rows are identical in `rooms` and `rooms-blind`), so it is trained once."""
-    return json.dumps({key: value for key, value in world.to_dict().items() if key not in DEMONSTRATOR_FIELDS},
-                      sort_keys=True)
+    return json.dumps(world.environment(), sort_keys=True)
 
 
 def _demonstration_free(names: Sequence[str]) -> tuple[str, ...]:

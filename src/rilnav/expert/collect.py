@@ -5,15 +5,16 @@ episodes are the first ones in attempt order). Buffers grow with the steps actua
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 
-from rilnav.demos import Demonstrations
+from rilnav.demos import Demonstrations, DemosError, load
 from rilnav.env.config import GridNavConfig
 from rilnav.policy import Policy, StatePolicy
 from rilnav.rollout import policy_choice, rollout
-from rilnav.worlds import World, as_world
-from rilnav.worlds.base import EpisodeBatch, StepOutcome
+from rilnav.worlds import World, WorldError, as_world
+from rilnav.worlds.base import EpisodeBatch, StepOutcome, file_sha256
 
 
 class _EpisodeRecorder:
@@ -69,8 +70,12 @@ def collect_demonstrations(world: World | GridNavConfig | str, episodes: int, se
 
     Only successful episodes are kept unless `include_failures`; attempts go on until `episodes` are kept.
     `progress(kept, attempted, successes)` is called after each batch. A world without an expert needs `policy`.
+    A world whose demonstrations come from a file (`World.demonstrations`) gives them from it instead
+    (`from_file`), unless `policy` is given.
     """
     world = as_world(world)
+    if world.demonstrations is not None and policy is None:
+        return from_file(world, episodes, seed)
     stride = world.seeds.dataset_stride
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
@@ -113,3 +118,40 @@ def collect_demonstrations(world: World | GridNavConfig | str, episodes: int, se
         map_episodes=np.zeros(len(kept), dtype=np.int64),
         config=world, attempts=attempted, attempt_successes=successes, attempt_collisions=collisions,
     )
+
+
+def file_demonstrations(world: World) -> Demonstrations:
+    """The whole demonstrations file of `world` (`World.demonstrations`), checked: unchanged since the world was
+    read, and recorded in this world's environment (by any demonstrator). A `WorldError` says what is wrong."""
+    source = world.demonstrations
+    if source is None:
+        raise WorldError(f"world {world.name} has no demonstrations file")
+    if file_sha256(source.path) != source.sha256:
+        raise WorldError(f"demonstrations file {source.path} has changed since the world was read (its SHA-256 "
+                         "differs): read the world again")
+    demos = _load(source.path, source.sha256)
+    if demos.world.environment() != world.environment():
+        raise WorldError(f"demonstrations file {source.path} was recorded in another world "
+                         f"({demos.world.describe()}) than {world.describe()}")
+    return demos
+
+
+def from_file(world: World, episodes: int, seed: int = 0) -> Demonstrations:
+    """`episodes` of the world's file's episodes: all of them when it holds no more, else a subset drawn with
+    `seed` (kept in file order), so that seeds of a comparison see different data only where there is more."""
+    demos = file_demonstrations(world)
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
+    if episodes >= demos.n_episodes:
+        return demos
+    chosen = np.random.default_rng(seed).choice(demos.n_episodes, size=int(episodes), replace=False)
+    return demos.select_episodes(np.sort(chosen))
+
+
+@lru_cache(maxsize=4)
+def _load(path: str, sha256: str) -> Demonstrations:
+    """A demonstrations file read once per process and content (`sha256` keys the cache)."""
+    try:
+        return load(path)
+    except DemosError as error:
+        raise WorldError(f"demonstrations file: {error}") from None

@@ -8,13 +8,14 @@ from typing import TYPE_CHECKING, Any
 
 from rilnav.env.config import GridNavConfig, config_from_kwargs
 from rilnav.env.registration import ENV_ID
-from rilnav.worlds.base import EpisodeBatch, SeedRanges, StatePolicy, StepOutcome, World, WorldError
+from rilnav.worlds.base import (FILE_FIELDS, DemonstrationsFile, EpisodeBatch, SeedRanges, StatePolicy, StepOutcome,
+                                World, WorldError)
 from rilnav.worlds.gym_adapter import GymWorld, Reading
 
 if TYPE_CHECKING:
     from rilnav.worlds.gridnav import GridNavWorld
 
-__all__ = ["EpisodeBatch", "GridNavWorld", "GymWorld", "Reading", "SeedRanges", "StatePolicy", "StepOutcome",
+__all__ = ["DemonstrationsFile", "EpisodeBatch", "GridNavWorld", "GymWorld", "Reading", "SeedRanges", "StatePolicy", "StepOutcome",
            "World", "WorldError", "as_world", "from_dict", "make"]
 
 
@@ -59,6 +60,12 @@ def from_dict(data: dict[str, Any]) -> World:
     """Inverse of `World.to_dict` (a GridNav config's fields, or a Gymnasium id with its kwargs)."""
     if not isinstance(data, dict):
         raise WorldError(f"a world description must be a JSON object, got {type(data).__name__}")
+    data = dict(data)
+    recorded = [data.pop(key, None) for key in FILE_FIELDS]
+    if any(value is not None for value in recorded):  # as recorded: the file is read (and re-hashed) when used
+        if not all(isinstance(value, str) for value in recorded):
+            raise WorldError(f"a world description's {' and '.join(FILE_FIELDS)} must both be strings")
+        return from_dict(data).with_demonstrations(DemonstrationsFile(*recorded))
     kind = data.get("kind")
     if kind is None:
         from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS, GridNavWorld

@@ -9,9 +9,12 @@ reads success and collision from a step is its own business: every step reports 
 
 from __future__ import annotations
 
+import copy
+import hashlib
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -84,6 +87,39 @@ class WorldError(ValueError):
     """A world that cannot be used as asked (unknown id, wrong spaces, no expert...); the message says why."""
 
 
+FILE_FIELDS = ("demonstrations", "demonstrations_sha256")
+"""The keys a world's description gets when its demonstrations come from a file."""
+
+
+@dataclass(frozen=True)
+class DemonstrationsFile:
+    """A world's demonstrations as a file (a world file's `demonstrations = "FILE"`): its resolved path, and the
+    SHA-256 of its bytes when the world was read, so that results name the data they learned from and a file
+    changed since is noticed (`rilnav.expert.collect.file_demonstrations` reads and checks it)."""
+
+    path: str
+    sha256: str
+
+    @classmethod
+    def of(cls, path: str | Path) -> DemonstrationsFile:
+        """The file at `path`, hashed now; a `WorldError` if it cannot be read."""
+        resolved = Path(path).expanduser().resolve()
+        return cls(str(resolved), file_sha256(resolved))
+
+    def to_dict(self) -> dict[str, str]:
+        return dict(zip(FILE_FIELDS, (self.path, self.sha256), strict=True))
+
+
+def file_sha256(path: str | Path) -> str:
+    try:
+        with open(path, "rb") as handle:
+            return hashlib.file_digest(handle, "sha256").hexdigest()
+    except FileNotFoundError:
+        raise WorldError(f"demonstrations file {path} does not exist") from None
+    except OSError as error:
+        raise WorldError(f"demonstrations file {path} cannot be read: {error}") from None
+
+
 class World(ABC):
     """The interface learners, evaluation and collection see. Subclasses: `GridNavWorld`, `GymWorld`."""
 
@@ -93,6 +129,9 @@ class World(ABC):
     """Whether a collision ends the episode (GridNav: its config says; other worlds: their reading)."""
     encoder: str = "auto"
     """A hint for the networks: "auto" (from the observation space) or a world's own ("recentred-planes")."""
+    demonstrations: DemonstrationsFile | None = None
+    """Where the learners' demonstrations come from when it is a file, not the world's demonstrator (which then
+    only labels: DAgger's labels, RIL's DAgger rounds). Part of the world's description (`to_dict`)."""
 
     @property
     @abstractmethod
@@ -120,6 +159,21 @@ class World(ABC):
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description; `rilnav.worlds.from_dict` rebuilds the world from it."""
 
+    def with_demonstrations(self, source: DemonstrationsFile | None) -> World:
+        """This world with its demonstrations from `source` (None: from its demonstrator), as a copy."""
+        world = copy.copy(self)
+        world.demonstrations = source
+        return world
+
+    def file_fields(self) -> dict[str, str]:
+        """What `to_dict` adds for a demonstrations file (nothing without one); every `to_dict` includes it."""
+        return {} if self.demonstrations is None else self.demonstrations.to_dict()
+
+    def environment(self) -> dict[str, Any]:
+        """The world's description without who demonstrates (its demonstrator, its file): what a learner that
+        takes no demonstrations sees, and what recorded demonstrations must match."""
+        return {key: value for key, value in self.to_dict().items() if key not in FILE_FIELDS}
+
     def expert(self) -> StatePolicy | None:
         """The demonstrator: a planner that labels the states of a running batch (demonstrations, DAgger labels);
         None if there is none."""
@@ -138,7 +192,8 @@ class World(ABC):
         """The expert, or a `WorldError` saying that `purpose` needs one."""
         expert = self.expert()
         if expert is None:
-            raise WorldError(f"world {self.name} has no expert: {purpose} needs one (give demonstrations from a file)")
+            hint = "" if self.demonstrations is not None else " (give demonstrations from a file)"
+            raise WorldError(f"world {self.name} has no expert: {purpose} needs one{hint}")
         return expert
 
     def symmetries(self) -> Symmetries | None:

@@ -8,6 +8,10 @@ A world file holds a one-line `description`, its expert's measured success (`exp
 - `env = "ID"`: a registered Gymnasium env (MiniGrid's Dynamic-Obstacles);
 - `train = "NAME"` and `test = "NAME"`: learners are trained in one named world and tested in another
   (generalisation, e.g. `transfer`).
+
+With `[world]` or `env`, `demonstrations = "FILE"` (a path relative to the world file) makes a demonstrations
+file the world's demonstrator: every learner's demonstrations come from it, and only DAgger's labels and RIL's
+DAgger rounds still ask the world's expert.
 """
 
 from __future__ import annotations
@@ -19,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from rilnav.env.config import GridNavConfig
-from rilnav.worlds.base import World, WorldError
+from rilnav.worlds.base import DemonstrationsFile, World, WorldError
 
-_KEYS = {"description", "expert_success", "order", "world", "env", "train", "test"}
+_KEYS = {"description", "expert_success", "order", "world", "env", "train", "test", "demonstrations"}
 
 
 @dataclass(frozen=True)
@@ -41,8 +45,12 @@ class NamedWorld:
         return self.test_world != self.world
 
     def identity(self) -> dict[str, Any]:
-        """What results in this world depend on: the two worlds' descriptions."""
-        return {"name": self.name, "train": self.world.to_dict(), "test": self.test_world.to_dict()}
+        """What results in this world depend on: the two worlds' descriptions (a demonstrations file by its
+        contents' hash, not its path, so that a database resumes wherever the file lies)."""
+        def described(world: World) -> dict[str, Any]:
+            return {key: value for key, value in world.to_dict().items() if key != "demonstrations"}
+
+        return {"name": self.name, "train": described(self.world), "test": described(self.test_world)}
 
 
 def _named_folder():
@@ -64,7 +72,7 @@ def get(name: str) -> NamedWorld:
         return _shipped(name, (name,))
     path = Path(name)
     if path.suffix == ".toml" and path.is_file():
-        return _parse(path.stem, _read(path, f"world file {path}"), (path.stem,))
+        return _parse(path.stem, _read(path, f"world file {path}"), (path.stem,), path.parent)
     raise WorldError(f"world {name!r} is unknown: allowed {', '.join(names())}, or a world file (.toml)")
 
 
@@ -78,7 +86,7 @@ def _read(entry, label: str) -> dict[str, Any]:
     return data
 
 
-def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...]) -> NamedWorld:
+def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...], folder: Any = None) -> NamedWorld:
     label = f"world {name}"
     unknown = sorted(set(data) - _KEYS)
     if unknown:
@@ -94,6 +102,8 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...]) -> Named
     if len(kinds) != 1 or ("test" in data) != ("train" in data):
         raise WorldError(f"{label}: give exactly one of [world], env = \"ID\", or train = \"NAME\" with "
                          "test = \"NAME\"")
+    if "train" in data and "demonstrations" in data:
+        raise WorldError(f"{label}: demonstrations = FILE belongs in the world that train = names")
     if "train" in data:
         parts = []
         for key in ("train", "test"):
@@ -105,7 +115,21 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...]) -> Named
             raise WorldError(f"{label}: train and test must name worlds that are not transfer worlds themselves")
         return NamedWorld(name, description, parts[0].world, parts[1].world, expert)
     world = _env_world(label, data["env"]) if "env" in data else _grid_world(label, data["world"])
+    if "demonstrations" in data:
+        world = _with_file(label, world, data["demonstrations"], _named_folder() if folder is None else folder)
     return NamedWorld(name, description, world, world, expert)
+
+
+def _with_file(label: str, world: World, path: Any, folder: Any) -> World:
+    """`world` with its demonstrations from the file `path` (relative to `folder`, the world file's)."""
+    if not isinstance(path, str) or not path:
+        raise WorldError(f"{label}: demonstrations={path!r} must be the path of a demonstrations file")
+    if getattr(world, "demonstrator", "expert") != "expert":
+        raise WorldError(f"{label}: give demonstrator = {world.demonstrator!r} or demonstrations = FILE, not both")
+    try:
+        return world.with_demonstrations(DemonstrationsFile.of(Path(str(folder)) / Path(path).expanduser()))
+    except WorldError as error:
+        raise WorldError(f"{label}: {error}") from None
 
 
 def _shipped(name: str, resolving: tuple[str, ...]) -> NamedWorld:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -150,13 +151,18 @@ class GridNavWorld(World):
             values["demonstrator"] = self.demonstrator
         if self.demonstrator == "noisy":
             values["demo_noise"] = self.demo_noise
-        return values
+        return values | self.file_fields()
+
+    def environment(self) -> dict[str, Any]:
+        return self.config.to_dict()
 
     def describe(self) -> str:
         c = self.config
         rooms = f", rooms of {c.room_size}" if c.generator == "rooms" and c.layout is None else ""
         demos = {"expert": "", "blind": ", mover-blind demonstrator",
                  "noisy": f", demonstrator {self.demo_noise:.0%} random"}[self.demonstrator]
+        if self.demonstrations is not None:
+            demos = f", demonstrations from {Path(self.demonstrations.path).name}"
         return (f"GridNav {c.height}x{c.width}{rooms}, {c.n_obstacles} obstacles, {c.n_agents} moving agents, "
                 f"{c.obs_mode}{demos}")
 

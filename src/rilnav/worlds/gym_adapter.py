@@ -184,7 +184,7 @@ class GymWorld(World):
         return GymEpisodes.of_envs(self, envs, observations.astype(self.observation_dtype, copy=False))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "gymnasium", "id": self.env_id, "kwargs": self.kwargs}
+        return {"kind": "gymnasium", "id": self.env_id, "kwargs": self.kwargs} | self.file_fields()
 
     def describe(self) -> str:
         return f"{self.env_id} (Gymnasium)"

@@ -69,7 +69,7 @@ class MiniGridWorld(GymWorld):
         return MiniGridExpert() if "Dynamic-Obstacles" in self.env_id else None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "minigrid", "id": self.env_id, "kwargs": self.kwargs}
+        return {"kind": "minigrid", "id": self.env_id, "kwargs": self.kwargs} | self.file_fields()
 
     def describe(self) -> str:
         return f"{self.env_id} (MiniGrid, flattened 7x7 image)"
