@@ -141,7 +141,7 @@ def test_fine_tuning_that_collapses_restarts_from_its_best_weights_and_never_end
     start = accuracy(network, validation.observations, validation.actions, cpu)
     assert learned(start, majority_share(validation.actions), 0.1)
     log = fit_bc(network, (train.observations, train.actions), (validation.observations, validation.actions),
-                 BCConfig(learning_rate=5.0, max_epochs=6), seed=1)
+                 BCConfig(learning_rate=5.0, max_epochs=6), seed=1, keep_start=True)
     assert log.collapses >= 1
     assert min(log.validation_accuracy) < majority_share(validation.actions) + 0.02  # it did collapse
     assert accuracy(network, validation.observations, validation.actions, cpu) >= start

@@ -103,7 +103,7 @@ def dagger(world: World, config: DAggerConfig, demos: Demonstrations, seed: int,
         counts.append(len(labels))
         fit_bc(network, (np.concatenate(fit_obs), np.concatenate(fit_actions)),
                (np.concatenate(val_obs), np.concatenate(val_actions)), config.bc, seed=seed + round_ + 1,
-               device=device, world=world)
+               device=device, world=world, keep_start=True)
         network.eval()
     return policy, counts
 

@@ -8,10 +8,11 @@ validation accuracy (agreement with the expert) has not improved for `patience` 
 epoch's weights are kept. Patience counts only once the fit beats the majority action (`min_gain`); a fit
 that never does raises `FitFailed` (docs/reliability.md).
 
-The network's starting weights compete too, so fine-tuning (DAgger, RIL's DAgger rounds) never ends below its
-start on validation. And a fit that had learned and falls back to the majority action (the softmax saturates on
-one action, where the squared error's gradient vanishes and SGD cannot climb out: seen with MiniGrid's
-unscaled observations) goes back to its best weights with half the learning rate, at most `MAX_COLLAPSES` times.
+When fine-tuning a trained network (DAgger, RIL's DAgger rounds: `keep_start`), its starting weights compete
+too, so it never ends below its start on validation. And a fit that had learned and then predicts one action
+on 99% of the validation states (the softmax saturated on it, where the squared error's gradient vanishes and
+SGD cannot climb out: seen with MiniGrid's unscaled observations) goes back to its best weights with half the
+learning rate, at most `MAX_COLLAPSES` times.
 """
 
 from __future__ import annotations
@@ -110,13 +111,23 @@ def _loss(logits: torch.Tensor, actions: torch.Tensor, kind: str) -> torch.Tenso
 def accuracy(network: nn.Module, observations: np.ndarray, actions: np.ndarray, device: torch.device,
              batch_size: int = 4096) -> float:
     """Share of states where the network's greedy action equals the demonstrator's."""
-    correct = 0
+    return int((predictions(network, observations, device, batch_size) == actions).sum()) / max(len(actions), 1)
+
+
+def predictions(network: nn.Module, observations: np.ndarray, device: torch.device, batch_size: int = 4096
+                ) -> np.ndarray:
+    """The network's greedy action for each observation, (N,) int64."""
+    parts = [np.zeros(0, dtype=np.int64)]
     with torch.no_grad():
-        for start in range(0, len(actions), batch_size):
+        for start in range(0, len(observations), batch_size):
             obs = torch.tensor(observations[start:start + batch_size], device=device)  # copy: may be read-only
-            predicted = network(obs).argmax(dim=1).cpu().numpy()
-            correct += int((predicted == actions[start:start + batch_size]).sum())
-    return correct / max(len(actions), 1)
+            parts.append(network(obs).argmax(dim=1).cpu().numpy())
+    return np.concatenate(parts)
+
+
+def one_action(predicted: np.ndarray, share: float = 0.99) -> bool:
+    """Whether at least `share` of the predictions are one action (what a collapsed fit outputs everywhere)."""
+    return len(predicted) > 0 and np.bincount(predicted).max() >= share * len(predicted)
 
 
 def with_budget(config: BCConfig, episodes: int | None, iterations: int | None) -> BCConfig:
@@ -160,11 +171,14 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
 
 def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation: tuple[np.ndarray, np.ndarray],
            config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",
-           max_updates: int | None = None, world: World | GridNavConfig | None = None) -> BCLog:
+           max_updates: int | None = None, world: World | GridNavConfig | None = None,
+           keep_start: bool = False) -> BCLog:
     """Train `network` in place on (observations, actions) pairs, early-stopping on the validation pairs.
 
     Used by `train_bc` and by RIL's DAgger fine-tuning (expert-labelled states the integrated policy visited).
-    `world` is needed only with `config.augment` (it sets the mirror symmetries).
+    `world` is needed only with `config.augment` (it sets the mirror symmetries). `keep_start`: the network is
+    trained already, and its starting weights compete with every epoch's (a random initialisation must not: on
+    a small validation split its accuracy can pass for learned).
     """
     if config.augment and world is None:
         raise ValueError("BC with augment=True needs the world (for its mirror symmetries)")
@@ -179,9 +193,10 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
         raise ValueError(f"BC with augment=True needs a world with symmetries; {as_world(world).describe()} has none")
     val_obs, val_actions = validation
     majority = majority_share(val_actions)
-    log, stale, updates = BCLog(), 0, 0
-    best_accuracy = accuracy(network, val_obs, val_actions, device)  # the starting weights compete
-    best_state = copy.deepcopy(network.state_dict())
+    log, stale, updates, best_accuracy, best_state = BCLog(), 0, 0, -1.0, None
+    if keep_start:
+        best_accuracy = accuracy(network, val_obs, val_actions, device)
+        best_state = copy.deepcopy(network.state_dict())
     start = time.perf_counter()
     for epoch in range(config.max_epochs):
         order = torch.as_tensor(rng.permutation(len(actions_all)), device=device)
@@ -203,13 +218,14 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
             if max_updates is not None and updates >= max_updates:
                 break
         log.train_loss.append(total / max(min(len(order), first + config.batch_size), 1))
-        val_accuracy = accuracy(network, val_obs, val_actions, device)
+        predicted = predictions(network, val_obs, device)
+        val_accuracy = float((predicted == val_actions).sum() / max(len(val_actions), 1))
         log.validation_accuracy.append(val_accuracy)
         if val_accuracy > best_accuracy:
             best_accuracy, stale, log.best_epoch = val_accuracy, 0, epoch
             best_state = copy.deepcopy(network.state_dict())
         elif learned(best_accuracy, majority, config.min_gain):  # no patience on a plateau at chance
-            if not learned(val_accuracy, majority, config.min_gain):  # collapsed onto the majority action
+            if one_action(predicted):  # collapsed: the softmax saturated on one action
                 if log.collapses == MAX_COLLAPSES:
                     break
                 log.collapses += 1
@@ -221,7 +237,8 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
                 break
         if max_updates is not None and updates >= max_updates:
             break
-    network.load_state_dict(best_state)
+    if best_state is not None:
+        network.load_state_dict(best_state)
     log.seconds = time.perf_counter() - start
     if config.check_learning and not learned(best_accuracy, majority, config.min_gain):
         raise FitFailed(f"behaviour cloning did not learn: best validation accuracy {best_accuracy:.3f} after "

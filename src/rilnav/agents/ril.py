@@ -267,7 +267,7 @@ def _dagger(world: World, config: RILConfig, demos: Demonstrations, seed: int, r
         log.dagger_transitions.append(len(labels))
         fit_bc(network, (np.concatenate(extra_obs), np.concatenate(extra_actions)),
                (np.concatenate(val_obs), np.concatenate(val_actions)), config.bc, seed=seed + round_ + 1,
-               device=device, world=world)
+               device=device, world=world, keep_start=True)
         network.eval()
     return il
 
