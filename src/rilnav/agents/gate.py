@@ -25,6 +25,28 @@ class FeaturePolicy(Protocol):
     def features(self, observations: np.ndarray) -> torch.Tensor: ...
 
 
+def features_and_scores(policy: FeaturePolicy, observations: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """(h, scores) of a batch: from one pass of the encoder where the policy offers it (the network policies do),
+    else from its two methods."""
+    both = getattr(policy, "features_and_scores", None)
+    if both is not None:
+        return both(observations)
+    return policy.features(observations), policy.scores(observations)
+
+
+def distinct_rows(array: np.ndarray, least_repeats: float = 0.1) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(first row of each distinct row, each row's index among them) of a batch, or (None, None) where under
+    `least_repeats` of its rows repeat another (then the networks' saving is not worth the gather)."""
+    if len(array) < 2:
+        return None, None
+    flat = np.ascontiguousarray(array).reshape(len(array), -1)
+    keys = flat.view(np.dtype((np.void, flat.shape[1] * flat.itemsize))).ravel()
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    if len(first) > (1 - least_repeats) * len(array):
+        return None, None
+    return first, inverse.reshape(-1)
+
+
 class Gate(nn.Module):
     """w = sigmoid(W [h_rl; h_il] + b), W and b starting at zero (w = 0.5 everywhere)."""
 
@@ -66,10 +88,20 @@ class IntegratedPolicy:
         self.fixed_weight = fixed_weight
 
     def parts(self, observations: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """([h_rl; h_il], Q-values, IL logits) for a batch, without gradients."""
+        """([h_rl; h_il], Q-values, IL logits) for a batch, without gradients. Each distinct observation goes
+        through the networks once: the branched episodes of the gate's fit, and its candidate gates on the same
+        maps, repeat many."""
+        observations = np.asarray(observations)
+        first, inverse = distinct_rows(observations)
+        unique = observations if first is None else observations[first]
         with torch.no_grad():
-            h = torch.cat([self.rl.features(observations), self.il.features(observations)], dim=1)
-            return h, self.rl.scores(observations), self.il.scores(observations)
+            h_rl, q_values = features_and_scores(self.rl, unique)
+            h_il, il_logits = features_and_scores(self.il, unique)
+            out = torch.cat([h_rl, h_il], dim=1), q_values, il_logits
+        if first is None:
+            return out
+        index = torch.as_tensor(inverse)
+        return tuple(part[index] for part in out)
 
     def _weights(self, h: torch.Tensor) -> torch.Tensor:
         if self.fixed_weight is not None:

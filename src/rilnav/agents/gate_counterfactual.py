@@ -172,19 +172,39 @@ def fit_by_return(policy: IntegratedPolicy, world: World, seeds: np.ndarray, x: 
     return on the fitting maps (ties: the earlier, stronger L2 first); returns its name and every gate's return.
     Chosen by return, not by the labels alone: a rule scored state by state is myopic (one step of RL is often
     worth more than one of IL, and RL at every step far less), and the maps' return is what the gate is for."""
-    gate, returns, fits = policy.gate, {}, {}
+    gate, fits = policy.gate, {}
     for l2 in sorted(strengths, reverse=True):
         coef, fitted = fit_logistic(x, labels.rl_better, labels.weight, labels.offset, l2)
         moved = best_intercept((x.double() @ coef.double()).numpy(), labels.rl_better, labels.weight, labels.offset)
         for name, bias in ((f"l2={l2:g}", fitted), (f"l2={l2:g}, moved", moved)):
-            with torch.no_grad():
-                gate.linear.weight.copy_(coef[None, :])
-                gate.linear.bias.fill_(bias)
-            fits[name] = {key: t.clone() for key, t in gate.state_dict().items()}
-            returns[name] = run_episodes(policy, world, seeds).summary().average_reward
+            fits[name] = (coef, bias)
+    names = list(fits)
+    scores = candidate_returns(policy, world, seeds, torch.stack([fits[n][0] for n in names]),
+                               torch.tensor([fits[n][1] for n in names], dtype=torch.float32))
+    returns = dict(zip(names, scores.tolist(), strict=True))
     chosen = max(returns, key=lambda name: returns[name])  # first of the best, in the order tried
-    gate.load_state_dict(fits[chosen])
+    with torch.no_grad():
+        gate.linear.weight.copy_(fits[chosen][0][None, :])
+        gate.linear.bias.fill_(fits[chosen][1])
     return chosen, returns
+
+
+def candidate_returns(policy: IntegratedPolicy, world: World, seeds: np.ndarray, coefs: torch.Tensor,
+                      biases: torch.Tensor) -> np.ndarray:
+    """Mean greedy return over the maps of the policy with each candidate gate (row c of `coefs`, `biases[c]`
+    as the gate's W and b, on its standardised input): every candidate on every map in one batch, so that the
+    states they share go through the networks once (`IntegratedPolicy.parts`)."""
+    gate, maps = policy.gate, len(seeds)
+    owner = np.repeat(np.arange(len(coefs)), maps)
+
+    def choose(batch, rows: np.ndarray) -> np.ndarray:
+        h, q_values, il_logits = policy.parts(batch.observations()[rows])
+        logits = (((h - gate.mean) / gate.scale) @ coefs.T)[np.arange(len(rows)), owner[rows]] + biases[owner[rows]]
+        return mixture(torch.sigmoid(logits), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+
+    with torch.no_grad():
+        returns = rollout(world, np.tile(seeds, len(coefs)), choose).returns
+    return returns.reshape(len(coefs), maps).mean(axis=1)
 
 
 def _subset(labels: Labels, mask: np.ndarray) -> Labels:

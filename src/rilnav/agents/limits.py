@@ -216,7 +216,8 @@ def ril_needs(world: World, config: RILConfig, transitions: int) -> list[Need]:
 
 def gate_needs(world: World, gate: Any, steps: int) -> list[Need]:
     """The gate's fit: CEM plays every candidate on every map at once; counterfactual training keeps the saved
-    disagreement states and their labels' features, and plays a chunk of branched episodes at a time."""
+    disagreement states and their labels' features, and plays a chunk of branched episodes at a time, or its
+    candidate gates (two per L2 strength) on every fitting map at once, whichever is more."""
     from rilnav.agents.counterfactual import CHUNK
     from rilnav.agents.networks import HIDDEN
 
@@ -225,8 +226,11 @@ def gate_needs(world: World, gate: Any, steps: int) -> list[Need]:
         return [*played_need(world, gate.population * gate.train_maps, 2, "gate.population x gate.train_maps"),
                 features]
     branched = min(CHUNK, gate.states * 2 * gate.rollouts)
+    candidates = 2 * len(gate.l2) * gate.train_maps
     labelled = gate.rounds * gate.states
-    return [*played_need(world, branched, 2, "gate.states x gate.rollouts"), features,
+    played = played_need(world, branched, 2, "gate.states x gate.rollouts") if branched > candidates else \
+        played_need(world, candidates, 2, "len(gate.l2) x gate.train_maps")
+    return [*played, features,
             Need("the saved disagreement states", labelled * (world.episode_bytes + 2 * HIDDEN * FLOAT),
                  "gate.rounds x gate.states")]
 

@@ -10,7 +10,7 @@ import torch
 
 from rilnav.agents import checkpoint
 from rilnav.agents.gate import Gate, IntegratedPolicy
-from rilnav.agents.networks import HIDDEN, PolicyNetwork, QNetwork
+from rilnav.agents.networks import HIDDEN, EncoderWithHead, PolicyNetwork, QNetwork
 from rilnav.agents.qtable import QTablePolicy
 from rilnav.env.config import GridNavConfig
 from rilnav.worlds import World, as_world
@@ -47,6 +47,14 @@ class NetworkPolicy:
         """The encoder's feature vector h, (B, 256): what the RIL gate reads."""
         with torch.no_grad():
             return self.network.features(self._tensor(observations))
+
+    def features_and_scores(self, observations: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """`features` and `scores` from one pass of the encoder (the gate needs both; bit for bit the same)."""
+        if type(self.network).forward is not EncoderWithHead.forward:  # a network of its own: no shortcut
+            return self.features(observations), self.scores(observations)
+        with torch.no_grad():
+            h = self.network.features(self._tensor(observations))
+            return h, self.network.head(h)
 
     def act(self, observations: np.ndarray) -> np.ndarray:
         return self.scores(observations).argmax(dim=1).cpu().numpy()
