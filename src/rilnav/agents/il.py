@@ -94,7 +94,7 @@ class BCLog:
     samples_seen: int = 0
     seconds: float = 0.0
     collapses: int = 0
-    """Times the fit fell back to the majority action after learning, and restarted from its best weights."""
+    """Times the fit, having learned, predicted one action almost everywhere and restarted from its best weights."""
 
 
 MAX_COLLAPSES = 3

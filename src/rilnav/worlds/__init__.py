@@ -15,8 +15,8 @@ from rilnav.worlds.gym_adapter import GymWorld, Reading
 if TYPE_CHECKING:
     from rilnav.worlds.gridnav import GridNavWorld
 
-__all__ = ["DemonstrationsFile", "EpisodeBatch", "GridNavWorld", "GymWorld", "Reading", "SeedRanges", "StatePolicy", "StepOutcome",
-           "World", "WorldError", "as_world", "from_dict", "make"]
+__all__ = ["DemonstrationsFile", "EpisodeBatch", "GridNavWorld", "GymWorld", "Reading", "SeedRanges", "StatePolicy",
+           "StepOutcome", "World", "WorldError", "as_world", "from_dict", "make"]
 
 
 def __getattr__(name: str) -> Any:
