@@ -50,9 +50,13 @@ def world_table(path: Path) -> list[str]:
         slope = analysis["crowding_slope"]
         intervals = ", ".join("n/a" if i is None else f"[{i[0]:+.3f}, {i[1]:+.3f}]"
                               for i in analysis["crowding_intervals"])
-        out += ["", f"Learned gate: w per nearby moving agent {slope['mean']:+.4f} (seeds' slopes "
-                    f"{', '.join(f'{v:+.4f}' for v in slope['per_seed'])}; their bootstrap intervals {intervals}); "
-                    f"w per unit of IL's confidence {analysis['confidence_slope']['mean']:+.3f}; RL and IL disagree on "
+        crowding = "w per nearby moving agent: not measured (this world does not say where its movers are)"
+        if slope["mean"] is not None:
+            crowding = (f"w per nearby moving agent {slope['mean']:+.4f} (seeds' slopes "
+                        f"{', '.join(f'{v:+.4f}' for v in slope['per_seed'])}; their bootstrap intervals {intervals})")
+        confidence = analysis["confidence_slope"]["mean"]
+        out += ["", f"Learned gate: {crowding}; w per unit of IL's confidence "
+                    f"{'n/a' if confidence is None else format(confidence, '+.3f')}; RL and IL disagree on "
                     f"{analysis['disagreement_share']['mean']:.0%} of states, where the policy takes RL's action "
                     f"{analysis['follows_rl_share']['mean']:.0%} and IL's {analysis['follows_il_share']['mean']:.0%} "
                     "of the time."]
