@@ -158,12 +158,29 @@ def test_each_grid_world_file_states_its_experts_measured_success():
     ('description = "x"\ntrain = "default"\n', "exactly one of"),
     ('description = "x"\ntrain = "default"\ntest = "nowhere"\n', "'nowhere' is not a shipped world"),
     ('description = "x"\n[world]\ndemonstrator = "oracle"\n', "demonstrator='oracle'"),
+    ('description = "x"\n[env_kwargs]\nmax_steps = 9\n[world]\n', "env_kwargs belongs beside env"),
+    ('description = "x"\nenv = "CartPole-v1"\nenv_kwargs = 3\n', "env_kwargs must be a table"),
+    ('description = "x"\nenv = "CartPole-v1"\n[env_kwargs]\nlength = 9\n', "env_kwargs {'length': 9} rejected"),
 ])
 def test_a_bad_world_file_is_refused_naming_the_field(tmp_path, text, message):
     path = tmp_path / "mine.toml"
     path.write_text(text)
     with pytest.raises(WorldError, match=message):
         catalog.get(str(path))
+
+
+def test_a_world_file_passes_its_env_kwargs_to_the_env_and_keeps_them_in_its_identity(tmp_path):
+    path = tmp_path / "short.toml"
+    path.write_text('description = "x"\nenv = "CartPole-v1"\n[env_kwargs]\nmax_episode_steps = 40\n')
+    named = catalog.get(str(path))
+    assert named.world.max_steps == 40 and named.world.to_dict()["kwargs"] == {"max_episode_steps": 40}
+    assert named.identity()["train"]["kwargs"] == {"max_episode_steps": 40}  # a suite database keys on them
+
+
+def test_the_shipped_minigrid_16x16_world_has_a_256_step_limit():
+    pytest.importorskip("minigrid")
+    world = catalog.get("minigrid-16x16").world
+    assert world.max_steps == 256 and world.make_env().unwrapped.max_steps == 256
 
 
 def test_an_unknown_world_names_the_choices():
@@ -245,6 +262,18 @@ def test_a_task_trains_only_the_missing_learners_of_each_demonstrator(tmp_path, 
     calls.clear()
     run_suite(SuiteConfig(worlds=("default", "blind-demos"), **TINY), db, workers=1)  # adds rl only
     assert calls == [("expert", ("rl",))]  # once, for both demonstrators
+
+
+def test_the_plan_runs_the_dearest_training_tasks_first(tmp_path):
+    from rilnav.experiments.suite import load_worlds, plan, run_training_task
+
+    pytest.importorskip("minigrid")
+    config = SuiteConfig(worlds=("crowded", "default", "blind-demos", "minigrid-8x8"), **{**TINY, "seeds": 2})
+    tasks = [arguments for function, arguments in plan(config, load_worlds(config), ResultsStore(tmp_path / "p.db"))
+             if function is run_training_task]
+    order = [([named.name for named in group], seed) for group, _, seed, _ in tasks]
+    assert order == [(["minigrid-8x8"], 0), (["minigrid-8x8"], 1), (["default", "blind-demos"], 0),
+                     (["default", "blind-demos"], 1), (["crowded"], 0), (["crowded"], 1)]
 
 
 def test_a_suite_database_made_with_another_configuration_is_refused(tiny_db, tmp_path):

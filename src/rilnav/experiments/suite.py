@@ -238,7 +238,8 @@ def _references(named: NamedWorld, seeds: int) -> list[tuple[str, int]]:
 
 
 def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> list[tuple[Callable, tuple]]:
-    """The tasks still to run: (function, arguments), references first, then (training world, seed) groups."""
+    """The tasks still to run: (function, arguments), references first, then (training world, seed) groups, the
+    dearest first (so that two workers do not end with one long task on one of them)."""
     done = {named.name: store.done(PREFIX + named.name) for named in worlds}
     tasks: list[tuple[Callable, tuple]] = []
     for named in worlds:
@@ -249,14 +250,22 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
     groups: dict[str, list[NamedWorld]] = {}
     for named in worlds:
         groups.setdefault(environment_key(named.world), []).append(named)
-    for seed in range(config.seeds):
-        for group in groups.values():
+    for group in sorted(groups.values(), key=_expected_cost, reverse=True):
+        for seed in range(config.seeds):
             missing = {named.name: tuple(name for name in config.trained if (name, 0, seed) not in done[named.name])
                        for named in group}
             missing = {name: algos for name, algos in missing.items() if algos}
             if missing:
                 tasks.append((run_training_task, (group, config, seed, missing)))
     return tasks
+
+
+def _expected_cost(group: list[NamedWorld]) -> tuple[bool, int]:
+    """A group's rank by cost: worlds stepped in Python (a Gymnasium env's, about 100 times GridNav's cost a step)
+    first, then groups training more learners (more worlds)."""
+    from rilnav.worlds.gridnav import GridNavWorld
+
+    return not isinstance(group[0].world, GridNavWorld), len(group)
 
 
 def _call(function: Callable, arguments: tuple) -> list[dict]:

@@ -5,7 +5,8 @@ A world file holds a one-line `description`, its expert's measured success (`exp
 `benchmarks/suite_experts.py`), and one of:
 - `[world]`: GridNav config fields (docs/environment.md), with `demonstrator` ("expert", "blind" or "noisy") and
   `demo_noise` beside them;
-- `env = "ID"`: a registered Gymnasium env (MiniGrid's Dynamic-Obstacles);
+- `env = "ID"`: a registered Gymnasium env (MiniGrid's Dynamic-Obstacles), with an optional `[env_kwargs]` table
+  passed to `gymnasium.make` (e.g. MiniGrid's `max_steps`);
 - `train = "NAME"` and `test = "NAME"`: learners are trained in one named world and tested in another
   (generalisation, e.g. `transfer`).
 
@@ -25,7 +26,7 @@ from typing import Any
 from rilnav.env.config import GridNavConfig
 from rilnav.worlds.base import DemonstrationsFile, World, WorldError
 
-_KEYS = {"description", "expert_success", "order", "world", "env", "train", "test", "demonstrations"}
+_KEYS = {"description", "expert_success", "order", "world", "env", "env_kwargs", "train", "test", "demonstrations"}
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,8 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...], folder: 
     if len(kinds) != 1 or ("test" in data) != ("train" in data):
         raise WorldError(f"{label}: give exactly one of [world], env = \"ID\", or train = \"NAME\" with "
                          "test = \"NAME\"")
+    if "env_kwargs" in data and "env" not in data:
+        raise WorldError(f"{label}: env_kwargs belongs beside env = \"ID\"")
     if "train" in data and "demonstrations" in data:
         raise WorldError(f"{label}: demonstrations = FILE belongs in the world that train = names")
     if "train" in data:
@@ -114,7 +117,8 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...], folder: 
         if any(part.is_transfer for part in parts):
             raise WorldError(f"{label}: train and test must name worlds that are not transfer worlds themselves")
         return NamedWorld(name, description, parts[0].world, parts[1].world, expert)
-    world = _env_world(label, data["env"]) if "env" in data else _grid_world(label, data["world"])
+    world = _env_world(label, data["env"], data.get("env_kwargs", {})) if "env" in data else \
+        _grid_world(label, data["world"])
     if "demonstrations" in data:
         world = _with_file(label, world, data["demonstrations"], _named_folder() if folder is None else folder)
     return NamedWorld(name, description, world, world, expert)
@@ -140,12 +144,19 @@ def _shipped(name: str, resolving: tuple[str, ...]) -> NamedWorld:
     return _parse(name, _read(entry, f"world {name}"), resolving)
 
 
-def _env_world(label: str, env_id: Any) -> World:
+def _env_world(label: str, env_id: Any, kwargs: Any) -> World:
     from rilnav.worlds import make
 
     if not isinstance(env_id, str):
         raise WorldError(f"{label}: env={env_id!r} must be a Gymnasium env id")
-    return make(env_id)
+    if not isinstance(kwargs, dict):
+        raise WorldError(f"{label}: env_kwargs must be a table of {env_id}'s keyword arguments")
+    try:
+        return make(env_id, **kwargs)  # the world makes one env: a wrong argument or value is refused here
+    except WorldError as error:
+        raise WorldError(f"{label}: {error}") from None
+    except (TypeError, ValueError, AssertionError) as error:
+        raise WorldError(f"{label}: env_kwargs {kwargs} rejected by {env_id}: {error}") from None
 
 
 def _grid_world(label: str, table: Any) -> World:
