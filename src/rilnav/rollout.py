@@ -132,6 +132,15 @@ def rollout(world: World | GridNavConfig, seeds: np.ndarray, choose: Choose, rec
     return play(world, world.episodes(seeds), choose, recorder)
 
 
+def copies(world: World | GridNavConfig, seeds: np.ndarray, count: int, choose: Choose) -> EpisodeOutcomes:
+    """`count` episodes on each seed's map, copy-major (`rollout(world, np.tile(seeds, count), choose)`'s outcomes,
+    exactly), for scoring `count` candidate policies on the same maps: where the world allows it, the copies that
+    have taken the same actions share one env until they differ (`World.copied_episodes`)."""
+    world = as_world(world)
+    require_memory([batch_need(world, len(seeds) * count)], "a rollout")
+    return play(world, world.copied_episodes(np.asarray(seeds), count), choose)
+
+
 def play(world: World, batch: EpisodeBatch, choose: Choose, recorder: Recorder | None = None,
          steps_taken: np.ndarray | None = None) -> EpisodeOutcomes:
     """Play the episodes of an already made `batch` to their ends (`rollout`'s loop; a batch branched from

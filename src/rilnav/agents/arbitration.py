@@ -32,7 +32,7 @@ from rilnav.checks import require_ints
 from rilnav.env.config import GridNavConfig
 from rilnav.evaluate import run_episodes
 from rilnav.memory import Need
-from rilnav.rollout import rollout
+from rilnav.rollout import copies, rollout
 from rilnav.seeds import DATASET_STRIDE
 from rilnav.worlds import World, as_world
 
@@ -199,7 +199,7 @@ def candidate_returns(rl, il, world: World, seeds: np.ndarray, thresholds: np.nd
         obs = batch.observations()[rows]
         return arbitrate(rl.scores(obs), il.scores(obs), thresholds[owner[rows]])
 
-    returns = rollout(world, np.tile(seeds, count), choose).returns
+    returns = copies(world, seeds, count, choose).returns
     return returns.reshape(count, maps).mean(axis=1)
 
 

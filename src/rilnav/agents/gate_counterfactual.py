@@ -28,7 +28,7 @@ import torch
 from rilnav.agents.counterfactual import action_returns, return_difference
 from rilnav.agents.gate import IntegratedPolicy, mixture
 from rilnav.evaluate import run_episodes
-from rilnav.rollout import rollout
+from rilnav.rollout import copies, rollout
 from rilnav.worlds import World
 
 
@@ -203,7 +203,7 @@ def candidate_returns(policy: IntegratedPolicy, world: World, seeds: np.ndarray,
         return mixture(torch.sigmoid(logits), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
 
     with torch.no_grad():
-        returns = rollout(world, np.tile(seeds, len(coefs)), choose).returns
+        returns = copies(world, seeds, len(coefs), choose).returns
     return returns.reshape(len(coefs), maps).mean(axis=1)
 
 

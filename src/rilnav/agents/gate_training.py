@@ -27,7 +27,7 @@ import torch
 from rilnav.agents.gate import IntegratedPolicy, mixture
 from rilnav.checks import require_ints, require_numbers
 from rilnav.evaluate import run_episodes
-from rilnav.rollout import rollout
+from rilnav.rollout import copies, rollout
 from rilnav.worlds import World
 
 
@@ -198,7 +198,7 @@ def _greedy_returns(policy: IntegratedPolicy, world: World, seeds: np.ndarray, d
         logits = (projected * z[owner[rows]]).sum(dim=1) + b[owner[rows]]
         return mixture(torch.sigmoid(logits), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
 
-    returns = rollout(world, np.tile(seeds, population), choose).returns
+    returns = copies(world, seeds, population, choose).returns
     return returns.reshape(population, maps).mean(axis=1)
 
 

@@ -150,6 +150,12 @@ class World(ABC):
     def episodes(self, seeds: np.ndarray) -> EpisodeBatch:
         """A batch that plays one episode on each seed's map."""
 
+    def copied_episodes(self, seeds: np.ndarray, copies: int) -> EpisodeBatch:
+        """`copies` episodes on each seed's map, copy-major (the rows of `episodes(np.tile(seeds, copies))`), for
+        scoring several policies on the same maps. A world may let the copies that have taken the same actions
+        share one env until they differ (`GymWorld`); the outcomes are those of the tiled batch."""
+        return self.episodes(np.tile(np.asarray(seeds), copies))
+
     @abstractmethod
     def vector_env(self, num_envs: int) -> VectorEnv:
         """A vector env with NEXT_STEP autoreset whose `reset(seed=[...])` seeds env i with seed i and whose

@@ -101,6 +101,62 @@ class GymEpisodes:
         return StepOutcome(reward, terminated, truncated, success, collision)
 
 
+class SharedGymEpisodes:
+    """`copies` episodes on each seed's map (logical rows copy-major, as `np.tile(seeds, copies)`) in which the
+    copies that have taken the same actions share one env; an env is deep-copied when the actions of its copies
+    first differ. The outcomes are exactly those of one env per row, because a Gymnasium env's course depends
+    only on its seed and its actions (it draws from its own `np_random`, which the copy carries). In Python-
+    stepped worlds this saves the steps candidate policies share, which are most of them (`rollout.copies`)."""
+
+    def __init__(self, world: GymWorld, seeds: np.ndarray, copies: int) -> None:
+        first = GymEpisodes(world, np.asarray(seeds))
+        self.world, self.envs, self._shared = world, first.state, first.observations().copy()
+        self.env_of = np.tile(np.arange(first.size), copies)
+        """Logical row -> its env (an index into `envs` and the shared observations)."""
+        self.size = len(self.env_of)
+
+    @property
+    def state(self) -> list[gymnasium.Env]:
+        return [self.envs[i] for i in self.env_of]
+
+    def observations(self) -> np.ndarray:
+        return self._shared[self.env_of]
+
+    def step(self, actions: np.ndarray, active: np.ndarray) -> StepOutcome:
+        rows = np.flatnonzero(active)
+        self._fork(rows, actions)
+        envs = np.unique(self.env_of[rows])
+        position = np.zeros(len(self.envs), dtype=np.int64)
+        position[envs] = np.arange(len(envs))
+        first = np.zeros(len(envs), dtype=np.int64)
+        first[position[self.env_of[rows]]] = rows  # a row of each env: after the forks, they all act alike
+        batch = GymEpisodes.of_envs(self.world, [self.envs[env] for env in envs], self._shared[envs])
+        outcome = batch.step(actions[first], np.ones(len(envs), dtype=np.bool_))
+        self._shared[envs] = batch.observations()
+        n, at = self.size, position[self.env_of[rows]]
+        full = StepOutcome(np.zeros(n), *(np.zeros(n, dtype=np.bool_) for _ in range(4)))
+        for name in ("reward", "terminated", "truncated", "success", "collision"):
+            getattr(full, name)[rows] = getattr(outcome, name)[at]
+        return full
+
+    def _fork(self, rows: np.ndarray, actions: np.ndarray) -> None:
+        """Where the copies sharing an env choose different actions, the smallest action keeps the env and each
+        other one gets a deep copy of it (made before the env steps)."""
+        rows = rows[np.lexsort((actions[rows], self.env_of[rows]))]  # grouped by env, then by action
+        env, action = self.env_of[rows], actions[rows]
+        first_of_env = np.r_[True, env[1:] != env[:-1]]
+        first_of_pair = first_of_env | np.r_[True, action[1:] != action[:-1]]
+        starts = np.flatnonzero(first_of_pair & ~first_of_env)  # the (env, action) groups that need a copy
+        if not len(starts):
+            return
+        bounds = np.r_[np.flatnonzero(first_of_pair), len(rows)]
+        stops = bounds[np.searchsorted(bounds, starts, side="right")]
+        for start, stop in zip(starts, stops, strict=True):
+            self.envs.append(copy.deepcopy(self.envs[env[start]]))
+            self.env_of[rows[start:stop]] = len(self.envs) - 1
+        self._shared = np.concatenate([self._shared, self._shared[env[starts]]])
+
+
 class GymWorld(World):
     """A registered Gymnasium env id (with `kwargs`) as a world. `wrappers` adapt its observations (e.g. an
     image-only, flattened view); the result must have a `Box` observation and a `Discrete` action space."""
@@ -159,6 +215,9 @@ class GymWorld(World):
 
     def episodes(self, seeds: np.ndarray) -> GymEpisodes:
         return GymEpisodes(self, np.asarray(seeds))
+
+    def copied_episodes(self, seeds: np.ndarray, copies: int) -> SharedGymEpisodes:
+        return SharedGymEpisodes(self, seeds, copies)
 
     def vector_env(self, num_envs: int) -> SyncVectorEnv:
         return SyncVectorEnv([self.make_env for _ in range(num_envs)], autoreset_mode=AutoresetMode.NEXT_STEP)
