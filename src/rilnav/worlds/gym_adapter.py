@@ -106,7 +106,7 @@ class SharedGymEpisodes:
     copies that have taken the same actions share one env; an env is deep-copied when the actions of its copies
     first differ. The outcomes are exactly those of one env per row, because a Gymnasium env's course depends
     only on its seed and its actions (it draws from its own `np_random`, which the copy carries). In Python-
-    stepped worlds this saves the steps candidate policies share, which are most of them (`rollout.copies`)."""
+    stepped worlds this saves the steps candidate policies share (`rollout.copies`; docs/BENCHMARKS.md)."""
 
     def __init__(self, world: GymWorld, seeds: np.ndarray, copies: int) -> None:
         first = GymEpisodes(world, np.asarray(seeds))
