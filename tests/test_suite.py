@@ -83,6 +83,17 @@ def test_rooms_fields_are_validated_and_random_worlds_keep_their_identity():
     assert GridNavConfig().replace(generator="rooms", room_size=3).generator == "rooms"
 
 
+def test_rooms_worlds_hold_movers_on_every_free_cell_doors_included_and_no_more():
+    # 9x9 with room_size 4: four rooms of 16 cells and 4 doors, so 68 free cells, two of them start and goal
+    full = GridNavConfig(height=9, width=9, generator="rooms", n_obstacles=2, n_agents=64)
+    state = core.reset(full, np.arange(5))
+    assert (state.others >= 0).all() and len(np.unique(state.others[0], axis=0)) == 64
+    with pytest.raises(ValueError, match=r"n_agents=67 is out of range: allowed between 0 and 66 .*68 free cells"):
+        GridNavConfig(height=9, width=9, generator="rooms", n_obstacles=0, n_agents=67)
+    with pytest.raises(ValueError, match=r"n_obstacles=3 is out of range: allowed between 0 and 2"):
+        GridNavConfig(height=9, width=9, generator="rooms", n_obstacles=3, n_agents=64)
+
+
 # ------------------------------------------------------------------------------------------------ demonstrators
 
 

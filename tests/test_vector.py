@@ -139,6 +139,11 @@ def test_bad_constructor_arguments(kwargs, message):
         GridNavVectorEnv(**kwargs)
 
 
+@pytest.mark.parametrize("spelling", [AutoresetMode.SAME_STEP, "SameStep", "SAME_STEP"])
+def test_autoreset_mode_takes_the_enum_its_value_or_its_name(spelling):
+    assert GridNavVectorEnv(num_envs=1, autoreset_mode=spelling).autoreset_mode is AutoresetMode.SAME_STEP
+
+
 def test_render_gives_a_frame_per_env():
     vec = GridNavVectorEnv(num_envs=3, render_mode="ansi")
     vec.reset(seed=0)

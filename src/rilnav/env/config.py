@@ -111,9 +111,15 @@ class GridNavConfig:
             if max(height, width) < 2 * self.room_size + 1:
                 raise ValueError(f"room_size={self.room_size} leaves one room on a {height}x{width} grid: the rooms "
                                  f"generator needs a side of at least 2 * room_size + 1 = {2 * self.room_size + 1}")
-            cells = room_cells(height, width, self.room_size)  # walls are not free cells
+            cells = room_cells(height, width, self.room_size)  # walls are not free cells; doors are
+            free = cells + door_count(height, width, self.room_size)
+            _require_int("n_agents", self.n_agents, 0, free - 2,
+                         f" (a {height}x{width} rooms grid has {free} free cells, doors included, and also holds "
+                         "start and goal)")
+        else:
+            free = cells
         if self.layout is None:
-            most = min(int(MAX_OBSTACLE_FRACTION * cells), cells - 2 - self.n_agents)
+            most = min(int(MAX_OBSTACLE_FRACTION * cells), free - 2 - self.n_agents)
             _require_int(
                 "n_obstacles", self.n_obstacles, 0, most,
                 f": too many obstacles for a {height}x{width} grid with {self.n_agents} moving agents "
@@ -211,6 +217,12 @@ def wall_lines(side: int, room_size: int) -> tuple[int, ...]:
 def room_cells(height: int, width: int, room_size: int) -> int:
     """Cells inside the rooms (not wall) of a rooms map, doors not counted."""
     return (height - len(wall_lines(height, room_size))) * (width - len(wall_lines(width, room_size)))
+
+
+def door_count(height: int, width: int, room_size: int) -> int:
+    """Doors of a rooms map: one in each stretch of wall between two neighbouring rooms."""
+    rows, cols = wall_lines(height, room_size), wall_lines(width, room_size)
+    return len(cols) * (len(rows) + 1) + len(rows) * (len(cols) + 1)
 
 
 def max_view_size(height: int, width: int) -> int:

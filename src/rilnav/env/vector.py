@@ -43,10 +43,11 @@ class GridNavVectorEnv(VectorEnv):
                  **fields: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
-        try:
-            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        by_name = AutoresetMode.__members__.get(autoreset_mode) if isinstance(autoreset_mode, str) else None
+        try:  # the enum, its value ("NextStep") or its name ("NEXT_STEP")
+            self.autoreset_mode = by_name or AutoresetMode(autoreset_mode)
         except ValueError:
-            allowed = ", ".join(mode.value for mode in AutoresetMode)
+            allowed = ", ".join(f"{mode.name} ({mode.value!r})" for mode in AutoresetMode)
             raise ValueError(f"autoreset_mode={autoreset_mode!r} is unknown: allowed {allowed}") from None
         self.config = config_from_kwargs(config, fields)
         self.num_envs = int(num_envs)
