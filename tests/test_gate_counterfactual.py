@@ -11,7 +11,8 @@ from rilnav import GridNavConfig
 from rilnav.agents.counterfactual import action_returns, return_difference
 from rilnav.agents.gate import Gate, IntegratedPolicy
 from rilnav.agents.gate_counterfactual import disagreements, label_states
-from rilnav.agents.gate_training import GateConfig, train_gate
+from rilnav.agents.gate_training import GateConfig, reused, train_gate
+from rilnav.evaluate import run_episodes
 from rilnav.experiments.oracle import OracleConfig, oracle_outcomes
 from rilnav.seeds import validation_seeds
 from rilnav.worlds import as_world
@@ -154,6 +155,26 @@ def test_the_fit_is_deterministic_per_seed(fitted):
     again, again_log = _fit(0)
     assert torch.equal(policy.gate.linear.weight, again.gate.linear.weight)
     assert log.rounds[-1]["decided_right"] == again_log.rounds[-1]["decided_right"]
+
+
+def test_references_taken_from_the_selection_are_those_a_replay_gives(fitted):
+    # the kept gate and the untrained (zero) gate were played on the selection maps; the references reuse them
+    policy, log = fitted
+    assert log.references["gate"]["average_reward"] == log.selection_return["fitted"]
+    assert log.references["fixed_0.5"]["average_reward"] == log.selection_return["untrained"]
+    for name, weight in (("fixed_0.5", 0.5), ("gate", None)):
+        variant = IntegratedPolicy(policy.rl, policy.il, policy.gate, policy.temperature, fixed_weight=weight)
+        replay = run_episodes(variant, as_world(WORLD), validation_seeds(120, 10_000)).summary().to_dict()
+        assert {k: v for k, v in replay.items() if "seconds" not in k} == \
+            {k: v for k, v in log.references[name].items() if "seconds" not in k}
+
+
+def test_an_untrained_gate_that_is_not_zero_is_not_taken_for_the_even_mixture():
+    kept, untrained = object(), object()
+    zero = Gate(4).state_dict()
+    assert reused(kept, untrained, zero) == {"gate": kept, "fixed_0.5": untrained}
+    moved = {**zero, "linear.bias": torch.tensor([0.3])}
+    assert reused(kept, untrained, moved) == {"gate": kept}
 
 
 def test_the_oracle_uses_both_sides_and_beats_the_even_mixture():

@@ -27,8 +27,9 @@ import torch
 
 from rilnav.agents.counterfactual import action_returns, return_difference
 from rilnav.agents.gate import IntegratedPolicy, mixture
+from rilnav.agents.gate_training import reused
 from rilnav.evaluate import run_episodes
-from rilnav.rollout import copies, rollout
+from rilnav.rollout import EvalResult, copies, rollout
 from rilnav.worlds import World
 
 
@@ -220,8 +221,9 @@ def pooled(parts: list[Labels]) -> Labels:
 
 
 def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np.ndarray,
-                         selection_seeds: np.ndarray, config, log, seed: int = 0) -> None:
-    """Fit `policy.gate` in place by counterfactual rounds (module docstring); fills `log` (a `GateLog`)."""
+                         selection_seeds: np.ndarray, config, log, seed: int = 0) -> dict[str, EvalResult]:
+    """Fit `policy.gate` in place by counterfactual rounds (module docstring); fills `log` (a `GateLog`). Returns
+    the references already played on the selection maps (`gate_training.reused`)."""
     rng = np.random.default_rng(seed)
     gate = policy.gate
     candidates: list[tuple[str, dict]] = []
@@ -255,17 +257,20 @@ def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np
             candidates.append((f"round{round_ + 1}", {name: t.clone() for name, t in gate.state_dict().items()}))
         record["seconds"] = time.perf_counter() - clock
         log.rounds.append(record)
-    _select(policy, world, selection_seeds, untrained, candidates, log)
+    played = _select(policy, world, selection_seeds, untrained, candidates, log)
+    return reused(played[log.kept_round or "untrained"], played["untrained"], untrained)
 
 
 def _select(policy: IntegratedPolicy, world: World, seeds: np.ndarray, untrained: dict,
-            candidates: list[tuple[str, dict]], log) -> None:
-    """Keep the round's gate with the best greedy return on the selection maps if it beats the untrained one."""
+            candidates: list[tuple[str, dict]], log) -> dict[str, EvalResult]:
+    """Keep the round's gate with the best greedy return on the selection maps if it beats the untrained one;
+    returns each gate's results there."""
     gate = policy.gate
-    scores = {}
+    played = {}
     for name, state in [("untrained", untrained), *candidates]:
         gate.load_state_dict(state)
-        scores[name] = run_episodes(policy, world, seeds).summary().average_reward
+        played[name] = run_episodes(policy, world, seeds).summary()
+    scores = {name: summary.average_reward for name, summary in played.items()}
     log.selection_return = dict(scores)
     best = max(scores, key=lambda name: (scores[name], name == "untrained"))
     if best != "untrained" and candidates:
@@ -273,6 +278,7 @@ def _select(policy: IntegratedPolicy, world: World, seeds: np.ndarray, untrained
         log.kept = "fitted"
         log.kept_round = best
     gate.load_state_dict(dict(candidates)[best] if best != "untrained" else untrained)
+    return played
 
 
 def _share(flags: np.ndarray, mask: np.ndarray) -> float | None:

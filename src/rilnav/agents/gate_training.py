@@ -27,7 +27,7 @@ import torch
 from rilnav.agents.gate import IntegratedPolicy, mixture
 from rilnav.checks import require_ints, require_numbers
 from rilnav.evaluate import run_episodes
-from rilnav.rollout import copies, rollout
+from rilnav.rollout import EvalResult, copies, rollout
 from rilnav.worlds import World
 
 
@@ -116,8 +116,8 @@ def train_gate(policy: IntegratedPolicy, world: World, train_seeds: np.ndarray, 
         from rilnav.agents.gate_counterfactual import train_counterfactual
 
         log = GateLog(method="counterfactual")
-        train_counterfactual(policy, world, train_seeds, selection_seeds, config, log, seed=seed)
-        log.references = _references(policy, world, selection_seeds)
+        played = train_counterfactual(policy, world, train_seeds, selection_seeds, config, log, seed=seed)
+        log.references = _references(policy, world, selection_seeds, played)
         log.seconds = time.perf_counter() - start
         return log
     rng = np.random.default_rng(seed)
@@ -149,13 +149,15 @@ def train_gate(policy: IntegratedPolicy, world: World, train_seeds: np.ndarray, 
         gate.linear.bias.fill_(float(best[k]))
 
     fitted = {name: t.clone() for name, t in gate.state_dict().items()}
-    log.selection_return["fitted"] = run_episodes(policy, world, selection_seeds).summary().average_reward
+    played = {"fitted": run_episodes(policy, world, selection_seeds).summary()}
     gate.load_state_dict(untrained)
-    log.selection_return["untrained"] = run_episodes(policy, world, selection_seeds).summary().average_reward
+    played["untrained"] = run_episodes(policy, world, selection_seeds).summary()
+    log.selection_return = {name: summary.average_reward for name, summary in played.items()}
     if log.selection_return["fitted"] > log.selection_return["untrained"]:
         gate.load_state_dict(fitted)
         log.kept = "fitted"
-    log.references = _references(policy, world, selection_seeds)
+    log.references = _references(policy, world, selection_seeds,
+                                 reused(played[log.kept], played["untrained"], untrained))
     log.seconds = time.perf_counter() - start
     return log
 
@@ -202,10 +204,24 @@ def _greedy_returns(policy: IntegratedPolicy, world: World, seeds: np.ndarray, d
     return returns.reshape(population, maps).mean(axis=1)
 
 
-def _references(policy: IntegratedPolicy, world: World, seeds: np.ndarray) -> dict[str, dict]:
-    """Greedy metrics of the pure policies, the fixed even mixture and the kept gate."""
+def reused(kept: EvalResult, untrained: EvalResult, untrained_state: dict[str, torch.Tensor]) -> dict[str, EvalResult]:
+    """The references already played on the selection maps: the kept gate's results are "gate", and the untrained
+    gate's are "fixed_0.5" when it is the zero gate (w = sigmoid(0) = 0.5 exactly: the same actions)."""
+    out = {"gate": kept}
+    if not untrained_state["linear.weight"].any() and not untrained_state["linear.bias"].any():
+        out["fixed_0.5"] = untrained
+    return out
+
+
+def _references(policy: IntegratedPolicy, world: World, seeds: np.ndarray,
+                played: dict[str, EvalResult] | None = None) -> dict[str, dict]:
+    """Greedy metrics of the pure policies, the fixed even mixture and the kept gate; those in `played` (from
+    the same maps) are not played again."""
     out = {}
     for name, weight in (("rl", 1.0), ("il", 0.0), ("fixed_0.5", 0.5), ("gate", None)):
+        if played and name in played:
+            out[name] = played[name].to_dict()
+            continue
         variant = IntegratedPolicy(policy.rl, policy.il, policy.gate, policy.temperature, fixed_weight=weight)
         out[name] = run_episodes(variant, world, seeds).summary().to_dict()
     return out
