@@ -155,3 +155,13 @@ def test_imitation_bc_trains_on_the_demonstrations(ego_demos, tmp_path):
     assert ((actions >= 0) & (actions <= 3)).all()
     single, _ = trainer.policy.predict(ego_demos.observations[0], deterministic=True)
     assert spaces.action_space().contains(int(single))
+
+
+def test_round_trip_in_a_world_with_another_demonstrator():
+    from rilnav.worlds import catalog
+
+    world = catalog.get("noisy-demos").world
+    noisy = collect_demonstrations(world, 5)
+    back = from_trajectories(to_trajectories(noisy), noisy.config)
+    assert back.config is world and np.array_equal(back.actions, noisy.actions)
+    assert np.array_equal(back.episode_success, noisy.episode_success)

@@ -170,3 +170,45 @@ def test_missing_minari_is_a_clear_error(demos, monkeypatch):
         export_minari(demos, "any-v0")
     with pytest.raises(ValueError, match="needs the minari package"):
         import_minari("any-v0")
+
+
+def test_demonstrations_of_a_world_with_another_demonstrator_export_as_its_env(datasets_folder):
+    from rilnav.worlds import catalog
+
+    world = catalog.get("blind-demos").world
+    blind = collect_demonstrations(world, 6, seed=0)
+    assert blind.config is world  # the demonstrator is part of the world, not of its env
+    export_minari(blind, "rilnav/blind-v0")
+    back = import_minari("rilnav/blind-v0")
+    assert back.config == world.config
+    assert np.array_equal(back.observations, blind.observations) and np.array_equal(back.actions, blind.actions)
+
+
+def test_demonstrations_of_a_gymnasium_world_are_refused_in_one_line():
+    pytest.importorskip("minigrid")
+    from rilnav.worlds import catalog
+
+    demos = collect_demonstrations(catalog.get("minigrid-8x8").world, 2, seed=0)
+    with pytest.raises(ValueError, match="takes demonstrations of a GridNav world; these were recorded in MiniGrid"):
+        export_minari(demos, "rilnav/minigrid-v0")
+
+
+def test_a_dataset_whose_spec_holds_a_config_object_imports_and_recovers(datasets_folder):
+    # gym.make(..., config=GridNavConfig(...)) stores the config in the spec; its JSON turns it into a mapping
+    import gymnasium
+    from minari.data_collector import EpisodeBuffer
+
+    config = GridNavConfig(obs_mode="egocentric", n_agents=2)
+    demos = collect_demonstrations(config, 3, seed=0)
+    env = gymnasium.make("rilnav/GridNav-v0", config=config)
+    starts = np.append(demos.episode_starts, demos.n_transitions)
+    buffers = []
+    for episode, (first, end) in enumerate(zip(starts[:-1], starts[1:])):
+        obs = np.concatenate([demos.observations[first:end], demos.final_observations[episode:episode + 1]])
+        steps = end - first
+        buffers.append(EpisodeBuffer(observations=obs, actions=demos.actions[first:end], rewards=demos.rewards[first:end],
+                                     terminations=np.arange(steps) == steps - 1, truncations=np.zeros(steps, bool),
+                                     infos={}))
+    minari.create_dataset_from_buffers("rilnav/nested-v0", buffers, env=env, algorithm_name="expert")
+    assert import_minari("rilnav/nested-v0").config == config
+    assert minari.load_dataset("rilnav/nested-v0").recover_environment().unwrapped.config == config

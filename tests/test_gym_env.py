@@ -46,6 +46,14 @@ def test_make_accepts_fields_or_a_config():
         gymnasium.make("rilnav/GridNav-v0", colour="red")
 
 
+@pytest.mark.parametrize("config", [GridNavConfig(obs_mode="egocentric", n_agents=2), GridNavConfig(layout="A.X\n..G\no..")])
+def test_a_spec_made_with_a_config_survives_its_json_round_trip(config):
+    from gymnasium.envs.registration import EnvSpec
+
+    spec = EnvSpec.from_json(gymnasium.make("rilnav/GridNav-v0", config=config).spec.to_json())
+    assert gymnasium.make(spec).unwrapped.config == config
+
+
 def test_spaces():
     env = GridNavEnv()
     assert env.action_space == gymnasium.spaces.Discrete(4)

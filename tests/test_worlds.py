@@ -178,6 +178,23 @@ def test_bad_worlds_are_one_line_exit_2_and_nothing_written(tmp_path, monkeypatc
     assert not list(tmp_path.iterdir())
 
 
+class _NeedsAMissingPackage(gymnasium.Env):
+    def __init__(self):
+        raise gymnasium.error.DependencyNotInstalled("Box2D is not installed, you can install it by\n pip install box2d")
+
+
+def test_an_env_whose_dependency_is_missing_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
+    gymnasium.register("rilnavtest/NeedsBox2D-v0", entry_point=_NeedsAMissingPackage)
+    monkeypatch.chdir(tmp_path)
+    try:
+        assert main(["train", "rl", "--env", "rilnavtest/NeedsBox2D-v0", "--out", "r"]) == 2
+    finally:
+        del gymnasium.registry["rilnavtest/NeedsBox2D-v0"]
+    err = capsys.readouterr().err
+    assert "NeedsBox2D-v0 cannot be made here: Box2D is not installed" in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
 def test_worlds_pickle_for_worker_processes():
     import pickle
 

@@ -355,8 +355,9 @@ def to_trajectories(demos: Demonstrations) -> list[Any]:
     return trajectories
 
 
-def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Demonstrations:
-    """Demonstrations from imitation trajectories recorded in `config`'s world (rewards default to 0).
+def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig | World) -> Demonstrations:
+    """Demonstrations from imitation trajectories recorded in `config`'s world (rewards default to 0): a
+    `GridNavConfig`, or a GridNav world such as a `Demonstrations.config` with another demonstrator.
 
     Success and collision come from the trajectory's `infos` (`success`, `collision` keys, as rilnav's env
     reports them) when it has them, else from its rewards: terminal with a final reward above
@@ -366,6 +367,11 @@ def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Dem
     """
     if not trajectories:
         raise DemosError("no trajectories to convert")
+    from rilnav.worlds.gridnav import GridNavWorld
+
+    world, config = config, (config.config if isinstance(config, GridNavWorld) else config)
+    if not isinstance(config, GridNavConfig):
+        raise DemosError(f"from_trajectories reads outcomes by a GridNav world's rewards; got {type(config).__name__}")
     observations, actions, rewards, finals, success, collision, starts = [], [], [], [], [], [], []
     offset = 0
     for number, trajectory in enumerate(trajectories):
@@ -400,5 +406,5 @@ def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig) -> Dem
         observations=np.concatenate(observations), actions=np.concatenate(actions),
         rewards=np.concatenate(rewards), episode_starts=np.array(starts), final_observations=np.concatenate(finals),
         episode_success=np.array(success), episode_collision=np.array(collision),
-        map_seeds=np.zeros(e, dtype=np.uint64), map_episodes=np.zeros(e, dtype=np.int64), config=config,
+        map_seeds=np.zeros(e, dtype=np.uint64), map_episodes=np.zeros(e, dtype=np.int64), config=world,
     )

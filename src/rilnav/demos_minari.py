@@ -60,13 +60,11 @@ def _world_of_env_spec(env_spec: Any, what: str) -> tuple[GridNavConfig, gymnasi
         raise DemosError(f"{what} was recorded in env {env_spec.id!r}, not rilnav's {ENV_ID}")
     kwargs = dict(env_spec.kwargs or {})
     kwargs.pop("render_mode", None)
-    nested = kwargs.pop("config", None)
-    if isinstance(nested, dict):
-        kwargs = {**nested, **kwargs}
-    elif nested is not None and not isinstance(nested, GridNavConfig):
+    nested = kwargs.pop("config", None)  # a GridNavConfig, or the mapping the spec's JSON made of it
+    if nested is not None and not isinstance(nested, (dict, GridNavConfig)):
         raise DemosError(f"{what}: its env kwargs hold a config of type {type(nested).__name__}, not a mapping")
     try:
-        config = config_from_kwargs(nested if isinstance(nested, GridNavConfig) else None, kwargs)
+        config = config_from_kwargs(nested, kwargs)
     except (ValueError, TypeError) as error:
         raise DemosError(f"{what}: its env kwargs are not a valid rilnav world: {_one_line(error)}") from None
     return config, spaces.observation_space(config)
@@ -96,7 +94,13 @@ def export_minari(demos: Demonstrations, dataset_id: str, *, author: str | None 
     if target.exists():
         raise DemosError(f"a Minari dataset {dataset_id!r} already exists at {target}: choose another id or "
                          f"delete it (minari delete {dataset_id})")
-    env_spec = _env_spec_of_world(demos.config)
+    from rilnav.worlds.gridnav import GridNavWorld
+
+    grid = demos.config.config if isinstance(demos.config, GridNavWorld) else demos.config
+    if not isinstance(grid, GridNavConfig):  # the env spec and the outcome reading are rilnav/GridNav-v0's
+        raise DemosError(f"Minari export takes demonstrations of a GridNav world; these were recorded in "
+                         f"{demos.world.describe()}")
+    env_spec = _env_spec_of_world(grid)  # the world's rules: its demonstrator (blind, noisy) is not part of the env
     try:
         env_spec.to_json()  # a spec Minari cannot store would only warn, and lose recover_environment()
     except TypeError as error:

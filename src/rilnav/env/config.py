@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -231,16 +232,21 @@ def max_view_size(height: int, width: int) -> int:
     return max(2 * max(height, width) - 1, SMALL_VIEW)
 
 
-def config_from_kwargs(config: GridNavConfig | None, overrides: dict[str, Any]) -> GridNavConfig:
+def config_from_kwargs(config: GridNavConfig | Mapping[str, Any] | None, overrides: dict[str, Any]) -> GridNavConfig:
     """The config an env constructor was given: `config=` and/or field keyword arguments.
 
-    `max_episode_steps` (Gymnasium's name) is accepted as `max_steps`.
+    `max_episode_steps` (Gymnasium's name) is accepted as `max_steps`. `config` may also be the mapping that a
+    Gymnasium spec's JSON round trip (`EnvSpec.to_json`, as Minari stores it) makes of a `GridNavConfig`: its
+    fields, with the derived `parsed_layout` ignored.
     """
     overrides = dict(overrides)
     if "max_episode_steps" in overrides:
         overrides["max_steps"] = overrides.pop("max_episode_steps")
     if config is None:
         return GridNavConfig.from_dict(overrides)
+    if isinstance(config, Mapping):
+        fields_ = {name: value for name, value in config.items() if name != "parsed_layout"}
+        return GridNavConfig.from_dict({**fields_, **overrides})
     if not isinstance(config, GridNavConfig):
-        raise ValueError(f"config={config!r} must be a GridNavConfig")
+        raise ValueError(f"config={config!r} must be a GridNavConfig or a mapping of its fields")
     return config.replace(**overrides) if overrides else config

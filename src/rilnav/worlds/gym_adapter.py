@@ -173,7 +173,10 @@ class GymWorld(World):
         self.reading = reading or Reading()
         self.wrappers = wrappers
         self.name = name or env_id
-        probe = self._make_raw()
+        try:
+            probe = self._make_raw()
+        except gymnasium.error.DependencyNotInstalled as error:  # e.g. Box2D for LunarLander
+            raise WorldError(f"{env_id} cannot be made here: {' '.join(str(error).split())}") from None
         try:
             self._observation_space, self._action_space = probe.observation_space, probe.action_space
             spec_steps = probe.spec.max_episode_steps if probe.spec is not None else None
