@@ -19,7 +19,7 @@ from rilnav.cli.main import main
 from rilnav.expert.collect import collect_demonstrations
 from rilnav.evaluate import evaluate
 from rilnav.policy import RandomPolicy
-from rilnav.worlds import GridNavWorld, GymWorld, World, WorldError, as_world, from_dict
+from rilnav.worlds import GridNavWorld, GymWorld, Reading, World, WorldError, as_world, from_dict
 
 LINE_ID = "rilnav-test/Line-v0"
 LENGTH = 7
@@ -193,6 +193,23 @@ def test_an_env_whose_dependency_is_missing_is_one_line_exit_2(tmp_path, monkeyp
     err = capsys.readouterr().err
     assert "NeedsBox2D-v0 cannot be made here: Box2D is not installed" in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())
+
+
+class _Pump:
+    """MountainCar's energy pump: push the way the car moves; it reaches the flag in about 130 steps."""
+
+    def act(self, obs):
+        return np.where(np.asarray(obs)[:, 1] > 0, 2, 0)
+
+
+def test_classic_control_envs_read_success_by_what_their_episodes_mean():
+    from rilnav.policy import RandomPolicy
+
+    cartpole = rilnav.evaluate(RandomPolicy(0, 2), as_world("CartPole-v1"), n_maps=10)
+    assert cartpole.success_rate == 0.0  # the pole fell (+1 reward on that step too): not a success
+    pumped = rilnav.evaluate(_Pump(), as_world("MountainCar-v0"), n_maps=3)
+    assert pumped.success_rate == 1.0 and pumped.timeout_rate == 0.0  # the goal pays -1, like every step
+    assert Reading().read(0.0, False, False, {"is_success": True}) == (True, False)  # SB3's info key
 
 
 def test_worlds_pickle_for_worker_processes():

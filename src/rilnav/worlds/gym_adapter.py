@@ -1,7 +1,8 @@
 """Any Gymnasium env as a world: a `Box` observation space and a `Discrete` action space, stepped one env at a
 time (the adapter's cost is the env's own). Success and collision are read from the step's `info["success"]` /
-`info["collision"]` when the env reports them, otherwise by the adapter's `Reading` (default: success is a
-termination with a positive reward; no collisions)."""
+`info["collision"]` when the env reports them (or SB3's `info["is_success"]`), otherwise by the adapter's `Reading`
+(default: success is a termination with a positive reward, no collisions; `KNOWN_READINGS` for Gymnasium's classic
+control envs)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,16 @@ def never(reward: float, terminated: bool, truncated: bool, info: dict) -> bool:
     return False
 
 
+def any_termination(reward: float, terminated: bool, truncated: bool, info: dict) -> bool:
+    """Success in envs that terminate only at their goal, whatever the last reward (MountainCar, Acrobot)."""
+    return bool(terminated)
+
+
+def lasted_to_the_limit(reward: float, terminated: bool, truncated: bool, info: dict) -> bool:
+    """Success in envs whose termination is the failure (CartPole): the episode reached its step limit."""
+    return bool(truncated and not terminated)
+
+
 @dataclass(frozen=True)
 class Reading:
     """How a step's (reward, terminated, truncated, info) says success and collision, when info does not.
@@ -45,10 +56,22 @@ class Reading:
     collision: Callable[[float, bool, bool, dict], bool] = never
 
     def read(self, reward: float, terminated: bool, truncated: bool, info: dict) -> tuple[bool, bool]:
-        success = info["success"] if "success" in info else self.success(reward, terminated, truncated, info)
+        reported = "success" if "success" in info else "is_success" if "is_success" in info else None  # SB3's name
+        success = info[reported] if reported else self.success(reward, terminated, truncated, info)
         collision = info["collision"] if "collision" in info else \
             self.collision(reward, terminated, truncated, info)
         return bool(success), bool(collision)
+
+
+KNOWN_READINGS = {"CartPole": Reading(success=lasted_to_the_limit), "MountainCar": Reading(success=any_termination),
+                  "Acrobot": Reading(success=any_termination)}
+"""Gymnasium's classic-control envs (by id without version), where "terminated with a positive reward" says nothing:
+CartPole pays +1 on every step, its fall included; MountainCar and Acrobot pay -1 on every step, their goal's too."""
+
+
+def default_reading(env_id: str) -> Reading:
+    """The reading of an env id that comes without one: `KNOWN_READINGS`, else terminated with a positive reward."""
+    return KNOWN_READINGS.get(env_id.split("/")[-1].rsplit("-v", 1)[0], Reading())
 
 
 class OutcomeInfo(gymnasium.Wrapper):
@@ -170,7 +193,7 @@ class GymWorld(World):
         entry = gymnasium.registry[env_id].entry_point
         self._package = entry.split(":")[0].split(".")[0] if isinstance(entry, str) else None
         """The package whose import registers the id (a worker process that unpickles the world imports it)."""
-        self.reading = reading or Reading()
+        self.reading = reading or default_reading(env_id)
         self.wrappers = wrappers
         self.name = name or env_id
         try:
