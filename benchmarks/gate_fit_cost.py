@@ -38,8 +38,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--updates", type=int, default=8000, help="RL's gradient-update cap")
     parser.add_argument("--small", action="store_true",
-                        help="the suite's small validation sizes (300 fitting maps, 200 selection maps, 1,000 states x "
-                             "4 rollouts a round) instead of GateConfig's defaults")
+                        help="RIL's small validation sizes, as the suite runs them (CompareConfig.small_validation), "
+                             "instead of GateConfig's defaults")
     args = parser.parse_args()
     torch.set_num_threads(1)
     print("| world | method | fit seconds | kept | selection success (w = 0.5 -> kept) |")

@@ -66,7 +66,8 @@ class Reading:
 KNOWN_READINGS = {"CartPole": Reading(success=lasted_to_the_limit), "MountainCar": Reading(success=any_termination),
                   "Acrobot": Reading(success=any_termination)}
 """Gymnasium's classic-control envs (by id without version), where "terminated with a positive reward" says nothing:
-CartPole pays +1 on every step, its fall included; MountainCar and Acrobot pay -1 on every step, their goal's too."""
+CartPole pays +1 on every step, its fall included; MountainCar pays -1 on every step, its goal's too, and Acrobot 0
+at its goal."""
 
 
 def default_reading(env_id: str) -> Reading:
