@@ -13,10 +13,12 @@ from rilnav.worlds.base import (FILE_FIELDS, DemonstrationsFile, EpisodeBatch, S
 from rilnav.worlds.gym_adapter import GymWorld, Reading
 
 if TYPE_CHECKING:
+    from rilnav.worlds.dynamic_obstacles import DynamicObstaclesWorld, native_dynamic_obstacles
     from rilnav.worlds.gridnav import GridNavWorld
 
-__all__ = ["DemonstrationsFile", "EpisodeBatch", "GridNavWorld", "GymWorld", "Reading", "SeedRanges", "StatePolicy",
-           "StepOutcome", "World", "WorldError", "as_world", "from_dict", "make"]
+__all__ = ["DemonstrationsFile", "DynamicObstaclesWorld", "EpisodeBatch", "GridNavWorld", "GymWorld", "Reading",
+           "SeedRanges", "StatePolicy", "StepOutcome", "World", "WorldError", "as_world", "from_dict", "make",
+           "native_dynamic_obstacles"]
 
 
 def __getattr__(name: str) -> Any:
@@ -24,17 +26,26 @@ def __getattr__(name: str) -> Any:
         from rilnav.worlds.gridnav import GridNavWorld
 
         return GridNavWorld
+    if name in ("DynamicObstaclesWorld", "native_dynamic_obstacles"):  # MiniGrid's rules natively; Numba on first step
+        from rilnav.worlds import dynamic_obstacles
+
+        return getattr(dynamic_obstacles, name)
     raise AttributeError(f"module 'rilnav.worlds' has no attribute {name!r}")
 
 
 def make(env_id: str, **kwargs: Any) -> World:
-    """The world of a Gymnasium id: rilnav's own (native), MiniGrid's (with its adapter), or any other."""
+    """The world of a Gymnasium id: rilnav's own (native), MiniGrid's (with its adapter), or any other; and the
+    native Dynamic-Obstacles ids ("rilnav/DynamicObstacles-8x8-v0": MiniGrid's rules on a batched core)."""
     if not isinstance(env_id, str) or not env_id:
         raise WorldError(f"env id must be a non-empty string, got {env_id!r}")
     if env_id == ENV_ID:
         from rilnav.worlds.gridnav import GridNavWorld
 
         return GridNavWorld(config_from_kwargs(kwargs.pop("config", None), kwargs))
+    if env_id.startswith("rilnav/DynamicObstacles-"):
+        from rilnav.worlds.dynamic_obstacles import native_dynamic_obstacles
+
+        return native_dynamic_obstacles(env_id, **kwargs)
     if env_id.startswith("MiniGrid-"):
         from rilnav.worlds.minigrid import MiniGridWorld, import_minigrid
 
@@ -73,7 +84,15 @@ def from_dict(data: dict[str, Any]) -> World:
         fields = dict(data)
         demonstrator = {key: fields.pop(key) for key in DEMONSTRATOR_FIELDS if key in fields}
         return GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
+    if kind == "dynamic-obstacles":
+        from rilnav.env.dynamic_obstacles_config import DynamicObstaclesConfig
+        from rilnav.worlds.dynamic_obstacles import DynamicObstaclesWorld
+
+        try:
+            return DynamicObstaclesWorld(DynamicObstaclesConfig.from_dict(data))
+        except (TypeError, ValueError) as error:
+            raise WorldError(f"bad dynamic-obstacles world description {data!r}: {error}") from None
     if kind in ("gymnasium", "minigrid") and isinstance(data.get("id"), str) and isinstance(data.get("kwargs"), dict):
         return make(data["id"], **data["kwargs"])
-    raise WorldError(f"unknown world description {data!r}: expected GridNav fields, or kind gymnasium/minigrid "
-                     "with id and kwargs")
+    raise WorldError(f"unknown world description {data!r}: expected GridNav fields, kind gymnasium/minigrid "
+                     "with id and kwargs, or kind dynamic-obstacles with its fields")
