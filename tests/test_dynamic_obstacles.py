@@ -553,3 +553,22 @@ def test_numba_loads_when_the_world_is_first_stepped():
             "print('numba' in sys.modules)\nworld.episodes([0])\nprint('numba' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.split() == ["False", "True"]
+
+
+def test_vector_env_actions_any_integer_array_and_refuses_bad_ones():
+    world = native_dynamic_obstacles("rilnav/DynamicObstacles-8x8-v0")
+    envs = [world.vector_env(3) for _ in range(3)]
+    for env in envs:
+        env.reset(seed=5)
+    outs = [envs[0].step(np.array([2, 1, 0])), envs[1].step([2, 1, 0]), envs[2].step(np.array([2, 1, 3], np.int32))]
+    for out in outs[1:]:
+        for a, b in zip(out[:4], outs[0][:4], strict=True):
+            np.testing.assert_array_equal(a, b)  # action 3 acts as 0 (left), as in MiniGrid
+    with pytest.raises(ValueError, match="action -2 of env 1 is invalid"):
+        envs[0].step(np.array([0, -2, 0]))
+    with pytest.raises(ValueError, match=r"must have shape \(3,\)"):
+        envs[0].step(np.array([0, 1]))
+    with pytest.raises(ValueError, match="must be integers"):
+        envs[0].step(np.array([0.0, 1.0, 2.0]))
+    with pytest.raises(RuntimeError, match="call reset"):
+        world.vector_env(1).step(np.array([0]))

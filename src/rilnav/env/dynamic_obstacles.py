@@ -47,6 +47,8 @@ CELL_VALUES = (ENCODING.astype(np.float64) / IMAGE_SCALE).astype(np.float32)
 CELL_VALUES.flags.writeable = False
 OBS_SIZE = VIEW_SIZE * VIEW_SIZE * 3
 LEFT, RIGHT, FORWARD = 0, 1, 2
+TERMINATED, TRUNCATED, SUCCESS, COLLISION = range(4)
+"""Rows of a step's (4, B) bool flags."""
 N_ACTIONS = 3
 DIR_DX = np.array([1, 0, -1, 0], dtype=np.int32)  # MiniGrid's DIR_TO_VEC
 DIR_DY = np.array([0, 1, 0, -1], dtype=np.int32)
@@ -60,6 +62,7 @@ class Params:
 
     config: DynamicObstaclesConfig
     iparams: np.ndarray
+    """(7,) int64: size, balls, max_steps, random start, start x, start y, start direction (do not change)."""
 
 
 @lru_cache(maxsize=64)
@@ -67,8 +70,7 @@ def make_params(config: DynamicObstaclesConfig) -> Params:
     start = config.agent_start_pos or (0, 0)
     iparams = np.array([config.size, config.balls, config.step_limit, config.random_start, start[0], start[1],
                         config.agent_start_dir], dtype=np.int64)
-    iparams.flags.writeable = False
-    return Params(config, iparams)
+    return Params(config, iparams)  # left writable: Numba's dispatch of a read-only array costs 0.3 us a call
 
 
 STATE_ARRAYS = ("seed", "episode", "steps", "agent", "direction", "balls")
@@ -207,9 +209,9 @@ def _move_balls(i, size, k, key, ax, ay, balls, cells):
 
 
 @njit(cache=True, nogil=True)
-def _step_env(i, ip, action, seed, episode, steps, agent, direction, balls, cells,
-              reward, terminated, truncated, success, collision):
-    """Advance env i by one step (the rules in this module's docstring)."""
+def _step_env(i, ip, action, seed, episode, steps, agent, direction, balls, cells, reward, flags):
+    """Advance env i by one step (the rules in this module's docstring); flags[:, i] = terminated, truncated,
+    success, collision."""
     size, k, max_steps = ip[_SIZE], ip[_BALLS], ip[_MAX_STEPS]
     if action >= N_ACTIONS:
         action = LEFT
@@ -236,14 +238,14 @@ def _step_env(i, ip, action, seed, episode, steps, agent, direction, balls, cell
     if hit:
         r, done = -1.0, True
     reward[i] = r
-    terminated[i] = done
-    truncated[i] = count >= max_steps
-    success[i] = reached
-    collision[i] = hit
+    flags[TERMINATED, i] = done
+    flags[TRUNCATED, i] = count >= max_steps
+    flags[SUCCESS, i] = reached
+    flags[COLLISION, i] = hit
 
 
 @njit(cache=True, nogil=True)
-def _observe_env(i, agent, direction, cells, values, out):
+def _observe_env(i, agent, direction, cells, out):
     """MiniGrid's `gen_obs` image of env i, scaled and flattened: view cell (vx, vy) at out[(vx * 7 + vy) * 3 + c],
     the agent at (3, 6) looking towards vy = 0, cells off the grid as walls, the agent's own cell empty."""
     size = cells.shape[1]
@@ -261,54 +263,92 @@ def _observe_env(i, agent, direction, cells, values, out):
             if ahead == 0 and aside == 0:
                 code = EMPTY
             base = (vx * VIEW_SIZE + vy) * 3
-            out[i, base] = values[code, 0]
-            out[i, base + 1] = values[code, 1]
-            out[i, base + 2] = values[code, 2]
+            out[i, base] = CELL_VALUES[code, 0]
+            out[i, base + 1] = CELL_VALUES[code, 1]
+            out[i, base + 2] = CELL_VALUES[code, 2]
 
 
 @njit(cache=True, nogil=True)
-def _reset_kernel(ip, mask, seed, episode, steps, agent, direction, balls, cells, values, obs, observe):
+def _reset_kernel(ip, mask, seed, episode, steps, agent, direction, balls, cells, obs, observe):
     """Reset the envs where `mask` (and write their observations into `obs` when `observe`)."""
     free = np.empty(cells.shape[1] * cells.shape[2], dtype=np.int64)
     for i in range(seed.shape[0]):
         if mask[i]:
             _reset_env(i, ip, seed, episode, steps, agent, direction, balls, cells, free)
             if observe:
-                _observe_env(i, agent, direction, cells, values, obs)
+                _observe_env(i, agent, direction, cells, obs)
 
 
 @njit(cache=True, nogil=True)
-def _step_kernel(ip, actions, active, autoreset, seed, episode, steps, agent, direction, balls, cells,
-                 reward, terminated, truncated, success, collision, values, obs, observe):
-    """Step the envs where `active`; those in `autoreset` start their next episode instead (reward 0, not done);
-    the others' outcomes are zero. Writes the observations of the envs it touched when `observe`.
-
-    Returns -1, or -2 - i for a negative action of env i (checked before anything changes)."""
-    batch = seed.shape[0]
-    for i in range(batch):
+def _first_bad_action(actions, active, autoreset):
+    """-1, or -2 - i for the first env i that would step with a negative action (MiniGrid's "Unknown action")."""
+    for i in range(actions.shape[0]):
         if active[i] and not autoreset[i] and actions[i] < 0:
             return -2 - i
-    free = np.empty(cells.shape[1] * cells.shape[2], dtype=np.int64)
-    for i in range(batch):
-        reward[i], terminated[i], truncated[i], success[i], collision[i] = 0.0, False, False, False, False
-        if not active[i]:
-            continue
-        if autoreset[i]:
-            episode[i] += 1
-            _reset_env(i, ip, seed, episode, steps, agent, direction, balls, cells, free)
-        else:
-            _step_env(i, ip, actions[i], seed, episode, steps, agent, direction, balls, cells,
-                      reward, terminated, truncated, success, collision)
-        if observe:
-            _observe_env(i, agent, direction, cells, values, obs)
     return -1
 
 
 @njit(cache=True, nogil=True)
-def _observe_kernel(mask, agent, direction, cells, values, out):
+def _step_one(i, ip, actions, autoreset, seed, episode, steps, agent, direction, balls, cells, reward, flags, free):
+    """Env i's step, or its next episode where `autoreset` (reward 0, not done); returns the reset scratch (made on
+    the first reset)."""
+    reward[i] = 0.0
+    flags[TERMINATED, i], flags[TRUNCATED, i], flags[SUCCESS, i], flags[COLLISION, i] = False, False, False, False
+    if autoreset[i]:
+        if free.shape[0] == 0:
+            free = np.empty(cells.shape[1] * cells.shape[2], dtype=np.int64)
+        episode[i] += 1
+        _reset_env(i, ip, seed, episode, steps, agent, direction, balls, cells, free)
+    else:
+        _step_env(i, ip, actions[i], seed, episode, steps, agent, direction, balls, cells, reward, flags)
+    return free
+
+
+@njit(cache=True, nogil=True)
+def _step_kernel(ip, actions, active, autoreset, seed, episode, steps, agent, direction, balls, cells,
+                 reward, flags, obs, observe):
+    """Step the envs where `active`; those in `autoreset` start their next episode instead (reward 0, not done);
+    the others' outcomes are zero. Writes the observations of the envs it touched when `observe`.
+    Returns -1, or -2 - i for a negative action of env i (checked before anything changes)."""
+    failed = _first_bad_action(actions, active, autoreset)
+    if failed != -1:
+        return failed
+    free = actions[:0]  # reset scratch, made on the first reset (an empty view allocates nothing)
+    for i in range(seed.shape[0]):
+        if not active[i]:
+            reward[i] = 0.0
+            flags[:, i] = False
+            continue
+        free = _step_one(i, ip, actions, autoreset, seed, episode, steps, agent, direction, balls, cells, reward,
+                         flags, free)
+        if observe:
+            _observe_env(i, agent, direction, cells, obs)
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _vector_step_kernel(ip, actions, autoreset, seed, episode, steps, agent, direction, balls, cells, reward, flags,
+                        obs):
+    """`_step_kernel` for a vector env: every env, observed, and `autoreset` set to the envs whose episode ended
+    (NEXT_STEP autoreset). Fewer arguments: at one env, Numba's per-argument dispatch is most of a step's cost."""
+    for i in range(seed.shape[0]):
+        if not autoreset[i] and actions[i] < 0:
+            return -2 - i
+    free = actions[:0]
+    for i in range(seed.shape[0]):
+        was_reset = autoreset[i]
+        free = _step_one(i, ip, actions, autoreset, seed, episode, steps, agent, direction, balls, cells, reward,
+                         flags, free)
+        autoreset[i] = (not was_reset) and (flags[TERMINATED, i] or flags[TRUNCATED, i])
+        _observe_env(i, agent, direction, cells, obs)
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _observe_kernel(mask, agent, direction, cells, out):
     for i in range(agent.shape[0]):
         if mask[i]:
-            _observe_env(i, agent, direction, cells, values, out)
+            _observe_env(i, agent, direction, cells, out)
 
 
 @njit(cache=True, nogil=True)
@@ -349,7 +389,7 @@ def reset(config: DynamicObstaclesConfig, seeds: np.ndarray | list[int],
 def reset_inplace(state: DynamicObstaclesState, mask: np.ndarray, obs: np.ndarray | None = None) -> None:
     """Lay out the current episode (`state.episode`) of the envs where `mask`; their observations into `obs`."""
     out = obs if obs is not None else _NO_OBS
-    _reset_kernel(state.params.iparams, mask, *state.kernel_arrays(), CELL_VALUES, out, obs is not None)
+    _reset_kernel(state.params.iparams, mask, *state.kernel_arrays(), out, obs is not None)
 
 
 _NO_OBS = np.zeros((0, OBS_SIZE), dtype=np.float32)
@@ -357,18 +397,32 @@ _NO_OBS = np.zeros((0, OBS_SIZE), dtype=np.float32)
 
 @dataclass(frozen=True)
 class StepResult:
-    """Per-env outcome of one batched step."""
+    """Per-env outcome of one batched step (views of one (4, B) flags array)."""
 
     reward: np.ndarray
     """(B,) float64: MiniGrid's reward (1 - 0.9 * steps / max_steps at the goal, -1 on a collision, else 0)."""
-    terminated: np.ndarray
-    """(B,) bool: reached the goal, or collided."""
-    truncated: np.ndarray
-    """(B,) bool: the step count reached max_steps (MiniGrid sets it on a terminating step too)."""
-    success: np.ndarray
-    """(B,) bool: reached the goal on this step."""
-    collision: np.ndarray
-    """(B,) bool: moved forward while a wall or a ball stood in front."""
+    flags: np.ndarray = field(repr=False)
+    """(4, B) bool: the rows below."""
+
+    @property
+    def terminated(self) -> np.ndarray:
+        """(B,) bool: reached the goal, or collided."""
+        return self.flags[TERMINATED]
+
+    @property
+    def truncated(self) -> np.ndarray:
+        """(B,) bool: the step count reached max_steps (MiniGrid sets it on a terminating step too)."""
+        return self.flags[TRUNCATED]
+
+    @property
+    def success(self) -> np.ndarray:
+        """(B,) bool: reached the goal on this step."""
+        return self.flags[SUCCESS]
+
+    @property
+    def collision(self) -> np.ndarray:
+        """(B,) bool: moved forward while a wall or a ball stood in front."""
+        return self.flags[COLLISION]
 
 
 def check_actions(actions: np.ndarray, batch: int) -> np.ndarray:
@@ -384,24 +438,61 @@ def check_actions(actions: np.ndarray, batch: int) -> np.ndarray:
     return values
 
 
+def step_arrays(state: DynamicObstaclesState, actions: np.ndarray, active: np.ndarray, autoreset: np.ndarray,
+                obs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """`step_inplace`'s work with every mask given: (reward (B,), flags (4, B))."""
+    batch = state.batch_size
+    if type(actions) is not np.ndarray or actions.dtype != np.int64 or actions.shape != (batch,):
+        actions = check_actions(actions, batch)
+    reward, flags = np.empty(batch), np.empty((4, batch), dtype=np.bool_)
+    failed = _step_kernel(state.params.iparams, actions, active, autoreset, state.seed, state.episode, state.steps,
+                          state.agent, state.direction, state.balls, state.cells, reward, flags,
+                          _NO_OBS if obs is None else obs, obs is not None)
+    if failed != -1:
+        _raise_bad_action(actions, failed)
+    return reward, flags
+
+
+class Stepper:
+    """A vector env's hot path: one kernel call per step (step, NEXT_STEP autoreset, observations) on a state's
+    arrays, bound once; `autoreset` holds the envs whose episode ended on the last step. At one env the call's
+    argument checking is most of the cost, so everything it needs is made here and kept writable."""
+
+    def __init__(self, state: DynamicObstaclesState, obs: np.ndarray) -> None:
+        self.state, self.obs = state, obs
+        batch = state.batch_size
+        self.autoreset = np.zeros(batch, dtype=np.bool_)
+        self._shape, self._flags_shape = (batch,), (4, batch)
+        self._ip, self._arrays = state.params.iparams, state.kernel_arrays()
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(reward (B,), flags (4, B)) of one step of every env; the observations are in `obs`."""
+        if type(actions) is not np.ndarray or actions.dtype is not _INT64 or actions.shape != self._shape:
+            actions = check_actions(actions, self._shape[0])
+        reward, flags = np.empty(self._shape), np.empty(self._flags_shape, _BOOL)
+        failed = _vector_step_kernel(self._ip, actions, self.autoreset, *self._arrays, reward, flags, self.obs)
+        if failed != -1:
+            _raise_bad_action(actions, failed)
+        return reward, flags
+
+
+_INT64, _BOOL = np.dtype(np.int64), np.dtype(np.bool_)
+
+
+def _raise_bad_action(actions: np.ndarray, failed: int) -> None:
+    bad = -2 - failed
+    raise ValueError(f"action {actions[bad]} of env {bad} is invalid: allowed 0 left, 1 right, 2 forward "
+                     "(MiniGrid turns any action >= 3 into left)")
+
+
 def step_inplace(state: DynamicObstaclesState, actions: np.ndarray, autoreset: np.ndarray | None = None,
                  active: np.ndarray | None = None, obs: np.ndarray | None = None) -> StepResult:
     """Advance the envs where `active` (default all) in place; those in `autoreset` start their next episode
     instead. With `obs`, the observations of the envs touched are written there in the same kernel call."""
     batch = state.batch_size
-    actions = check_actions(actions, batch)
-    none = np.zeros(batch, dtype=np.bool_)
-    result = StepResult(np.empty(batch), np.empty(batch, dtype=np.bool_), np.empty(batch, dtype=np.bool_),
-                        np.empty(batch, dtype=np.bool_), np.empty(batch, dtype=np.bool_))
-    failed = _step_kernel(state.params.iparams, actions, ~none if active is None else active,
-                          none if autoreset is None else autoreset, *state.kernel_arrays(), result.reward,
-                          result.terminated, result.truncated, result.success, result.collision, CELL_VALUES,
-                          _NO_OBS if obs is None else obs, obs is not None)
-    if failed <= -2:
-        bad = -2 - failed
-        raise ValueError(f"action {actions[bad]} of env {bad} is invalid: allowed 0 left, 1 right, 2 forward "
-                         "(MiniGrid turns any action >= 3 into left)")
-    return result
+    active = np.ones(batch, dtype=np.bool_) if active is None else active
+    autoreset = np.zeros(batch, dtype=np.bool_) if autoreset is None else autoreset
+    return StepResult(*step_arrays(state, actions, active, autoreset, obs))
 
 
 def step(state: DynamicObstaclesState, actions: np.ndarray
@@ -415,7 +506,7 @@ def observe_into(state: DynamicObstaclesState, out: np.ndarray, mask: np.ndarray
     """Write the (B, 147) float32 observations of the envs where `mask` (default all) into `out`."""
     if mask is None:
         mask = np.ones(state.batch_size, dtype=np.bool_)
-    _observe_kernel(mask, state.agent, state.direction, state.cells, CELL_VALUES, out)
+    _observe_kernel(mask, state.agent, state.direction, state.cells, out)
 
 
 def observe(state: DynamicObstaclesState) -> np.ndarray:

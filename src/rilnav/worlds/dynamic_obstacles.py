@@ -70,7 +70,7 @@ def _seed_from(np_random: np.random.Generator) -> int:
 class DynamicObstaclesVectorEnv(VectorEnv):
     """B native Dynamic-Obstacles envs stepped together with NEXT_STEP autoreset: the step after an episode ends
     returns the next episode's first observation with reward 0 (its action ignored). Info: bool `success` and
-    `collision`, int `steps`, each with its `_key` mask. `reset(seed=s)` seeds env i with s + i (or a list, one
+    `collision`, each with its `_key` mask. `reset(seed=s)` seeds env i with s + i (or a list, one
     seed an env); a later `reset()` starts each env's next episode of its seed."""
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -90,18 +90,17 @@ class DynamicObstaclesVectorEnv(VectorEnv):
         self.single_action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._state: DynamicObstaclesState | None = None
+        self._stepper = None
         self._obs = np.zeros((self.num_envs, OBS_SIZE), dtype=np.float32)
-        self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._every = np.ones(self.num_envs, dtype=np.bool_)
         self._every.flags.writeable = False
 
     @property
     def state(self) -> DynamicObstaclesState:
         """The batched state; read it, don't change it."""
-        if self._state is None:
+        if self._stepper is None:
             raise RuntimeError("call reset() before using the environment")
-        return self._state
+        return self._stepper.state
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -112,26 +111,26 @@ class DynamicObstaclesVectorEnv(VectorEnv):
             seeds = list(seed) if is_list else [int(seed) + i for i in range(self.num_envs)]
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed must be an int or {self.num_envs} ints, got {seed!r}")
-        elif self._state is None:
+        elif self._stepper is None:
             seeds = [_seed_from(self.np_random) + i for i in range(self.num_envs)]
         else:
             seeds = None
         if seeds is not None:
-            self._state = self._core.reset(self.config, seeds)
+            self._stepper = self._core.Stepper(self._core.reset(self.config, seeds), self._obs)
         else:
             self.state.episode[:] += 1
             self._core.reset_inplace(self.state, self._every)
-        self._autoreset[:] = False
+        self._stepper.autoreset[:] = False
         self._core.observe_into(self.state, self._obs)
         return self._observations(), {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        state = self.state
-        result = self._core.step_inplace(state, actions, autoreset=self._autoreset, obs=self._obs)
-        np.logical_or(result.terminated, result.truncated, out=self._autoreset)
-        infos = {"success": result.success, "_success": self._every, "collision": result.collision,
-                 "_collision": self._every, "steps": state.steps.copy(), "_steps": self._every}
-        return self._observations(), result.reward, result.terminated, result.truncated, infos
+        """One kernel call steps, autoresets and observes every env (the single env's cost is mostly this call)."""
+        if self._stepper is None:
+            raise RuntimeError("call reset() before using the environment")
+        reward, flags = self._stepper.step(actions)
+        infos = {"success": flags[2], "_success": self._every, "collision": flags[3], "_collision": self._every}
+        return self._obs.copy() if self.copy else self._obs, reward, flags[0], flags[1], infos  # core.TERMINATED...
 
     def _observations(self) -> np.ndarray:
         return self._obs.copy() if self.copy else self._obs
@@ -140,7 +139,7 @@ class DynamicObstaclesVectorEnv(VectorEnv):
         """Copies of the state's arrays and the pending-autoreset flags (training checkpoints); `restore` puts
         them back."""
         arrays = dict(zip(self._core.STATE_ARRAYS, (a.copy() for a in self.state.arrays()), strict=True))
-        return {**arrays, "autoreset": self._autoreset.copy()}
+        return {**arrays, "autoreset": self._stepper.autoreset.copy()}
 
     def restore(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
         """Set the envs' state from a `snapshot` (checked against these envs); returns the observations."""
@@ -159,7 +158,7 @@ class DynamicObstaclesVectorEnv(VectorEnv):
         self._core.rebuild_cells(candidate)  # refuses positions that are not a state
         for target, source in zip(self.state.kernel_arrays(), candidate.kernel_arrays(), strict=True):
             target[...] = source
-        self._autoreset[...] = arrays["autoreset"]
+        self._stepper.autoreset[...] = arrays["autoreset"]
         self._core.observe_into(self.state, self._obs)
         return self._observations()
 
