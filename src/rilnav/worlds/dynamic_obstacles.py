@@ -130,7 +130,8 @@ class DynamicObstaclesVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before using the environment")
         reward, flags = self._stepper.step(actions)
         infos = {"success": flags[2], "_success": self._every, "collision": flags[3], "_collision": self._every}
-        return self._obs.copy() if self.copy else self._obs, reward, flags[0], flags[1], infos  # core.TERMINATED...
+        # flags rows: terminated, truncated, success, collision (rilnav.env.dynamic_obstacles.TERMINATED, ...)
+        return self._obs.copy() if self.copy else self._obs, reward, flags[0], flags[1], infos
 
     def _observations(self) -> np.ndarray:
         return self._obs.copy() if self.copy else self._obs
