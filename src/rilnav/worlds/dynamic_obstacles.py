@@ -32,7 +32,7 @@ N_ACTIONS = 3
 
 def _kernels():
     """The Numba core, imported when a world is first stepped."""
-    from rilnav.env import dynamic_obstacles
+    from rilnav.env import dynamic_obstacles  # lazy: Numba loads when a world is first stepped
 
     return dynamic_obstacles
 
@@ -207,7 +207,7 @@ class DynamicObstaclesWorld(World):
         return envs.state
 
     def expert(self):
-        from rilnav.expert.dynamic_obstacles_planner import NativeDynamicObstaclesExpert
+        from rilnav.expert.dynamic_obstacles_planner import NativeDynamicObstaclesExpert  # lazy: a Numba kernel
 
         return NativeDynamicObstaclesExpert(self.config.size)
 
@@ -231,7 +231,7 @@ class DynamicObstaclesWorld(World):
         reseed = np.asarray(reseed, dtype=np.uint64)
         if reseed.shape != (len(saved),):
             raise ValueError(f"reseed must hold one value per saved env ({len(saved)}), got shape {reseed.shape}")
-        from rilnav.env.counter_rng import GOLDEN, mix
+        from rilnav.env.counter_rng import GOLDEN, mix  # lazy: counter_rng loads Numba
 
         fresh = reseed != 0
         arrays[0][fresh] = mix(arrays[0][fresh] ^ mix(reseed[fresh] * GOLDEN))
