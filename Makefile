@@ -1,9 +1,11 @@
-# `make demo`: create .venv, install rilnav, run the main job (`rilnav compare`: every learner, 5 seeds; docs/BENCHMARKS.md).  `make test`: create/update .venv, run the tests.
+# `make demo`: create .venv, install rilnav, run the main job (`rilnav compare`: every learner, 5 seeds; docs/BENCHMARKS.md).
+# `make test`: create/update .venv, run the contributor's tier (unit and fast integration tests, at most 5 minutes).
+# `make test-all`: every test, the `slow` end-to-end checks included (what .ci/run calls).
 VENV ?= .venv
 PYTHON ?= python3
 STAMP := $(VENV)/.installed-dev
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-all bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -17,6 +19,9 @@ demo: $(STAMP)
 	$(VENV)/bin/rilnav compare --out out/compare
 
 test: $(STAMP)
+	SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy $(VENV)/bin/python -m pytest -m "not slow"
+
+test-all: $(STAMP)
 	SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy $(VENV)/bin/python -m pytest
 
 bench: $(STAMP)

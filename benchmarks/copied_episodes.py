@@ -14,8 +14,8 @@ import time
 import numpy as np
 import torch
 
-from rilnav.agents import arbitration, gate_counterfactual
-from rilnav.agents.policies import load
+from rilnav.agents.api import load
+from rilnav.agents.integration import arbitration, gate_counterfactual
 from rilnav.rollout import rollout
 from rilnav.worlds.gym_adapter import GymEpisodes
 

@@ -22,11 +22,12 @@ from dataclasses import replace
 import torch
 
 from rilnav.agents.api import train
-from rilnav.agents.rl import DQNConfig
-from rilnav.agents.gate import Gate, IntegratedPolicy
-from rilnav.agents.gate_training import GateConfig, train_gate
-from rilnav.agents.networks import HIDDEN
-from rilnav.agents.ril import _GATE_TRAIN, _SELECTION, _seeds
+from rilnav.agents.base.networks import HIDDEN
+from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
+from rilnav.agents.dqn.dqn import DQNConfig
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.integration.gate_fit import train_gate
 from rilnav.evaluate import run_episodes
 from rilnav.experiments.compare import CompareConfig, ril_config
 from rilnav.worlds import catalog
@@ -49,8 +50,8 @@ def main() -> None:
         rl = train("rl", world, seed=args.seed, algo_config=DQNConfig(iterations=args.updates, check_learning=False))
         il = train("il", world, seed=args.seed)
         defaults = ril_config(CompareConfig(small_validation=True)).gate if args.small else GateConfig()
-        fitting = _seeds(world, args.seed, _GATE_TRAIN, defaults.train_maps)
-        selection = _seeds(world, args.seed, _SELECTION, defaults.selection_maps)
+        fitting = GATE_FIT.maps(world, args.seed, defaults.train_maps)
+        selection = SELECTION.maps(world, args.seed, defaults.selection_maps)
         even = IntegratedPolicy(rl, il, Gate(2 * HIDDEN), defaults.temperature)
         before = run_episodes(even, world, selection).summary().success_rate
         seconds = {}

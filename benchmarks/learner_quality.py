@@ -19,8 +19,8 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents.il import LOSSES, BCConfig
-from rilnav.agents.quality import FitFailed
+from rilnav.agents.base.quality import FitFailed
+from rilnav.agents.bc.bc import LOSSES, BCConfig
 
 
 def summary(rates: list[float]) -> dict:

@@ -11,7 +11,7 @@ import argparse
 
 import torch
 
-from rilnav.agents.policies import load
+from rilnav.agents.api import load
 from rilnav.experiments.oracle import oracle_outcomes
 
 

@@ -32,7 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import rilnav
-from rilnav.agents.rl import DQNConfig, greedy_actions, train_dqn
+from rilnav.agents.dqn.dqn import DQNConfig, greedy_actions, train_dqn
 from rilnav.env.config import GridNavConfig
 from rilnav.policy import RandomPolicy
 from rilnav.worlds import as_world
@@ -130,7 +130,7 @@ def run_rilnav(seed: int, every: float, limit: float, target: float, name: str) 
         state["net"] = run.q_net
 
     config = DQNConfig(episodes=None, iterations=10**9, check_learning=False, **RILNAV_CONFIGS[name])
-    train_dqn(WORLD, config, seed=seed, on_step=on_step, callback=lambda log: checkpoints.tick())
+    train_dqn(as_world(WORLD), config, seed=seed, on_step=on_step, callback=lambda log: checkpoints.tick())
     return checkpoints
 
 

@@ -43,12 +43,12 @@ import torch
 from torch import nn
 
 import rilnav  # noqa: F401  (registers rilnav/GridNav-v0)
-from rilnav.agents import rl
-from rilnav.agents.il import BCConfig, accuracy, train_bc
-from rilnav.agents.networks import HIDDEN
+from rilnav.agents.base.networks import HIDDEN
+from rilnav.agents.bc.bc import BCConfig, accuracy, train_bc
+from rilnav.agents.dqn import dqn as rl
 
 N_ACTIONS = 4  # GridNav's actions
-from rilnav.agents.rl import DQNConfig, TrainingLog, train_dqn
+from rilnav.agents.dqn.dqn import DQNConfig, TrainingLog, train_dqn
 from rilnav.demos import Demonstrations, to_trajectories
 from rilnav.env.config import GridNavConfig
 from rilnav.env.core import observation_shape

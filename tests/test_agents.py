@@ -7,20 +7,21 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents.il import BCConfig, accuracy, train_bc
-from rilnav.agents.networks import GridEncoder, PolicyNetwork, QNetwork
-from rilnav.agents.policies import DQNPolicy, TablePolicy
-from rilnav.agents.qtable import QTableConfig, train_qtable
-from rilnav.agents.replay import NStepReturns, ReplayBuffer
-from rilnav.agents.rl import DQNConfig, epsilon_at, train_dqn
+from rilnav.agents.base.networks import GridEncoder, PolicyNetwork, QNetwork
+from rilnav.agents.base.policies import DQNPolicy
+from rilnav.agents.bc.bc import BCConfig, accuracy, train_bc
+from rilnav.agents.dqn.dqn import DQNConfig, epsilon_at, train_dqn
+from rilnav.agents.dqn.replay import NStepReturns, ReplayBuffer
+from rilnav.agents.tabular.qtable import QTableConfig, TablePolicy, train_qtable
 from rilnav.env import core
 from rilnav.evaluate import evaluate
 from rilnav.expert.collect import collect_demonstrations
 from rilnav.policy import RandomPolicy
+from rilnav.worlds import as_world
 
 torch.set_num_threads(1)
-EGO = GridNavConfig(obs_mode="egocentric")
-SMALL = GridNavConfig(height=5, width=5, n_obstacles=2, n_agents=1, obs_mode="egocentric", max_steps=30)
+EGO = as_world(GridNavConfig(obs_mode="egocentric"))
+SMALL = as_world(GridNavConfig(height=5, width=5, n_obstacles=2, n_agents=1, obs_mode="egocentric", max_steps=30))
 MAZE = "A..X.....\n.X.X.XXX.\n.X...X...\n.XXX.X.X.\n.....X.XG"
 
 
@@ -91,7 +92,7 @@ def test_n_step_returns_sum_discounted_rewards_and_stop_at_termination():
 def test_tabular_q_learning_finds_the_shortest_path():
     world = GridNavConfig(layout=MAZE)
     table = train_qtable(world, QTableConfig(episodes=400), seed=0)
-    result = evaluate(TablePolicy(table, world, {}, 0), world, n_maps=3)
+    result = evaluate(TablePolicy(table, as_world(world), {}, 0), world, n_maps=3)
     assert result.success_rate == 1.0 and result.time_to_goal_steps == 16  # the BFS distance A -> G
 
 
@@ -136,7 +137,7 @@ def test_grid_encoder_recentres_on_the_agent():
 def test_networks_expose_features_and_act_on_a_batch_of_500_in_one_pass(obs_mode):
     world = GridNavConfig(obs_mode=obs_mode)
     obs = torch.as_tensor(core.observe(core.reset(world, np.arange(500))))
-    for network in (QNetwork(world), PolicyNetwork(world)):
+    for network in (QNetwork(as_world(world)), PolicyNetwork(as_world(world))):
         assert network(obs).shape == (500, 4) and network.features(obs).shape == (500, 256)
 
 
@@ -177,7 +178,7 @@ def test_policies_and_evaluate_refuse_what_they_cannot_use():
 
 def test_rilnav_train_returns_policies_that_act_save_and_load(tmp_path):
     policy = rilnav.train("il", EGO, num_demos=60, seed=0)
-    obs = core.observe(core.reset(EGO, np.arange(8)))
+    obs = core.observe(core.reset(EGO.config, np.arange(8)))
     assert policy.act(obs).shape == (8,)
     policy.save(tmp_path / "run")
     again = type(policy).load(tmp_path / "run")

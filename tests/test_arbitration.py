@@ -10,17 +10,18 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents import limits, registry
-from rilnav.agents.arbitration import (ThresholdConfig, ThresholdPolicy, candidate_thresholds, fit_threshold,
-                                       matched)
-from rilnav.agents.checkpoint import CheckpointError
-from rilnav.agents.gate import Gate
-from rilnav.agents.gate_training import GateConfig
-from rilnav.agents.il import BCConfig, train_bc
-from rilnav.agents.networks import HIDDEN, QNetwork
-from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, load
-from rilnav.agents.ril import RILConfig
-from rilnav.agents.rl import DQNConfig
+from rilnav.agents import registry
+from rilnav.agents.api import load
+from rilnav.agents.base.networks import HIDDEN, QNetwork
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy
+from rilnav.agents.base.run_dir import CheckpointError
+from rilnav.agents.bc.bc import BCConfig, train_bc
+from rilnav.agents.dqn.dqn import DQNConfig
+from rilnav.agents.integration.arbitration import ThresholdPolicy, candidate_thresholds, fit_threshold
+from rilnav.agents.integration.gate import Gate
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.ril.ril import RILConfig, RILPolicy
+from rilnav.agents.ril.threshold import ThresholdConfig
 from rilnav.env import core
 from rilnav.evaluate import run_episodes
 from rilnav.expert.collect import collect_demonstrations
@@ -28,7 +29,7 @@ from rilnav.seeds import validation_seeds
 from rilnav.worlds import as_world
 
 torch.set_num_threads(1)
-SMALL = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30)
+SMALL = as_world(GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30))
 TINY_DQN = DQNConfig(episodes=60, learning_starts=100, batch_size=32, check_learning=False)
 TINY_RIL = RILConfig(dqn=TINY_DQN, bc=BCConfig(check_learning=False), fine_tune_episodes=0, dagger_rounds=1,
                      dagger_maps=20, gate=GateConfig(generations=1, population=4, elites=2, train_maps=20,
@@ -50,7 +51,7 @@ def good_and_bad(demos):
 
 
 def _observations(n=300):
-    return core.observe(core.reset(SMALL, validation_seeds(n)))
+    return core.observe(core.reset(SMALL.config, validation_seeds(n)))
 
 
 class HandSet:
@@ -186,17 +187,17 @@ def test_the_registry_lists_the_threshold_after_dagger_with_what_applies():
     assert entry.label == "Q-threshold" and entry.policy_type is ThresholdPolicy and entry.reuses == ("ril",)
     assert entry.demonstrations and not entry.online and entry.budgets == ("episodes", "iterations")
     assert entry.sweep_axes == ("episodes", "iterations", "demos")
-    budgeted = entry.with_budgets(ThresholdConfig(), 77, 500)
+    budgeted = ThresholdConfig().with_budgets(77, 500)
     assert (budgeted.ril.dqn.episodes, budgeted.ril.dqn.iterations) == (77, 500)
-    off = entry.unchecked(ThresholdConfig())
+    off = ThresholdConfig().unchecked()
     assert not off.ril.dqn.check_learning and not off.ril.bc.check_learning
-    small = entry.matched(TINY_RIL)
-    assert small == matched(TINY_RIL) and small.ril == TINY_RIL
+    small = entry.config_type.matched(TINY_RIL)
+    assert small.ril == TINY_RIL
     assert (small.train_maps, small.selection_maps) == (20, 20)
     world = as_world(SMALL)
     few = ThresholdConfig(candidates=0, train_maps=10)  # RIL's run is the larger
-    assert entry.memory(world, few, 1000) == limits.ril_needs(world, few.ril, 1000)
-    wide = entry.memory(world, ThresholdConfig(candidates=400), 1000)  # the fit's batch: 402 x 1,500 maps
+    assert few.needs(world, 1000) == few.ril.needs(world, 1000)
+    wide = ThresholdConfig(candidates=400).needs(world, 1000)  # the fit's batch: 402 x 1,500 maps
     assert any("candidates x train_maps" in need.fields for need in wide)
 
 

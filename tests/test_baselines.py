@@ -8,20 +8,21 @@ import numpy as np
 import pytest
 import torch
 
-from rilnav.agents import dagger, dqfd, jsrl, registry, sqil
-from rilnav.agents.api import train
-from rilnav.agents.gate_training import GateConfig
-from rilnav.agents.il import BCConfig
-from rilnav.agents.policies import load
-from rilnav.agents.replay import NStepReturns, demonstration_transitions
-from rilnav.agents.ril import RILConfig
-from rilnav.agents.rl import DQNConfig, start_run, train_dqn
-from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, load_checkpoint
+from rilnav.agents import registry
+from rilnav.agents.api import load, train
+from rilnav.agents.bc import dagger
+from rilnav.agents.bc.bc import BCConfig
+from rilnav.agents.dqn import dqfd, jsrl, sqil
+from rilnav.agents.dqn.dqn import DQNConfig, start_run, train_dqn
+from rilnav.agents.dqn.replay import NStepReturns, demonstration_transitions
+from rilnav.agents.dqn.training_checkpoint import CHECKPOINT_FILE, Checkpointer, load_checkpoint
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.ril.ril import RILConfig
 from rilnav.env.config import GridNavConfig
 from rilnav.expert.collect import collect_demonstrations
 from rilnav.worlds import as_world
 
-SMALL = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30)
+SMALL = as_world(GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30))
 TINY_DQN = DQNConfig(episodes=60, learning_starts=100, batch_size=32, check_learning=False)
 
 
@@ -213,8 +214,8 @@ def test_dagger_takes_exactly_as_many_expert_labels_as_rils_il_part(demos):
 def test_dagger_plays_more_maps_when_a_round_needs_more_labels(demos):
     world = as_world(SMALL)
     il = train("il", SMALL, demos=demos, seed=1, algo_config=BCConfig(check_learning=False))
-    obs, labels, episode, cursor = dagger.round_labels(il, world.expert(), world, 1, 100_000, 5, 400)
-    assert len(labels) == len(obs) == 400 and cursor > 100_000 + 5  # 5 maps give far fewer than 400 states
+    obs, labels, episode, cursor = dagger.round_labels(il, world.expert(), world, 1, 0, 5, 400)
+    assert len(labels) == len(obs) == 400 and cursor > 5  # 5 maps give far fewer than 400 states
     assert (np.diff(episode) >= 0).all()  # whole episodes in order, the last one cut
 
 
@@ -247,9 +248,8 @@ def test_each_baseline_trains_saves_and_loads(tmp_path, demos, name):
 @pytest.mark.parametrize("name", ["dqfd", "jsrl", "sqil"])
 def test_a_resumed_baseline_equals_the_uninterrupted_one(tmp_path, demos, name):
     config = BASELINES[name]
-    entry = registry.get(name)
     whole = train(name, SMALL, demos=demos, seed=3, algo_config=config)
-    saver = Checkpointer(tmp_path / CHECKPOINT_FILE, as_world(SMALL), entry.dqn_of(config), 3, job={"algo": name})
+    saver = Checkpointer(tmp_path / CHECKPOINT_FILE, as_world(SMALL), config.run_dqn, 3, job={"algo": name})
 
     class Stop(Exception):
         pass
@@ -269,6 +269,7 @@ def test_a_resumed_baseline_equals_the_uninterrupted_one(tmp_path, demos, name):
     assert resumed.metrics["episodes"] == whole.metrics["episodes"]
 
 
+@pytest.mark.slow
 def test_rilnav_train_resumes_a_baseline_to_the_uninterrupted_result(tmp_path):
     from rilnav.cli.main import main
     from rilnav.worlds import from_dict

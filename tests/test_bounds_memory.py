@@ -71,7 +71,7 @@ def test_a_world_whose_networks_do_not_fit_is_refused_before_the_run_directory(t
 
 
 def test_the_replay_buffer_grows_with_the_transitions_stored():
-    from rilnav.agents.replay import ReplayBuffer
+    from rilnav.agents.dqn.replay import ReplayBuffer
 
     buffer = ReplayBuffer(10**12, (77,), np.dtype(np.float32))  # 308 TB if made full size
     assert len(buffer.obs) == 0
@@ -83,8 +83,8 @@ def test_the_replay_buffer_grows_with_the_transitions_stored():
 
 
 def test_a_huge_buffer_is_estimated_by_what_the_budget_collects(little_memory):
-    from rilnav.agents.limits import replay_rows
-    from rilnav.agents.rl import DQNConfig
+    from rilnav.agents.dqn.config import replay_rows
+    from rilnav.agents.dqn.dqn import DQNConfig
     from rilnav.worlds import as_world
 
     world = as_world(SMALL)
@@ -101,7 +101,7 @@ def test_a_huge_buffer_is_estimated_by_what_the_budget_collects(little_memory):
     ({"learning_starts": 2_000, "buffer_size": 1_000}, "learning_starts=2000 exceeds buffer_size=1000"),
 ])
 def test_dqn_bounds(fields, message):
-    from rilnav.agents.rl import DQNConfig
+    from rilnav.agents.dqn.dqn import DQNConfig
 
     with pytest.raises(ValueError, match=message):
         DQNConfig(**fields)
@@ -124,13 +124,13 @@ def test_learners_whose_batches_do_not_fit_are_refused_before_training(algo, con
 @pytest.mark.parametrize("fields, message", [
     ({"dagger_maps": 10**9}, "dagger_rounds=2 x dagger_maps=1000000000 is too large: DAgger has 100000"),
     ({"gate": {"train_maps": 200_000}}, "gate.train_maps=200000 is too large: allowed 1..100000"),
-    ({"gate": {"selection_maps": 2**24}}, "gate.selection_maps=16777216 is too large: allowed 1..16477216"),
+    ({"gate": {"selection_maps": 2**24}}, "gate.selection_maps=16777216 is too large: allowed 1..100000"),
     ({"dqn": {"num_envs": 200_000}}, "dqn.num_envs=200000 is too large for RIL's fine-tuning"),
 ])
 def test_ril_maps_must_fit_their_block_of_validation_maps(fields, message):
-    from rilnav.agents.gate_training import GateConfig
-    from rilnav.agents.ril import RILConfig
-    from rilnav.agents.rl import DQNConfig
+    from rilnav.agents.dqn.dqn import DQNConfig
+    from rilnav.agents.integration.gate_config import GateConfig
+    from rilnav.agents.ril.ril import RILConfig
 
     parts = {"gate": GateConfig, "dqn": DQNConfig}
     with pytest.raises(ValueError, match=message):
@@ -138,8 +138,8 @@ def test_ril_maps_must_fit_their_block_of_validation_maps(fields, message):
 
 
 def test_rils_gate_batch_is_counted(little_memory):
-    from rilnav.agents.gate_training import GateConfig
-    from rilnav.agents.ril import RILConfig
+    from rilnav.agents.integration.gate_config import GateConfig
+    from rilnav.agents.ril.ril import RILConfig
 
     config = RILConfig(gate=GateConfig(method="cem", population=5_000, elites=2, train_maps=100_000))
     with pytest.raises(ValueError, match=r"500000000 episodes at once .* \(gate.population x gate.train_maps\)"):
@@ -157,26 +157,27 @@ def test_a_vector_env_too_large_is_refused():
 
 
 def test_evaluating_on_more_maps_than_fit_is_refused(tmp_path, capsys, monkeypatch):
-    from rilnav.agents.networks import QNetwork
-    from rilnav.agents.policies import DQNPolicy
+    from rilnav.agents.base.networks import QNetwork
+    from rilnav.agents.base.policies import DQNPolicy
     from rilnav.policy import RandomPolicy
+    from rilnav.worlds import as_world
 
     with pytest.raises(ValueError, match=r"^evaluating on 1099511627776 test maps needs about .* \(n_maps\)"):
         rilnav.evaluate(RandomPolicy(seed=0), SMALL, n_maps=2**40)
-    DQNPolicy(QNetwork(SMALL), SMALL, {}, 0).save(tmp_path / "run")
+    DQNPolicy(QNetwork(as_world(SMALL)), as_world(SMALL), {}, 0).save(tmp_path / "run")
     err = refused(capsys, tmp_path, monkeypatch, ["eval", "run", "--test-maps", str(2**40), "--json", "m.json"],
                   "evaluating on 1099511627776 test maps needs about ", before=["run"])
     assert "1099511627776 episodes at once" in err and "(--test-maps)" in err
 
 
 def test_compare_and_sweeps_that_do_not_fit_are_refused_before_their_outputs(tmp_path, capsys, monkeypatch):
-    from rilnav.experiments import compare, sweep
+    from rilnav.cli import compare_cmd, sweep_cmd
 
     def ran(*args, **kwargs):
         raise AssertionError("the command started its work")
 
-    monkeypatch.setattr(compare, "run_compare", ran)
-    monkeypatch.setattr(sweep, "run_sweeps", ran)
+    monkeypatch.setattr(compare_cmd, "run_compare", ran)  # (the commands' own names for them)
+    monkeypatch.setattr(sweep_cmd, "run_sweeps", ran)
     maps = str(2**40)
     err = refused(capsys, tmp_path, monkeypatch, ["compare", "--quick", "--test-maps", maps, "--out", "c"],
                   "rilnav: error: compare over 1 seed(s) needs about ")
@@ -227,8 +228,8 @@ def test_the_tightest_limit_is_named_and_shared_limits_count_every_worker(monkey
 
 
 def test_rils_counterfactual_gate_states_are_counted(little_memory):
-    from rilnav.agents.gate_training import GateConfig
-    from rilnav.agents.ril import RILConfig
+    from rilnav.agents.integration.gate_config import GateConfig
+    from rilnav.agents.ril.ril import RILConfig
 
     config = RILConfig(gate=GateConfig(rounds=10, states=50_000_000))
     with pytest.raises(ValueError, match=r"saved disagreement states .* \(gate.rounds x gate.states\)"):

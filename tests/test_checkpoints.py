@@ -8,10 +8,12 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents.checkpoint import CONFIG_FILE, METRICS_FILE, WEIGHTS_FILE, CheckpointError
-from rilnav.agents.policies import BCPolicy, DQNPolicy, TablePolicy, load
-from rilnav.agents.il import BCConfig
-from rilnav.agents.rl import DQNConfig
+from rilnav.agents.api import load
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy
+from rilnav.agents.base.run_dir import CONFIG_FILE, METRICS_FILE, WEIGHTS_FILE, CheckpointError
+from rilnav.agents.bc.bc import BCConfig
+from rilnav.agents.dqn.dqn import DQNConfig
+from rilnav.agents.tabular.qtable import TablePolicy
 from rilnav.env import core
 
 torch.set_num_threads(1)

@@ -18,11 +18,12 @@ def run_cli(*args, cwd=None):
                           timeout=120)
 
 
-def assert_refused(tmp_path, args, message):
-    """Bad input: exit 2, one line on stderr naming the problem, no traceback, nothing written."""
+def assert_refused(cli, tmp_path, args, message):
+    """Bad input: exit 2, one line on stderr naming the problem, no traceback, nothing written (`cli` runs the
+    command in this process: `test_bad_input_is_refused_by_the_real_entry_point_too` runs one as a subprocess)."""
     (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
     (tmp_path / "bad.txt").write_text("A..\nZ.G\n")
-    result = run_cli(*args, cwd=tmp_path)
+    result = cli(*args, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
@@ -78,8 +79,16 @@ def test_env_show_layout_file(tmp_path, capsys):
         (["env", "dance"], "invalid choice"),
     ],
 )
-def test_bad_input_is_one_line_on_stderr_and_exit_2(tmp_path, args, message):
-    assert_refused(tmp_path, args, message)
+def test_bad_input_is_one_line_on_stderr_and_exit_2(cli, tmp_path, args, message):
+    assert_refused(cli, tmp_path, args, message)
+
+
+def test_bad_input_is_refused_by_the_real_entry_point_too(tmp_path):
+    (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
+    result = run_cli("train", "rl", "--out", "r", "--config", "bad.toml", cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "n_obstacles=500" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
 
 
 def test_demos_collect_and_info(tmp_path, capsys):
@@ -128,8 +137,8 @@ def test_demos_collect_with_failures_reports_the_experts_success_rate(tmp_path, 
         (["play", "--seed", "-2"], "--seed -2"),
     ],
 )
-def test_demos_and_play_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
-    assert_refused(tmp_path, args, message)
+def test_demos_and_play_bad_input_is_one_line_and_exit_2(cli, tmp_path, args, message):
+    assert_refused(cli, tmp_path, args, message)
 
 
 def test_train_and_eval_every_algorithm(tmp_path, capsys):
@@ -177,7 +186,7 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["train", "rl", "--out", "r", "--config", "bad.toml"], "n_obstacles=500"),
         (["train", "rl", "--out", "r", "--seed", "-1"], "--seed -1 is out of range: allowed 0..65535"),
         (["train", "rl", "--out", "r", "--seed", str(2**64)], "is out of range: allowed 0..65535"),
-        (["train", "ppo", "--out", "r"], "algo='ppo' is unknown: allowed rl, il, ril, qtable"),
+        (["train", "ppo", "--out", "r"], "argument ALGO: invalid choice: 'ppo' (choose from 'rl', 'il', 'ril', 'qtable'"),
         (["train", "il", "--out", "r", "--variant", "paper"], "--variant does not apply to il (only to ril)"),
         (["train", "ril", "--out", "r", "--variant", "both"], "invalid choice"),
         (["train", "ril", "--out", "r", "--num-demos", "0"], "--num-demos 0"),
@@ -202,8 +211,8 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["sweep", "demos", "--db", "bad.toml/o.db"], "--db's folder bad.toml is a file, not a folder"),
     ],
 )
-def test_train_and_eval_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
-    assert_refused(tmp_path, args, message)
+def test_train_and_eval_bad_input_is_one_line_and_exit_2(cli, tmp_path, args, message):
+    assert_refused(cli, tmp_path, args, message)
 
 
 NO_MAP = "height = 1\nwidth = 5\nn_obstacles = 2\nn_agents = 0\nmin_goal_distance = 4\n"
@@ -217,9 +226,9 @@ NO_MAP = "height = 1\nwidth = 5\nn_obstacles = 2\nn_agents = 0\nmin_goal_distanc
     ["compare", "--quick", "--out", "c", "--config", "nomap.toml"],
     ["sweep", "demos", "--quick", "--db", "s.db", "--config", "nomap.toml"],
 ])
-def test_a_world_that_cannot_make_a_map_is_refused_before_anything_is_written(tmp_path, args):
+def test_a_world_that_cannot_make_a_map_is_refused_before_anything_is_written(cli, tmp_path, args):
     (tmp_path / "nomap.toml").write_text(NO_MAP)
-    result = run_cli(*args, cwd=tmp_path)
+    result = cli(*args, cwd=tmp_path)
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr
     assert result.stderr.strip().splitlines() == [
         "rilnav: error: no map with a reachable goal found in 10000 attempts for seed 0, episode 0 (1x5, "
@@ -228,8 +237,8 @@ def test_a_world_that_cannot_make_a_map_is_refused_before_anything_is_written(tm
 
 
 @pytest.mark.skipif(importlib.util.find_spec("tensorboard") is not None, reason="tensorboard is installed")
-def test_tensorboard_without_the_package_is_refused_before_anything_is_written(tmp_path):
-    assert_refused(tmp_path, ["train", "rl", "--out", "r", "--tensorboard", "tb"], "needs the tensorboard package")
+def test_tensorboard_without_the_package_is_refused_before_anything_is_written(cli, tmp_path):
+    assert_refused(cli, tmp_path, ["train", "rl", "--out", "r", "--tensorboard", "tb"], "needs the tensorboard package")
 
 
 SMALL_WORLD = 'height = 6\nwidth = 6\nn_obstacles = 3\nn_agents = 2\nmax_steps = 30\nobs_mode = "egocentric"\n'

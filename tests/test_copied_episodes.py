@@ -62,7 +62,7 @@ class Linear:
 
 def test_the_threshold_candidates_score_the_same_with_shared_envs_as_with_one_env_each(monkeypatch):
     pytest.importorskip("minigrid")
-    from rilnav.agents import arbitration
+    from rilnav.agents.integration import arbitration
 
     world = as_world("MiniGrid-Dynamic-Obstacles-5x5-v0")
     rl, il = Linear(147, 3, 0), Linear(147, 3, 1)

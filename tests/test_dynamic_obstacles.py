@@ -25,8 +25,13 @@ from minigrid.envs import DynamicObstaclesEnv  # noqa: E402
 from scipy.stats import chi2_contingency  # noqa: E402
 
 from rilnav.env import dynamic_obstacles as core  # noqa: E402
-from rilnav.env.dynamic_obstacles_config import (REGISTERED, DynamicObstaclesConfig, env_id_config,  # noqa: E402
-                                                 minigrid_id, native_id)
+from rilnav.env.dynamic_obstacles_config import (  # noqa: E402
+    REGISTERED,
+    DynamicObstaclesConfig,
+    env_id_config,
+    minigrid_id,
+    native_id,
+)
 from rilnav.expert.dynamic_obstacles_planner import NativeDynamicObstaclesExpert  # noqa: E402
 from rilnav.expert.minigrid_planner import expert_action  # noqa: E402
 from rilnav.worlds import WorldError, from_dict, make  # noqa: E402

@@ -10,6 +10,7 @@ from rilnav import seeds as seed_ranges
 from rilnav.evaluate import EvalResult, evaluate, run_episodes
 from rilnav.expert import ExpertPolicy
 from rilnav.policy import RandomPolicy
+from rilnav.worlds import as_world
 
 
 class ConstantPolicy:
@@ -22,7 +23,7 @@ class ConstantPolicy:
 
 def test_metrics_follow_their_definitions():
     config = GridNavConfig()
-    outcomes = run_episodes(RandomPolicy(0), config, seed_ranges.test_seeds(300))
+    outcomes = run_episodes(RandomPolicy(0), as_world(config), seed_ranges.test_seeds(300))
     result = outcomes.summary()
     assert result.episodes == 300
     assert result.success_rate == outcomes.success.mean()

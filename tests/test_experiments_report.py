@@ -3,19 +3,12 @@
 import json
 import math
 import os
-import sys
 
 import numpy as np
 import pytest
 
-from rilnav.experiments.compare_report import (
-    bar_chart,
-    format_table,
-    markdown_table,
-    paired_lines,
-    paired_table,
-    write_markdown,
-)
+from rilnav.experiments.compare_report import (bar_chart, format_table, markdown_table, paired_lines, paired_table,
+                                               write_markdown)
 from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import bootstrap_ci, summarise
 from rilnav.rollout import EpisodeOutcomes
@@ -141,11 +134,6 @@ def test_bar_chart_writes_a_png_without_temporaries(tmp_path):
     path = bar_chart(tmp_path / "chart.png", _results())
     assert path.read_bytes()[:4] == b"\x89PNG"
     assert [p.name for p in tmp_path.iterdir()] == ["chart.png"]
-
-
-def test_importing_the_report_does_not_import_matplotlib():
-    code = "import sys, rilnav.experiments.compare_report; assert 'matplotlib' not in sys.modules"
-    assert os.system(f'"{sys.executable}" -c "{code}"') == 0
 
 
 def test_bar_chart_into_a_missing_folder_fails_before_writing(tmp_path):

@@ -8,6 +8,7 @@ from rilnav.env import core
 from rilnav.evaluate import evaluate, run_episodes
 from rilnav.expert import ExpertPolicy, ShortestPathPolicy
 from rilnav.expert.collect import collect_demonstrations
+from rilnav.worlds import as_world
 
 # The short way along the top row is the moving agent's only corridor; the safe way is the long detour.
 DETOUR = "A..o..G\n.XXXXX.\n......."
@@ -21,8 +22,8 @@ SIDESTEP = "......\nA.o..G\n......"
 def test_the_expert_reaches_the_goal_where_the_plain_shortest_path_collides(layout):
     config = GridNavConfig(layout=layout)
     seeds = np.arange(100, dtype=np.uint64)
-    expert = run_episodes(ExpertPolicy(config), config, seeds).summary()
-    plain = run_episodes(ShortestPathPolicy(config), config, seeds).summary()
+    expert = run_episodes(ExpertPolicy(config), as_world(config), seeds).summary()
+    plain = run_episodes(ShortestPathPolicy(config), as_world(config), seeds).summary()
     assert expert.success_rate >= 0.97 and expert.collision_rate <= 0.03
     assert plain.success_rate <= 0.5  # these maps really need the moving agents avoided
 

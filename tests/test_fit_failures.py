@@ -11,9 +11,9 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents.il import BCConfig, accuracy, fit_bc, learned, majority_share, train_bc
-from rilnav.agents.quality import FitFailed, check_beats_random
-from rilnav.agents.rl import DQNConfig
+from rilnav.agents.base.quality import FitFailed, check_beats_random
+from rilnav.agents.bc.bc import BCConfig, accuracy, fit_bc, learned, majority_share, train_bc
+from rilnav.agents.dqn.dqn import DQNConfig
 from rilnav.expert.collect import collect_demonstrations
 from rilnav.policy import RandomPolicy
 from rilnav.worlds import as_world

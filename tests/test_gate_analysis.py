@@ -8,17 +8,17 @@ import pytest
 import torch
 
 from rilnav import GridNavConfig
-from rilnav.agents.gate import Gate, IntegratedPolicy
-from rilnav.agents.networks import HIDDEN, PolicyNetwork, QNetwork
-from rilnav.agents.policies import BCPolicy, DQNPolicy
-from rilnav.experiments.gate_analysis import (
-    GateAnalysis, analyse_from_samples, analyse_gate, cell_weights, cluster_slope, gate_map_figure,
-)
+from rilnav.agents.base.networks import HIDDEN, PolicyNetwork, QNetwork
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.experiments.gate_analysis import (GateAnalysis, analyse_from_samples, analyse_gate, cell_weights,
+                                              cluster_slope, gate_map_figure)
 from rilnav.rollout import policy_choice, rollout
 from rilnav.seeds import test_seeds as make_test_seeds
+from rilnav.worlds import as_world
 
 torch.set_num_threads(1)
-TINY = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=3, obs_mode="egocentric", max_steps=25)
+TINY = as_world(GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=3, obs_mode="egocentric", max_steps=25))
 
 
 def _samples(weights, near=None, episodes=None, rl=None, il=None, taken=None):

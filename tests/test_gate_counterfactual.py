@@ -8,10 +8,12 @@ import pytest
 import torch
 
 from rilnav import GridNavConfig
-from rilnav.agents.counterfactual import action_returns, return_difference
-from rilnav.agents.gate import Gate, IntegratedPolicy
-from rilnav.agents.gate_counterfactual import disagreements, label_states
-from rilnav.agents.gate_training import GateConfig, reused, train_gate
+from rilnav.agents.integration.branching import action_returns, return_difference
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.integration.gate_counterfactual import disagreements, label_states
+from rilnav.agents.integration.gate_fit import train_gate
+from rilnav.agents.integration.gate_selection import reused
 from rilnav.evaluate import run_episodes
 from rilnav.experiments.oracle import OracleConfig, oracle_outcomes
 from rilnav.seeds import validation_seeds

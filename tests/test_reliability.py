@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rilnav import GridNavConfig
-from rilnav.agents.checkpoint import CheckpointError
-from rilnav.agents.policies import load
+from rilnav.agents.api import load
+from rilnav.agents.base.run_dir import CheckpointError
 from rilnav.cli.main import main
 from rilnav.demos import DemosError
 from rilnav.demos import load as load_demos
@@ -260,14 +260,16 @@ def test_soak_ten_million_random_steps_keep_the_invariants():
 
 @pytest.mark.slow
 def test_a_sweep_of_200_tiny_cells_through_the_process_backend_has_every_row(tmp_path):
-    from rilnav.agents.gate_training import GateConfig
-    from rilnav.agents.ril import RILConfig
+    from rilnav.agents.integration.gate_config import GateConfig
+    from rilnav.agents.ril.ril import RILConfig
     from rilnav.experiments.store import ResultsStore
     from rilnav.experiments.sweep import SweepConfig, run_sweep
+    from rilnav.worlds import as_world
 
-    world = GridNavConfig(height=5, width=5, n_obstacles=2, n_agents=1, obs_mode="egocentric", max_steps=20)
+    world = as_world(GridNavConfig(height=5, width=5, n_obstacles=2, n_agents=1, obs_mode="egocentric", max_steps=20))
     ril = RILConfig(fine_tune_episodes=0, dagger_rounds=0,
-                    gate=GateConfig(generations=1, population=2, elites=1, train_maps=4, rounds=1, states=40, rollouts=2, selection_maps=4))
+                    gate=GateConfig(generations=1, population=2, elites=1, train_maps=4, rounds=1, states=40, rollouts=2,
+                                    selection_maps=4))
     config = SweepConfig("demos", xs=tuple(range(2, 52, 2)), seeds=4, test_maps=10, ril=ril, episodes=5)
     assert run_sweep(world, config, tmp_path / "r.db", workers=2) == 200 + 1 + 4
     rows = ResultsStore(tmp_path / "r.db").rows("demos")

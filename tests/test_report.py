@@ -5,12 +5,7 @@ import pytest
 
 from rilnav.experiments import report
 from rilnav.experiments.compare_report import CHART_METRICS, format_cell
-from rilnav.experiments.report import (
-    bootstrap_iqm,
-    build_report,
-    compact_points,
-    interquartile_mean,
-)
+from rilnav.experiments.report import bootstrap_iqm, build_report, compact_points, interquartile_mean
 from rilnav.experiments.stats import metric_bounds, summarise
 from rilnav.experiments.store import METRICS, GateWeight, ResultsStore
 

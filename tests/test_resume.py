@@ -13,14 +13,14 @@ import pytest
 import torch
 
 from rilnav import GridNavConfig
+from rilnav.agents.api import load
+from rilnav.agents.base.run_dir import CheckpointError
+from rilnav.agents.dqn.dqn import DQNConfig, train_dqn
+from rilnav.agents.dqn.training_checkpoint import CHECKPOINT_FILE, Checkpointer, load_checkpoint, save_checkpoint
 from rilnav.worlds import as_world
-from rilnav.agents.checkpoint import CheckpointError
-from rilnav.agents.policies import load
-from rilnav.agents.rl import DQNConfig, train_dqn
-from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, load_checkpoint, save_checkpoint
 
 torch.set_num_threads(1)
-SMALL = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30)
+SMALL = as_world(GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30))
 SMALL_TOML = 'height = 6\nwidth = 6\nn_obstacles = 3\nn_agents = 2\nmax_steps = 30\nobs_mode = "egocentric"\n'
 CONFIG = DQNConfig(episodes=90, learning_starts=100, batch_size=32)
 
@@ -216,9 +216,8 @@ class _Interrupt(Exception):
 
 def test_a_resumed_ril_equals_the_uninterrupted_one(tmp_path):
     """RIL's RL part resumes from its checkpoint; IL and the later phases are redone identically."""
-    from rilnav.agents.api import train_ril_policy
-    from rilnav.agents.gate_training import GateConfig
-    from rilnav.agents.ril import RILConfig
+    from rilnav.agents.integration.gate_config import GateConfig
+    from rilnav.agents.ril.ril import RILConfig, train_ril_policy
     from rilnav.expert.collect import collect_demonstrations
 
     ril = RILConfig(variant="guided", dqn=DQNConfig(episodes=70, learning_starts=100, batch_size=32),

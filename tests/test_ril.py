@@ -9,20 +9,23 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents.checkpoint import CONFIG_FILE, CheckpointError
-from rilnav.agents.gate import Gate, IntegratedPolicy, mixture
-from rilnav.agents.gate_training import GateConfig, train_gate
-from rilnav.agents.il import BCConfig, train_bc
-from rilnav.agents.networks import HIDDEN, QNetwork
-from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy, load
-from rilnav.agents.ril import RILConfig
-from rilnav.agents.rl import DQNConfig, Guidance, train_dqn
+from rilnav.agents.api import load
+from rilnav.agents.base.networks import HIDDEN, QNetwork
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy
+from rilnav.agents.base.run_dir import CONFIG_FILE, CheckpointError
+from rilnav.agents.bc.bc import BCConfig, train_bc
+from rilnav.agents.dqn.dqn import DQNConfig, Guidance, train_dqn
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy, mixture
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.integration.gate_fit import train_gate
+from rilnav.agents.ril.ril import RILConfig, RILPolicy
 from rilnav.env import core
 from rilnav.expert.collect import collect_demonstrations
 from rilnav.seeds import validation_seeds
+from rilnav.worlds import as_world
 
 torch.set_num_threads(1)
-SMALL = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30)
+SMALL = as_world(GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30))
 TINY_GATE = GateConfig(generations=2, population=6, elites=2, train_maps=48, selection_maps=64, rounds=2, states=100,
                        rollouts=2)
 TINY_RIL = RILConfig(dqn=DQNConfig(episodes=60, learning_starts=200, batch_size=32), fine_tune_episodes=20,
@@ -45,7 +48,7 @@ def good_and_random(demos):
 
 
 def _observations(n=300):
-    return core.observe(core.reset(SMALL, validation_seeds(n)))
+    return core.observe(core.reset(SMALL.config, validation_seeds(n)))
 
 
 def test_gate_output_is_strictly_between_zero_and_one(good_and_random):
@@ -229,7 +232,7 @@ def test_ril_config_names_the_bad_field(fields, name):
 
 
 def test_guided_variant_refuses_a_pretrained_rl(demos, good_and_random):
-    from rilnav.agents.api import train_ril_policy
+    from rilnav.agents.ril.ril import train_ril_policy
 
     _, bad = good_and_random
     with pytest.raises(ValueError, match="guided"):
@@ -237,7 +240,7 @@ def test_guided_variant_refuses_a_pretrained_rl(demos, good_and_random):
 
 
 def test_il_network_of_the_baseline_is_not_modified_by_ril(demos):
-    from rilnav.agents.api import train_ril_policy
+    from rilnav.agents.ril.ril import train_ril_policy
 
     network, _ = train_bc(demos, BCConfig(max_epochs=3, check_learning=False), seed=0)
     il = BCPolicy(network, SMALL, {}, 0)

@@ -9,19 +9,9 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from rilnav.experiments.paired import (
-    BETTER,
-    ONE_SEED,
-    UNCLEAR,
-    WORSE,
-    MeanSquares,
-    VarianceComponents,
-    crossed_interval,
-    detectable_difference,
-    paired_difference,
-    probability_of_improvement,
-    seed_paired_difference,
-)
+from rilnav.experiments.paired import (BETTER, ONE_SEED, UNCLEAR, WORSE, MeanSquares, VarianceComponents,
+                                       crossed_interval, detectable_difference, paired_difference,
+                                       probability_of_improvement, seed_paired_difference)
 from rilnav.experiments.stats import bootstrap_ci, t_interval
 from rilnav.experiments.store import ResultsStore
 from rilnav.rollout import EpisodeOutcomes

@@ -10,10 +10,10 @@ import pytest
 from rilnav.cli.main import main
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig, wall_lines
-from rilnav.expert.planner import ExpertPolicy, ShortestPathPolicy
 from rilnav.experiments.leaderboard import build_leaderboard, load_boards
 from rilnav.experiments.store import ResultsStore
 from rilnav.experiments.suite import PREFIX, SuiteConfig, run_suite
+from rilnav.expert.planner import ExpertPolicy, ShortestPathPolicy
 from rilnav.worlds import WorldError, catalog, from_dict
 from rilnav.worlds.gridnav import GridNavWorld
 

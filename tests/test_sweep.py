@@ -16,17 +16,18 @@ import pytest
 import torch
 
 from rilnav import GridNavConfig, __version__
-from rilnav.agents.gate_training import GateConfig
-from rilnav.agents.networks import QNetwork
-from rilnav.agents.ril import RILConfig
-from rilnav.agents.rl import DQNConfig, Snapshots, train_dqn
+from rilnav.agents.base.networks import QNetwork
+from rilnav.agents.dqn.dqn import DQNConfig, Snapshots, train_dqn
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.ril.ril import RILConfig
 from rilnav.env import core
 from rilnav.experiments.crowding import near_agents
 from rilnav.experiments.store import COLUMNS, METRICS, REFERENCE, ResultsStore, StoreError
 from rilnav.experiments.sweep import SweepConfig, parse_range, run_cells, run_sweep
+from rilnav.worlds import as_world
 
 torch.set_num_threads(1)
-SMALL = GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30)
+SMALL = as_world(GridNavConfig(height=6, width=6, n_obstacles=3, n_agents=2, obs_mode="egocentric", max_steps=30))
 TINY_RIL = RILConfig(dqn=DQNConfig(episodes=60, learning_starts=100, batch_size=32), fine_tune_episodes=10,
                      dagger_rounds=1, dagger_maps=40,
                      gate=GateConfig(generations=2, population=4, elites=2, train_maps=40, rounds=1, states=40, rollouts=2, selection_maps=40))
@@ -109,6 +110,7 @@ def test_cells_computed_alone_equal_the_same_cells_of_a_whole_task(episodes_db):
     assert comparable(sorted(alone, key=lambda r: r["algo"])) == comparable(whole)
 
 
+@pytest.mark.slow
 def test_a_resumed_sweep_runs_only_what_is_missing(episodes_db, tmp_path):
     db, _ = episodes_db
     copy = tmp_path / "copy.db"
@@ -152,6 +154,7 @@ def test_the_store_refuses_a_file_that_is_not_a_database(tmp_path):
         ResultsStore(tmp_path / "missing.db", create=False)
 
 
+@pytest.mark.slow
 def test_iterations_and_demos_sweeps_write_their_algorithms(tmp_path):
     db = tmp_path / "r.db"
     from rilnav.experiments.sweep import run_sweeps
@@ -195,6 +198,7 @@ def added_db(tmp_path_factory):
     return db, configs, run_sweeps(SMALL, configs, db, workers=1)
 
 
+@pytest.mark.slow
 def test_a_sweep_of_added_algorithms_writes_each_cell_once_and_dagger_takes_rils_labels(added_db):
     db, configs, written = added_db
     store = ResultsStore(db, create=False)
@@ -284,7 +288,7 @@ def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
 
 
 def test_check_memory_counts_the_added_algorithms_training(monkeypatch):
-    from rilnav.agents import limits
+    from rilnav.agents.base import needs as limits
     from rilnav.experiments.sweep import check_memory
 
     seen = []
@@ -365,11 +369,11 @@ def test_another_programs_sqlite_database_is_refused_and_left_unchanged(tmp_path
     (["reproduce", "--quick", "--backend", "ray", "--address", "auto", "--layout", "bad.txt"], "bad.txt"),
     (["sweep", "demos", "--config", "bad.toml", "--db", "new/results.db"], "n_obstacles=500"),
 ])
-def test_bad_sweep_arguments_give_one_line_and_exit_2(tmp_path, args, message):
+def test_bad_sweep_arguments_give_one_line_and_exit_2(cli, tmp_path, args, message):
     (tmp_path / "garbage.db").write_bytes(b"garbage" * 50)
     (tmp_path / "bad.toml").write_text("n_obstacles = 500\n")
     (tmp_path / "bad.txt").write_text("A..\nZ.G\n")
-    result = _cli(*args, cwd=tmp_path)
+    result = cli(*args, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr, result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "bad.txt", "garbage.db"]

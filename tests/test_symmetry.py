@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 
 from rilnav import GridNavConfig
-from rilnav.agents.rl import DQNConfig, train_dqn
-from rilnav.env.symmetry import _mirror_ops, _transform, mirror_symmetries
+from rilnav.agents.dqn.dqn import DQNConfig, train_dqn
 from rilnav.env import core
+from rilnav.env.symmetry import _mirror_ops, _transform, mirror_symmetries
+from rilnav.worlds import as_world
 
 MAP = ["A...X.", ".X....", "...X..", "X.....", "..X..G", "......"]
 
@@ -47,8 +48,8 @@ def test_dqn_trains_with_augmentation_and_it_changes_the_updates():
     world = GridNavConfig(height=5, width=5, n_obstacles=2, n_agents=1, obs_mode="egocentric", max_steps=30)
     config = DQNConfig(episodes=None, iterations=40, learning_starts=64, batch_size=16)
     assert config.augment  # the default
-    augmented, log = train_dqn(world, config, seed=0)
-    plain, _ = train_dqn(world, DQNConfig(**{**config.to_dict(), "augment": False}), seed=0)
+    augmented, log = train_dqn(as_world(world), config, seed=0)
+    plain, _ = train_dqn(as_world(world), DQNConfig(**{**config.to_dict(), "augment": False}), seed=0)
     assert log.updates == 40
     assert any(not np.array_equal(a, b) for a, b in zip(plain.state_dict().values(),
                                                           augmented.state_dict().values(), strict=True))

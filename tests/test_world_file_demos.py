@@ -11,9 +11,9 @@ import pytest
 
 from rilnav import demos as demos_io
 from rilnav.cli.main import main
-from rilnav.expert.collect import collect_demonstrations, file_demonstrations
 from rilnav.experiments.store import ResultsStore
 from rilnav.experiments.suite import PREFIX, SuiteConfig, load_worlds, run_suite
+from rilnav.expert.collect import collect_demonstrations, file_demonstrations
 from rilnav.worlds import WorldError, catalog, from_dict
 
 GRID = "height = 8\nwidth = 8\nn_obstacles = 6\nn_agents = 2\nobs_mode = \"egocentric\"\n"

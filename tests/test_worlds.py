@@ -11,13 +11,13 @@ import pytest
 from gymnasium import spaces
 
 import rilnav
-from rilnav.agents.gate_training import GateConfig
-from rilnav.agents.policies import load
-from rilnav.agents.ril import RILConfig
-from rilnav.agents.rl import DQNConfig
+from rilnav.agents.api import load
+from rilnav.agents.dqn.dqn import DQNConfig
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.ril.ril import RILConfig
 from rilnav.cli.main import main
-from rilnav.expert.collect import collect_demonstrations
 from rilnav.evaluate import evaluate
+from rilnav.expert.collect import collect_demonstrations
 from rilnav.policy import RandomPolicy
 from rilnav.worlds import GridNavWorld, GymWorld, Reading, World, WorldError, as_world, from_dict
 
@@ -125,6 +125,7 @@ def test_dqn_bc_and_ril_learn_in_a_world_defined_here():
     assert rl.network.head.out_features == 3
 
 
+@pytest.mark.slow
 def test_minigrid_through_the_api(tmp_path):
     env_id = "MiniGrid-Dynamic-Obstacles-5x5-v0"
     world = as_world(env_id)
@@ -229,8 +230,8 @@ def test_worlds_round_trip_through_their_descriptions():
 
 
 def test_a_minigrid_dqn_run_checkpoints_and_resumes_with_its_learner_state(tmp_path):
-    from rilnav.agents.rl import train_dqn
-    from rilnav.agents.training_checkpoint import Checkpointer, load_checkpoint
+    from rilnav.agents.dqn.dqn import train_dqn
+    from rilnav.agents.dqn.training_checkpoint import Checkpointer, load_checkpoint
 
     world = as_world("MiniGrid-Dynamic-Obstacles-5x5-v0")
     config = DQNConfig(episodes=30, learning_starts=100, batch_size=32, num_envs=4)

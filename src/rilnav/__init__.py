@@ -12,14 +12,16 @@ from rilnav.evaluate import (
     evaluate,  # the function; the module stays importable as rilnav.evaluate
 )
 
-__all__ = ["GridNavConfig", "__version__", "evaluate", "train"]
+__all__ = ["GridNavConfig", "__version__", "evaluate", "load", "train"]
 
 register_envs()
 
 
 def __getattr__(name: str) -> Any:
-    if name == "train":  # imported on first use: it brings in torch
-        from rilnav.agents.api import train
+    """`rilnav.train` and `rilnav.load`, imported on first use: they bring in torch (a lazy boundary,
+    docs/architecture.md)."""
+    if name in ("train", "load"):
+        from rilnav.agents import api
 
-        return train
+        return getattr(api, name)
     raise AttributeError(f"module 'rilnav' has no attribute {name!r}")

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from rilnav import atomic
+from rilnav import atomic, worlds
 from rilnav.env.config import GridNavConfig
 from rilnav.safe_npz import NpzError, read_npz
 from rilnav.worlds import World, WorldError, as_world, from_dict
@@ -71,13 +71,11 @@ class Demonstrations:
     """The observation mode: GridNav's ("grid" or "egocentric"), "box" for other worlds."""
 
     def __post_init__(self) -> None:
-        from rilnav.worlds.gridnav import GridNavWorld
-
-        if isinstance(self.config, GridNavWorld) and self.config.demonstrator == "expert":
+        if isinstance(self.config, worlds.GridNavWorld) and self.config.demonstrator == "expert":
             object.__setattr__(self, "config", self.config.config)  # (a world with another demonstrator stays one)
         if not isinstance(self.config, (GridNavConfig, World)):
             raise DemosError(f"config must be a GridNavConfig or a World, got {type(self.config).__name__}")
-        grid = self.config.config if isinstance(self.config, GridNavWorld) else self.config
+        grid = self.config.config if isinstance(self.config, worlds.GridNavWorld) else self.config
         object.__setattr__(self, "obs_mode", grid.obs_mode if isinstance(grid, GridNavConfig) else "box")
         float_grids = self._freeze_arrays()
         self._check_observations(float_grids)
@@ -320,11 +318,9 @@ def load(path: str | Path) -> Demonstrations:
     missing = [name for name in _ARRAYS if name not in data]
     if missing:
         raise DemosError(f"{path} lacks the arrays {', '.join(missing)}")
-    from rilnav.worlds.gridnav import GridNavWorld
-
     try:
         config = from_dict(header["config"])
-        if isinstance(config, GridNavWorld) and config.demonstrator == "expert":
+        if isinstance(config, worlds.GridNavWorld) and config.demonstrator == "expert":
             config = config.config
         return Demonstrations(**{name: data[name] for name in _ARRAYS}, config=config,
                               attempts=header["attempts"], attempt_successes=header["attempt_successes"],
@@ -340,7 +336,7 @@ def load(path: str | Path) -> Demonstrations:
 
 def to_trajectories(demos: Demonstrations) -> list[Any]:
     """`imitation.data.types.TrajectoryWithRew` per episode (obs has one more row than acts; float rewards)."""
-    from imitation.data.types import TrajectoryWithRew
+    from imitation.data.types import TrajectoryWithRew  # optional dependency: imitation
 
     trajectories = []
     terminated = demos.episode_terminated()
@@ -367,9 +363,7 @@ def from_trajectories(trajectories: Sequence[Any], config: GridNavConfig | World
     """
     if not trajectories:
         raise DemosError("no trajectories to convert")
-    from rilnav.worlds.gridnav import GridNavWorld
-
-    world, config = config, (config.config if isinstance(config, GridNavWorld) else config)
+    world, config = config, (config.config if isinstance(config, worlds.GridNavWorld) else config)
     if not isinstance(config, GridNavConfig):
         raise DemosError(f"from_trajectories reads outcomes by a GridNav world's rewards; got {type(config).__name__}")
     observations, actions, rewards, finals, success, collision, starts = [], [], [], [], [], [], []

@@ -30,6 +30,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from rilnav import worlds
 from rilnav.demos import FORMAT_NAME, FORMAT_VERSION, Demonstrations, DemosError
 from rilnav.env import spaces
 from rilnav.env.config import GridNavConfig, config_from_kwargs
@@ -78,8 +79,8 @@ def export_minari(demos: Demonstrations, dataset_id: str, *, author: str | None 
     """Write `demos` as the Minari dataset `dataset_id` (`(namespace/)name-vN`) in Minari's datasets folder
     and return it (a `minari.MinariDataset`). An existing id is refused; a failed export leaves nothing."""
     minari = _require_minari(storage=True)
-    from minari.dataset.minari_dataset import parse_dataset_id
-    from minari.storage import get_dataset_path
+    from minari.dataset.minari_dataset import parse_dataset_id  # optional dependency: rilnav[minari]
+    from minari.storage import get_dataset_path  # optional dependency: rilnav[minari]
 
     if not isinstance(demos, Demonstrations):
         raise DemosError(f"export_minari needs Demonstrations, got {type(demos).__name__}")
@@ -94,9 +95,7 @@ def export_minari(demos: Demonstrations, dataset_id: str, *, author: str | None 
     if target.exists():
         raise DemosError(f"a Minari dataset {dataset_id!r} already exists at {target}: choose another id or "
                          f"delete it (minari delete {dataset_id})")
-    from rilnav.worlds.gridnav import GridNavWorld
-
-    grid = demos.config.config if isinstance(demos.config, GridNavWorld) else demos.config
+    grid = demos.config.config if isinstance(demos.config, worlds.GridNavWorld) else demos.config
     if not isinstance(grid, GridNavConfig):  # the env spec and the outcome reading are rilnav/GridNav-v0's
         raise DemosError(f"Minari export takes demonstrations of a GridNav world; these were recorded in "
                          f"{demos.world.describe()}")
@@ -132,7 +131,7 @@ def export_minari(demos: Demonstrations, dataset_id: str, *, author: str | None 
 
 
 def _episode_buffers(demos: Demonstrations) -> list[Any]:
-    from minari.data_collector import EpisodeBuffer
+    from minari.data_collector import EpisodeBuffer  # optional dependency: rilnav[minari]
 
     terminated = demos.episode_terminated()
     buffers = []
@@ -240,7 +239,7 @@ def _open(minari: Any, name: str, what: str) -> Any:
         try:
             return minari.load_dataset(name)
         except FileNotFoundError:
-            from minari.storage import get_dataset_path
+            from minari.storage import get_dataset_path  # optional dependency: rilnav[minari]
 
             raise DemosError(f"{what} not found: no such id in {get_dataset_path()} (MINARI_DATASETS_PATH) and "
                              "no dataset folder at that path") from None
@@ -296,7 +295,7 @@ def _same_space(stored: Any, expected: gymnasium.spaces.Box) -> bool:
 def _require_minari(storage: bool) -> Any:
     """The `minari` module; with `storage`, also its HDF5 storage (h5py), which an export writes."""
     try:
-        import minari
+        import minari  # optional dependency: rilnav[minari]
     except ImportError:
         raise DemosError(f"Minari datasets: this needs the minari package: {_INSTALL}") from None
     if storage and importlib.util.find_spec("h5py") is None:

@@ -9,21 +9,19 @@ from rilnav.env.config import GridNavConfig
 from rilnav.memory import require_memory
 from rilnav.policy import Policy, StatePolicy
 from rilnav.rollout import METRIC_KEYS, EpisodeOutcomes, EvalResult, batch_need, policy_choice, rollout
+from rilnav.seeds import as_seeds
 from rilnav.worlds import World, as_world
 
 __all__ = ["METRIC_KEYS", "EpisodeOutcomes", "EvalResult", "evaluate", "run_episodes"]
 
 
-def run_episodes(policy: Policy | StatePolicy, world: World | GridNavConfig, seeds: np.ndarray) -> EpisodeOutcomes:
+def run_episodes(policy: Policy | StatePolicy, world: World, seeds: np.ndarray) -> EpisodeOutcomes:
     """One episode per seed, all envs stepped together until each has ended."""
-    world = as_world(world)
     return rollout(world, world_seeds(seeds), policy_choice(policy))
 
 
 def world_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
     """Map seeds as uint64, refusing negative or oversized ones with a clear message."""
-    from rilnav.env.core import as_seeds
-
     return as_seeds(seeds if isinstance(seeds, np.ndarray) else list(seeds))
 
 

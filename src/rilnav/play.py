@@ -57,7 +57,7 @@ class Player:
 
     def open(self) -> None:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-        import pygame
+        import pygame  # lazy: pygame starts SDL and greets on stdout; only a window needs it
 
         self._pygame = pygame
         pygame.display.init()

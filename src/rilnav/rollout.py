@@ -16,9 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from rilnav.env.config import GridNavConfig
 from rilnav.memory import Need, require_memory
-from rilnav.worlds import as_world
 from rilnav.worlds.base import EpisodeBatch, StepOutcome, World
 
 Choose = Callable[[EpisodeBatch, np.ndarray], np.ndarray]
@@ -123,20 +121,18 @@ def batch_need(world: World, episodes: int, fields: str = "episodes played at on
     return Need(f"{episodes} episodes at once", episodes * (world.episode_bytes + _OUTCOME_BYTES), fields)
 
 
-def rollout(world: World | GridNavConfig, seeds: np.ndarray, choose: Choose, recorder: Recorder | None = None) -> EpisodeOutcomes:
+def rollout(world: World, seeds: np.ndarray, choose: Choose, recorder: Recorder | None = None) -> EpisodeOutcomes:
     """One episode per seed in `world`, all stepped together; `choose` picks the actions, `recorder` sees each
     step. Episodes longer than the world's `max_steps` are cut there (a world whose env never truncates).
     A batch too large for this machine is refused in one line (`ValueError`) before it is made."""
-    world = as_world(world)
     require_memory([batch_need(world, len(seeds))], "a rollout")
     return play(world, world.episodes(seeds), choose, recorder)
 
 
-def copies(world: World | GridNavConfig, seeds: np.ndarray, count: int, choose: Choose) -> EpisodeOutcomes:
+def copies(world: World, seeds: np.ndarray, count: int, choose: Choose) -> EpisodeOutcomes:
     """`count` episodes on each seed's map, copy-major (`rollout(world, np.tile(seeds, count), choose)`'s outcomes,
     exactly), for scoring `count` candidate policies on the same maps: where the world allows it, the copies that
     have taken the same actions share one env until they differ (`World.copied_episodes`)."""
-    world = as_world(world)
     require_memory([batch_need(world, len(seeds) * count)], "a rollout")
     return play(world, world.copied_episodes(np.asarray(seeds), count), choose)
 

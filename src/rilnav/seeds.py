@@ -36,3 +36,24 @@ def validation_seeds(n: int, offset: int = 0) -> np.ndarray:
 def test_seeds(n: int = 500, offset: int = 0) -> np.ndarray:
     """The fixed test maps: n seeds shared by every algorithm (default 500)."""
     return _range(TEST_START, n, offset)
+
+
+def as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
+    """Seeds as a (B,) uint64 array; each must be an integer in [0, 2**64)."""
+    if isinstance(seeds, np.ndarray):
+        if seeds.ndim != 1 or seeds.size == 0:
+            raise ValueError(f"seeds must be a non-empty 1-D sequence of integers, got shape {seeds.shape}")
+        if not np.issubdtype(seeds.dtype, np.integer):
+            raise ValueError(f"seeds must be integers, got dtype {seeds.dtype}")
+        if np.issubdtype(seeds.dtype, np.signedinteger) and (seeds < 0).any():
+            raise ValueError(f"seeds must be >= 0, got {seeds[seeds < 0][0]}")
+        return seeds.astype(np.uint64)
+    values = list(seeds)  # Python ints: NumPy would turn a mix of small and > int64 values into floats
+    if not values:
+        raise ValueError("seeds must be a non-empty 1-D sequence of integers, got none")
+    for value in values:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise ValueError(f"seeds must be integers, got {value!r}")
+        if not 0 <= int(value) < 2**64:
+            raise ValueError(f"seeds must be >= 0 and < 2**64, got {value}")
+    return np.array([int(value) for value in values], dtype=np.uint64)

@@ -1,25 +1,26 @@
-"""`rilnav.train(algo, world, ...)`: one entry point for every registered algorithm; the CLI is a thin layer
-over it. The world is a `GridNavConfig`, a `World`, or a registered Gymnasium env id."""
+"""`rilnav.train(algo, world, ...)` and `rilnav.load(run_dir)`: one entry point for every registered algorithm;
+the CLI is a thin layer over it. The world is a `GridNavConfig`, a `World`, or a registered Gymnasium env id,
+turned into a `World` here, once: everything below takes a `World`."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import torch
 
 from rilnav.agents import registry
-from rilnav.agents.limits import check_training
-from rilnav.agents.registry import TrainRequest
-from rilnav.agents.ril import train_ril_policy
-from rilnav.agents.rl import DQNRun, TrainingLog, dqn_metrics, with_budget
+from rilnav.agents.base import run_dir as runs
+from rilnav.agents.base.entry import DEFAULT_NUM_DEMOS, TrainRequest
+from rilnav.agents.base.needs import check_training
+from rilnav.agents.dqn.dqn import DQNRun, TrainingLog
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
+from rilnav.expert.collect import collect
 from rilnav.worlds import World, WorldError, as_world
 
-__all__ = ["DEFAULT_NUM_DEMOS", "dqn_metrics", "resolve_device", "train", "train_ril_policy", "with_budget"]
-
-DEFAULT_NUM_DEMOS = 2000
+__all__ = ["DEFAULT_NUM_DEMOS", "load", "resolve_device", "train"]
 
 
 def resolve_device(device: str) -> torch.device:
@@ -64,11 +65,9 @@ def train(algo: str, world: World | GridNavConfig | str, *, episodes: int | None
     if unknown:
         raise ValueError(f"parts {', '.join(unknown)} do not apply to {algo} (it reuses "
                          f"{', '.join(entry.reuses) or 'none'})")
-    if entry.check_world is not None:
-        entry.check_world(world)
+    settings = (algo_config if algo_config is not None else entry.config_type()).with_budgets(episodes, iterations)
+    settings.check_world(world)
     torch_device = resolve_device(device)
-    settings = entry.with_budgets(algo_config if algo_config is not None else entry.config_type(), episodes,
-                                  iterations)
     if run is None:  # (a resumed run holds its memory already)
         check_training(entry, world, settings, demos, num_demos)
     if entry.demonstrations:
@@ -105,11 +104,22 @@ def demonstrations(world: World, demos: Demonstrations | None, num_demos: int, s
     """The given demonstrations (checked to be of `world`'s environment), or `num_demos` collected from its expert
     (or taken from its demonstrations file)."""
     if demos is None:
-        from rilnav.expert.collect import collect_demonstrations
-
         if world.demonstrations is None:
             world.require_expert("collecting demonstrations")
-        return collect_demonstrations(world, num_demos, seed=seed)
+        return collect(world, num_demos, seed=seed)
     if demos.world.environment() != world.environment():
         raise ValueError("the demonstrations were recorded in another world than the one given")
     return demos
+
+
+def load(run_dir: str | Path, device: str | torch.device = "cpu") -> Any:
+    """The policy saved in `run_dir`, of whichever registered algorithm; raises `CheckpointError` naming what
+    is wrong."""
+    meta, world, tensors = runs.load_run(run_dir)
+    where = Path(run_dir) / runs.WEIGHTS_FILE
+    metrics = runs.read_metrics(run_dir)
+    algo = meta["algo"]
+    if algo not in registry.names():
+        raise runs.CheckpointError(f"{Path(run_dir) / runs.CONFIG_FILE}: unknown algo {algo!r} "
+                                   f"(allowed {', '.join(registry.names())})")
+    return registry.get(algo).policy_type.from_run(meta, world, tensors, metrics, where, device)

@@ -6,13 +6,20 @@ import argparse
 import sys
 from pathlib import Path
 
+import torch
+
+from rilnav.agents import registry
+from rilnav.agents.registry import RIL
+from rilnav.agents.ril.ril import VARIANTS
 from rilnav.atomic import check_writable, make_folder
+from rilnav.cli.main import help_line
 from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.experiments.compare import CompareConfig, check_memory, run_compare, write_outputs
+from rilnav.experiments.compare_report import format_table, paired_lines
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    compare = subparsers.add_parser("compare", help="train RIL and the other learners (RL, IL, DQfD, JSRL, SQIL, "
-                                                   "DAgger, Q-threshold) over seeds and compare them (main job)")
+def add_parsers(subparsers: argparse._SubParsersAction) -> None:
+    compare = subparsers.add_parser("compare", help=help_line("compare"))
     add_world_options(compare)
     compare.add_argument("--quick", action="store_true", help="1 seed, small budgets (a smoke run, about 30 s)")
     compare.add_argument("--seeds", type=int, help="training seeds (default 5; --quick: 1)")
@@ -22,7 +29,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                               "comes first; default: none)")
     compare.add_argument("--num-demos", type=int, help="expert demonstrations for IL (default 2000; --quick: 300)")
     compare.add_argument("--test-maps", type=int, default=500, help="fixed test maps (default 500)")
-    compare.add_argument("--variant", choices=("paper", "guided"), help="RIL variant (default: the better measured)")
+    compare.add_argument("--variant", choices=VARIANTS, help="RIL variant (default: the better measured)")
     compare.add_argument("--small-validation", action="store_true",
                          help="RIL's validation-map work (fine-tuning, DAgger, gate) at --quick's sizes, for slow "
                               "worlds (docs/cli.md)")
@@ -32,8 +39,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--no-learning-check", action="store_true",
                          help="keep a DQN or BC that learned nothing as a row (by default an error, exit 2)")
     compare.add_argument("--algos", nargs="+", metavar="ALGO",
-                         help="the learners to train (default: all of the registry: rl il ril dqfd jsrl sqil dagger "
-                              "threshold)")
+                         help=f"the learners to train (default: all of the registry: {' '.join(registry.learners())})")
     compare.add_argument("--workers", type=int, default=0, help="processes for the seeds (default: one per core)")
     compare.add_argument("--out", default="out/compare", metavar="DIR", help="output folder (default out/compare)")
     compare.add_argument("--json", metavar="FILE", help="also write the JSON results here")
@@ -41,8 +47,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_compare_command(args: argparse.Namespace) -> int:
-    from rilnav.experiments.compare import CompareConfig, check_memory, run_compare, write_outputs
-
     given = {name: getattr(args, name) for name in ("seeds", "episodes", "updates", "num_demos")
              if getattr(args, name) is not None}
     for name, value in given.items():
@@ -61,10 +65,6 @@ def run_compare_command(args: argparse.Namespace) -> int:
     make_folder(out, "--out")
     check_writable(out / "compare.json")
 
-    import torch
-
-    from rilnav.experiments.compare_report import format_table, paired_lines
-
     torch.set_num_threads(1)
     print(f"rilnav compare: {config.seeds} seed(s), RL {config.episodes} episodes, IL {config.num_demos} "
           f"demonstrations, {config.test_maps} test maps", file=sys.stderr)
@@ -76,6 +76,6 @@ def run_compare_command(args: argparse.Namespace) -> int:
     document = run_compare(world, config, out, progress=progress)
     paths = write_outputs(document, out, args.json)
     print(format_table(document["results"]))
-    print("\n".join(paired_lines([pair for pair in document["paired"] if pair["subject"] == "ril"])))
+    print("\n".join(paired_lines([pair for pair in document["paired"] if pair["subject"] == RIL])))
     print(f"wrote {', '.join(str(p) for p in paths.values())} in {document['seconds']:.0f} s")
     return 0

@@ -7,13 +7,18 @@ import json
 import math
 import sys
 
+from tqdm import tqdm
+
 from rilnav import demos
+from rilnav.cli.main import help_line
 from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.demos_minari import export_minari, import_minari
+from rilnav.expert.collect import collect
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("demos", help="expert demonstrations: collect them, inspect a file")
+def add_parsers(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("demos", help=help_line("demos"))
     commands = parser.add_subparsers(title="demos commands", metavar="COMMAND", required=True)
 
     collect = commands.add_parser("collect", help="record the expert planner on training maps")
@@ -58,17 +63,13 @@ def run_collect(args: argparse.Namespace) -> int:
     config.require_expert("collecting demonstrations")
     who = "expert" if getattr(config, "demonstrator", "expert") == "expert" else f"{config.demonstrator} demonstrator"
     demos.check_writable(args.out)
-    from tqdm import tqdm
-
-    from rilnav.expert.collect import collect_demonstrations
-
     with tqdm(total=args.episodes, unit="episode", disable=args.no_progress, file=sys.stderr) as bar:
         def progress(kept: int, attempted: int, successes: int) -> None:
             bar.set_postfix(attempted=attempted, success=f"{successes / attempted:.3f}", refresh=False)
             bar.update(kept - bar.n)
 
-        data = collect_demonstrations(config, args.episodes, seed=args.seed,
-                                      include_failures=args.include_failures, progress=progress)
+        data = collect(config, args.episodes, seed=args.seed,
+                       include_failures=args.include_failures, progress=progress)
     path = demos.save(data, args.out)
     summary = data.summary()
     print(f"wrote {summary['episodes']} episodes, {summary['transitions']} transitions to {path} "
@@ -99,8 +100,6 @@ def run_info(args: argparse.Namespace) -> int:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    from rilnav.demos_minari import export_minari
-
     data = demos.load(args.file)
     dataset = export_minari(data, args.minari, author=args.author, description=args.description)
     print(f"wrote Minari dataset {args.minari} ({data.n_episodes} episodes, {data.n_transitions} steps) "
@@ -109,8 +108,6 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 def run_import(args: argparse.Namespace) -> int:
-    from rilnav.demos_minari import import_minari
-
     demos.check_writable(args.out)
     data = import_minari(args.dataset)
     path = demos.save(data, args.out)

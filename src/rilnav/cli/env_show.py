@@ -7,14 +7,18 @@ import argparse
 import numpy as np
 
 from rilnav.atomic import check_writable
+from rilnav.cli.main import help_line
 from rilnav.cli.world import add_world_options, load_world
-from rilnav.env import render
+from rilnav.env import core, render
 from rilnav.env.config import GridNavConfig
+from rilnav.env.gym_env import GridNavEnv
 from rilnav.memory import Need, require_memory
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("show", help="print a map and play an episode of a random policy")
+def add_parsers(subparsers: argparse._SubParsersAction) -> None:
+    env = subparsers.add_parser("env", help=help_line("env"))
+    env_commands = env.add_subparsers(title="env commands", metavar="COMMAND", required=True)
+    parser = env_commands.add_parser("show", help="print a map and play an episode of a random policy")
     add_world_options(parser, env=False)
     parser.add_argument("--seed", type=int, default=0, help="map seed (the random policy uses it too)")
     parser.add_argument("--gif", metavar="OUT.gif", help="also save the episode as an animated GIF")
@@ -36,9 +40,6 @@ def run(args: argparse.Namespace) -> int:
     if args.gif:
         check_writable(args.gif)
         _check_gif_memory(config)
-    from rilnav.env import core  # here, not at the top: `rilnav --help` needs no Numba
-    from rilnav.env.gym_env import GridNavEnv
-
     env = GridNavEnv(config=config, render_mode="ansi")
     policy = np.random.default_rng(args.seed)
     env.reset(seed=args.seed)

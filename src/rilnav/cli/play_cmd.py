@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from rilnav.cli.main import help_line
 from rilnav.cli.world import add_world_options, load_world
+from rilnav.play import play
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("play", help="play in a window (arrows move, R restarts, Esc quits)")
+def add_parsers(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("play", help=help_line("play"))
     add_world_options(parser, env=False)
     parser.add_argument("--seed", type=int, default=0, help="seed of the first map; each episode takes the next")
     parser.add_argument("--record", metavar="FILE", help="append every finished episode to this demonstrations file")
@@ -16,8 +18,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rilnav.play import play
-
     if args.seed < 0:
         raise ValueError(f"--seed {args.seed} must be >= 0")
     player = play(load_world(args), seed=args.seed, record=args.record)

@@ -8,17 +8,23 @@ import sys
 import time
 from pathlib import Path
 
+import torch
+
 from rilnav.atomic import check_writable, make_folder
+from rilnav.cli.main import help_line
+from rilnav.experiments.backends import backend_session, check_backend
+from rilnav.experiments.compare import check_memory
+from rilnav.experiments.suite import SuiteConfig, load_worlds, run_suite
+from rilnav.worlds import catalog
 
 DEFAULT_DB = "out/suite.db"
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
-    worlds = subparsers.add_parser("worlds", help="list the named worlds of the suite")
+    worlds = subparsers.add_parser("worlds", help=help_line("worlds"))
     worlds.set_defaults(run=run_worlds_command)
 
-    suite = subparsers.add_parser("suite", help="every learner on every named world into a results database "
-                                                "(resumable); `rilnav report` makes the leaderboard")
+    suite = subparsers.add_parser("suite", help=help_line("suite"))
     suite.add_argument("--worlds", nargs="+", metavar="WORLD",
                        help="named worlds or world files (default: all; --quick: default crowded rooms-blind "
                             "transfer)")
@@ -41,8 +47,6 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_worlds_command(args: argparse.Namespace) -> int:
-    from rilnav.worlds import catalog
-
     print(f"{'world':16s} {'expert':>6s}  description")
     for name in catalog.names():
         named = catalog.get(name)
@@ -52,9 +56,6 @@ def run_worlds_command(args: argparse.Namespace) -> int:
 
 
 def run_suite_command(args: argparse.Namespace) -> int:
-    from rilnav.experiments.backends import backend_session, check_backend
-    from rilnav.experiments.suite import SuiteConfig, load_worlds, run_suite
-
     given = {name: getattr(args, name) for name in ("seeds", "test_maps", "episodes", "updates", "num_demos")
              if getattr(args, name) is not None}
     for name, value in given.items():
@@ -64,15 +65,11 @@ def run_suite_command(args: argparse.Namespace) -> int:
     config = SuiteConfig.for_quick(**extra) if args.quick else SuiteConfig(**extra)
     check_backend(args.backend, args.address)
     worlds = load_worlds(config)
-    from rilnav.experiments.compare import check_memory
-
     for named in worlds:  # a world too large for this machine is refused before anything is written
         check_memory(named.world, config.compare_config(named, config.trained))
     db = Path(args.db)
     make_folder(db.parent, "--db's folder")
     check_writable(db)
-
-    import torch
 
     torch.set_num_threads(1)
     start = time.perf_counter()

@@ -4,18 +4,29 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
-from rilnav.atomic import make_folder
+import torch
+from tqdm import tqdm
+
+from rilnav.agents import registry
+from rilnav.atomic import check_writable, make_folder
+from rilnav.cli.main import help_line
 from rilnav.cli.world import add_world_options, load_learning_world
 from rilnav.env.config import GridNavConfig
-from rilnav.experiments.sweep import SWEEPS
+from rilnav.experiments.backends import check_backend, cores
+from rilnav.experiments.leaderboard import build_leaderboard
+from rilnav.experiments.report import build_report
+from rilnav.experiments.store import ResultsStore
+from rilnav.experiments.suite import suite_worlds
+from rilnav.experiments.sweep import AXES, SWEEPS, SweepConfig, check_memory, parse_range, run_sweeps
 
 DEFAULT_DB = "out/results.db"
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
-    sweep = subparsers.add_parser("sweep", help="run one of the paper's sweeps into a results database (resumable)")
+    sweep = subparsers.add_parser("sweep", help=help_line("sweep"))
     sweep.add_argument("sweep", choices=SWEEPS,
                        help="the x axis: training episodes, gradient updates or demonstrations")
     sweep.add_argument("--range", metavar="START:STOP:STEP", help="x values (default: the paper's axis)")
@@ -23,20 +34,19 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     _add_run_options(sweep)
     sweep.set_defaults(run=run_sweep_command)
 
-    results = subparsers.add_parser("results", help="work with a results database")
+    results = subparsers.add_parser("results", help=help_line("results"))
     results_commands = results.add_subparsers(title="results commands", metavar="COMMAND", required=True)
     export = results_commands.add_parser("export", help="write a results database's rows as CSV")
     export.add_argument("db", metavar="FILE", help="results database")
     export.add_argument("--csv", required=True, metavar="OUT", help="CSV file to write")
     export.set_defaults(run=run_export_command)
 
-    report = subparsers.add_parser("report", help="figures and REPORT.md from a sweep database, LEADERBOARD.md from "
-                                                 "a suite database")
+    report = subparsers.add_parser("report", help=help_line("report"))
     report.add_argument("db", metavar="FILE", help="results database")
     report.add_argument("--out", required=True, metavar="DIR", help="folder for the figures and REPORT.md")
     report.set_defaults(run=run_report_command)
 
-    reproduce = subparsers.add_parser("reproduce", help="the three sweeps and the report in one command")
+    reproduce = subparsers.add_parser("reproduce", help=help_line("reproduce"))
     reproduce.add_argument("--out", metavar="DIR",
                            help="folder for results.db and the report (default out/reproduce; --quick: "
                                 "out/reproduce-quick)")
@@ -51,10 +61,10 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, help="training seeds per point (default 5; --quick: 2)")
     parser.add_argument("--test-maps", type=int, help="fixed test maps (default 500; --quick: 200)")
     parser.add_argument("--algos", nargs="+", metavar="ALGO",
-                        help="the algorithms to run, each on a sweep its registry entry allows (episodes: rl il ril "
-                             "dqfd jsrl sqil dagger threshold; iterations: rl ril dqfd jsrl sqil threshold; demos: "
-                             "il ril dqfd jsrl sqil dagger threshold); default: the paper's (episodes rl il ril, iterations rl ril, demos il "
-                             "ril)")
+                        help="the algorithms to run, each on a sweep its registry entry allows ("
+                             + "; ".join(f"{sweep}: {' '.join(_allowed(sweep))}" for sweep in SWEEPS)
+                             + "); default: the paper's ("
+                             + ", ".join(f"{sweep} {' '.join(AXES[sweep].algos)}" for sweep in SWEEPS) + ")")
     parser.add_argument("--backend", default="process", choices=("process", "ray"),
                         help="process: a local process pool (default); ray: Ray tasks")
     parser.add_argument("--workers", type=int, default=0, help="processes or Ray CPUs (default: one per core)")
@@ -63,8 +73,6 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _configs(args: argparse.Namespace, sweeps: tuple[str, ...], xs: tuple[int, ...] = ()) -> list:
-    from rilnav.experiments.sweep import SweepConfig
-
     for name in ("seeds", "test_maps"):
         value = getattr(args, name)
         if value is not None and value < 1:
@@ -78,34 +86,33 @@ def _configs(args: argparse.Namespace, sweeps: tuple[str, ...], xs: tuple[int, .
     return [make(sweep, **given, algos=algos) for sweep, algos in _algos(args.algos, sweeps).items()]
 
 
+def _allowed(sweep: str) -> tuple[str, ...]:
+    """The algorithms whose registry entry allows this sweep."""
+    return tuple(name for name in registry.names() if sweep in registry.get(name).sweep_axes)
+
+
 def _algos(chosen: list[str] | None, sweeps: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
     """sweep -> the `--algos` it runs: all of them for one sweep (`SweepConfig` refuses one that does not apply);
     for several (`reproduce`), those each sweep allows, refusing a name none allows or a sweep left with none."""
     chosen = tuple(dict.fromkeys(chosen or ()))
     if not chosen or len(sweeps) == 1:
         return {sweep: chosen for sweep in sweeps}
-    from rilnav.agents import registry
-
-    def allows(sweep: str) -> tuple[str, ...]:
-        return tuple(name for name in registry.names() if sweep in registry.get(name).sweep_axes)
 
     runnable = [name for name in registry.names() if set(registry.get(name).sweep_axes) & set(sweeps)]
     for name in chosen:
         if name not in runnable:
             known = "runs on none of these sweeps" if name in registry.names() else "is unknown"
             raise ValueError(f"--algos {name} {known}: allowed {', '.join(runnable)}")
-    per_sweep = {sweep: tuple(name for name in chosen if name in allows(sweep)) for sweep in sweeps}
+    per_sweep = {sweep: tuple(name for name in chosen if name in _allowed(sweep)) for sweep in sweeps}
     for sweep, algos in per_sweep.items():
         if not algos:
             raise ValueError(f"--algos {' '.join(chosen)} leaves the {sweep} sweep with no algorithm (it allows "
-                             f"{', '.join(allows(sweep))})")
+                             f"{', '.join(_allowed(sweep))})")
     return per_sweep
 
 
 def _checked_world(args: argparse.Namespace) -> GridNavConfig:
     """The world, after the backend is checked: everything that can be refused is, before a file is made."""
-    from rilnav.experiments.backends import check_backend
-
     world = load_learning_world(args)
     check_backend(args.backend, args.address)
     return world
@@ -113,24 +120,14 @@ def _checked_world(args: argparse.Namespace) -> GridNavConfig:
 
 def _check_memory(args: argparse.Namespace, configs: list, world: GridNavConfig) -> None:
     """The sweeps' memory, with as many tasks at once as there will be workers here, before any file is made."""
-    from rilnav.experiments.backends import cores
-    from rilnav.experiments.sweep import check_memory
-
     tasks = sum(config.seeds for config in configs)
     local = args.backend == "process" or args.address is None  # (a Ray cluster's workers have their own memory)
     check_memory(world, configs, min(tasks, args.workers or cores()) if local else 1)
 
 
 def _run(args: argparse.Namespace, configs: list, db: Path, world: GridNavConfig) -> int:
-    from tqdm import tqdm
-
-    from rilnav.atomic import check_writable
-    from rilnav.experiments.sweep import run_sweeps
-
     make_folder(db.parent, "--db's folder")
     check_writable(db)
-
-    import torch
 
     torch.set_num_threads(1)
     names = ", ".join(config.sweep for config in configs)
@@ -158,8 +155,6 @@ def _run(args: argparse.Namespace, configs: list, db: Path, world: GridNavConfig
 
 
 def run_sweep_command(args: argparse.Namespace) -> int:
-    from rilnav.experiments.sweep import parse_range
-
     xs = parse_range(args.range) if args.range is not None else ()
     configs = _configs(args, (args.sweep,), xs)
     world = _checked_world(args)
@@ -168,19 +163,12 @@ def run_sweep_command(args: argparse.Namespace) -> int:
 
 
 def run_export_command(args: argparse.Namespace) -> int:
-    from rilnav.experiments.store import ResultsStore
-
     count = ResultsStore(args.db, create=False).export_csv(args.csv)
     print(f"wrote {count} row(s) to {args.csv}", file=sys.stderr)
     return 0
 
 
 def run_report_command(args: argparse.Namespace) -> int:
-    from rilnav.experiments.leaderboard import build_leaderboard
-    from rilnav.experiments.report import build_report
-    from rilnav.experiments.store import ResultsStore
-    from rilnav.experiments.suite import suite_worlds
-
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
@@ -196,10 +184,6 @@ def run_report_command(args: argparse.Namespace) -> int:
 
 
 def run_reproduce_command(args: argparse.Namespace) -> int:
-    import time
-
-    from rilnav.experiments.report import build_report
-
     start = time.perf_counter()
     out = Path(args.out or ("out/reproduce-quick" if args.quick else "out/reproduce"))
     if out.exists() and not out.is_dir():

@@ -6,36 +6,52 @@ import argparse
 import hashlib
 import importlib.util
 import json
+import signal
 import sys
-from dataclasses import replace
 from pathlib import Path
 
+import torch
+from tqdm import tqdm
+
+from rilnav.agents import registry
+from rilnav.agents.api import DEFAULT_NUM_DEMOS, load, resolve_device, train
+from rilnav.agents.base.needs import check_training, evaluation_needs
+from rilnav.agents.dqn.training_checkpoint import CHECKPOINT_FILE, Checkpointer, checkpoint_job, load_checkpoint
+from rilnav.agents.ril.ril import DQN_PHASE, VARIANTS
 from rilnav.atomic import atomic_write, check_writable, make_folder
+from rilnav.cli.main import help_line
 from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.demos import load as load_demos
+from rilnav.evaluate import evaluate
+from rilnav.expert.collect import collect
+from rilnav.memory import require_memory
 from rilnav.rollout import METRIC_KEYS
 from rilnav.seeds import MAX_DATASET_SEED, RANGE_SIZE
 
 
+def _listed(names: tuple[str, ...]) -> str:
+    return ", ".join(names)
+
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.add_parser("train", help="train a registered algorithm: rl (DQN), il (behaviour cloning), "
-                                                "ril, dqfd, jsrl, sqil, dagger, threshold, qtable")
-    train.add_argument("algo", metavar="ALGO", help="a registered algorithm (rilnav.agents.registry): rl, il, ril, "
-                                                    "dqfd, jsrl, sqil, dagger, threshold, qtable; an unknown name is "
-                                                    "refused "
-                                                    "listing them")
+    summaries = "; ".join(f"{name}: {registry.get(name).summary}" for name in registry.names())
+    train = subparsers.add_parser("train", help=help_line("train"),
+                                  description=f"Train a registered algorithm. {summaries}.")
+    train.add_argument("algo", metavar="ALGO", choices=registry.names(),
+                       help=f"a registered algorithm: {_listed(registry.names())}")
     train.add_argument("--out", metavar="RUN_DIR", help="run directory to write (required unless --resume)")
     add_world_options(train)
-    train.add_argument("--episodes", type=int, help="training episodes (rl, ril, dqfd, jsrl, sqil, threshold, qtable)")
-    train.add_argument("--iterations", type=int, help="gradient updates (rl, il, dqfd, jsrl, sqil; ril: its RL part)")
+    train.add_argument("--episodes", type=int, help=f"training episodes ({_listed(registry.applies_to('episodes'))})")
+    train.add_argument("--iterations", type=int,
+                       help=f"gradient updates ({_listed(registry.applies_to('iterations'))}; RIL: its RL part)")
     demos = train.add_mutually_exclusive_group()
-    demos.add_argument("--demos", metavar="FILE", help="demonstrations file for il, ril, dqfd, jsrl, sqil, dagger, threshold")
-    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for il, ril, dqfd, jsrl, sqil, dagger, "
-                                                        "threshold "
-                                                        "(default 2000)")
-    train.add_argument("--variant", choices=("paper", "guided"),
-                       help="ril only: RL and IL trained apart (paper) or IL guiding RL (guided); default: the "
-                            "better measured")
+    demos.add_argument("--demos", metavar="FILE",
+                       help=f"demonstrations file for {_listed(registry.demonstration_algorithms())}")
+    demos.add_argument("--num-demos", type=int, help="expert episodes to collect for "
+                       f"{_listed(registry.demonstration_algorithms())} (default {DEFAULT_NUM_DEMOS})")
+    train.add_argument("--variant", choices=VARIANTS,
+                       help=f"{_listed(registry.applies_to('variant'))} only: RL and IL trained apart (paper) or IL "
+                            "guiding RL (guided); default: the better measured")
     train.add_argument("--seed", type=int, default=0, help="training seed (also picks the training maps)")
     train.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"))
     train.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard scalars here (needs tensorboard)")
@@ -44,8 +60,8 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
                        help="save the policy even if it learned nothing (BC at the majority action's accuracy, DQN "
                             "no better than random actions; by default that is an error, exit 2)")
     train.add_argument("--checkpoint-every", type=int, metavar="N",
-                       help="online learners (rl, ril, dqfd, jsrl, sqil): write RUN_DIR/checkpoint.safetensors "
-                            "every N training episodes (Ctrl-C always writes one)")
+                       help=f"online learners ({_listed(registry.online_algorithms())}): write "
+                            "RUN_DIR/checkpoint.safetensors every N training episodes (Ctrl-C always writes one)")
     train.add_argument("--no-checkpoint-replay", action="store_true",
                        help="online learners: leave the replay buffer out of checkpoints (smaller; a resumed run then "
                             "differs)")
@@ -54,11 +70,11 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
                             "from it)")
     train.set_defaults(run=run_train)
 
-    evaluate = subparsers.add_parser("eval", help="evaluate a run directory on the fixed test maps")
-    evaluate.add_argument("run_dir", metavar="RUN_DIR")
-    evaluate.add_argument("--test-maps", type=int, default=500, help="number of test maps (default 500)")
-    evaluate.add_argument("--json", metavar="OUT", help="also write the metrics as JSON")
-    evaluate.set_defaults(run=run_eval)
+    eval_parser = subparsers.add_parser("eval", help=help_line("eval"))
+    eval_parser.add_argument("run_dir", metavar="RUN_DIR")
+    eval_parser.add_argument("--test-maps", type=int, default=500, help="number of test maps (default 500)")
+    eval_parser.add_argument("--json", metavar="OUT", help="also write the metrics as JSON")
+    eval_parser.set_defaults(run=run_eval)
 
 
 def _flag(name: str) -> str:
@@ -66,8 +82,6 @@ def _flag(name: str) -> str:
 
 
 def _check_counts(args: argparse.Namespace) -> None:
-    from rilnav.agents import registry
-
     registry.get(args.algo)  # an unknown name: one line listing the registered ones
     for name in ("episodes", "iterations", "num_demos"):
         value = getattr(args, name)
@@ -105,7 +119,7 @@ def _tensorboard(directory: str | None):
     if directory is None:
         return None
     try:
-        from torch.utils.tensorboard import SummaryWriter
+        from torch.utils.tensorboard import SummaryWriter  # optional dependency: tensorboard
     except ImportError:
         raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard") from None
     make_folder(directory, "--tensorboard")
@@ -125,17 +139,10 @@ def _checked_run_dir(out: Path) -> Path:
 
 def run_train(args: argparse.Namespace) -> int:
     _check_counts(args)
-    from rilnav.agents import registry
-
     if registry.get(args.algo).online:
         return _run_checkpointed(args)
     world = load_learning_world(args)  # offline learners: seconds, no progress bar, no checkpoints
     out = _checked_run_dir(Path(args.out))
-    import torch
-
-    from rilnav.agents.api import resolve_device, train
-    from rilnav.demos import load as load_demos
-
     torch.set_num_threads(1)
     resolve_device(args.device)
     demos = load_demos(args.demos) if args.demos else None
@@ -150,21 +157,14 @@ def run_train(args: argparse.Namespace) -> int:
 
 def _learning_check(config, args: argparse.Namespace):
     """`config`, with its learning checks off under `--no-learning-check` (refused for an algorithm without one)."""
-    from rilnav.agents import registry
-
     if not args.no_learning_check:
         return config
-    unchecked = registry.get(args.algo).unchecked
-    if unchecked is not None:
-        return unchecked(config)
-    if "check_learning" in getattr(config, "__dataclass_fields__", {}):  # an entry that names no `unchecked`
-        return replace(config, check_learning=False)
-    raise ValueError(f"--no-learning-check does not apply to {args.algo} (it has no learning check)")
+    if not config.has_learning_check():
+        raise ValueError(f"--no-learning-check does not apply to {args.algo} (it has no learning check)")
+    return config.unchecked()
 
 
 def _progress_bar(args: argparse.Namespace, total: int | None, shown: bool, initial: int = 0):
-    from tqdm import tqdm
-
     return tqdm(total=total, initial=initial, unit="episode", disable=args.no_progress or not shown, file=sys.stderr)
 
 
@@ -194,8 +194,6 @@ class _Stop(Exception):
 
 def _interrupted(algo: str, out: Path, checkpointer, whole: bool) -> int:
     """After Ctrl-C: save the DQN state if it is whole, say where things stand, exit status 130."""
-    from rilnav.agents.training_checkpoint import CHECKPOINT_FILE
-
     path = checkpointer.save() if whole else None
     resume = f"resume with: rilnav train {algo} --resume {out}"
     if path is not None:
@@ -210,25 +208,18 @@ def _interrupted(algo: str, out: Path, checkpointer, whole: bool) -> int:
 
 def _demos_job(args: argparse.Namespace, world, seed: int) -> tuple[object, dict]:
     """RIL's demonstrations and how to get them again on resume (the file and its SHA-256, or a collection)."""
-    from rilnav.agents.api import DEFAULT_NUM_DEMOS
-    from rilnav.demos import load as load_demos
-    from rilnav.expert.collect import collect_demonstrations
-
     if args.demos:
         path = Path(args.demos).resolve()
         demos = load_demos(path)
         _check_demos_world(args, demos, world)
         return demos, {"demos_file": str(path), "demos_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     num_demos = args.num_demos or DEFAULT_NUM_DEMOS
-    return collect_demonstrations(world, num_demos, seed=seed), {"num_demos": num_demos}
+    return collect(world, num_demos, seed=seed), {"num_demos": num_demos}
 
 
 def _demos_again(job: dict, world, seed: int):
-    from rilnav.demos import load as load_demos
-    from rilnav.expert.collect import collect_demonstrations
-
     if "demos_file" not in job:
-        return collect_demonstrations(world, int(job["num_demos"]), seed=seed)
+        return collect(world, int(job["num_demos"]), seed=seed)
     path = Path(job["demos_file"])
     if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != job.get("demos_sha256"):
         raise ValueError(f"the run's demonstrations {path} are missing or changed since the checkpoint")
@@ -236,19 +227,10 @@ def _demos_again(job: dict, world, seed: int):
 
 
 def _run_checkpointed(args: argparse.Namespace) -> int:
-    """Online learners (rl, ril, dqfd, jsrl, sqil) with checkpoints of their DQN training: every --checkpoint-every
+    """Online learners (the registry's `online` entries) with checkpoints of their DQN training: every --checkpoint-every
     episodes, and on Ctrl-C (then exit 130); --resume goes on. What comes before the DQN's first step (DQfD's
     pre-training, JSRL's guide) or after its last (RIL's later phases) is redone on resume, from the same
     demonstrations."""
-    import signal
-
-    import torch
-
-    from rilnav.agents import registry
-    from rilnav.agents.api import resolve_device, train
-    from rilnav.agents.limits import check_training
-    from rilnav.agents.training_checkpoint import CHECKPOINT_FILE, Checkpointer, checkpoint_job, load_checkpoint
-
     torch.set_num_threads(1)
     device = resolve_device(args.device)
     entry = registry.get(args.algo)
@@ -261,12 +243,12 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         if not (out / CHECKPOINT_FILE).is_file() and (out / "model.safetensors").is_file():
             raise ValueError(f"{out} is a finished run: it has no checkpoint left to resume from")
         world, dqn, seed, run = load_checkpoint(out / CHECKPOINT_FILE, device)
-        job = checkpoint_job(out / CHECKPOINT_FILE)
+        job = checkpoint_job(out / CHECKPOINT_FILE, registry.online_algorithms())
         if job["algo"] != args.algo:
             raise ValueError(f"{out} holds a {job['algo']} training: resume it with rilnav train {job['algo']}")
         config = dqn
         if entry.demonstrations:
-            config = entry.config_type.from_dict(job["config"] if "config" in job else job["ril"])
+            config = entry.config_type.from_dict(job["config"] if "config" in job else job[job["algo"]])
             demos = _demos_again(job, world, seed)
         print(f"resuming {out} at episode {run.log.episodes} ({run.log.updates} updates)", file=sys.stderr)
     else:
@@ -274,23 +256,23 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         _checked_run_dir(out)
         job = {"algo": args.algo}
         config = entry.config_type(**({"variant": args.variant} if args.variant else {}))
-        config = _learning_check(entry.with_budgets(config, args.episodes, args.iterations), args)
+        config = _learning_check(config.with_budgets(args.episodes, args.iterations), args)
         if entry.demonstrations:
             if not args.demos:  # an estimate before collecting, the exact need once the demonstrations exist
                 check_training(entry, world, config, num_demos=args.num_demos)
             demos, source = _demos_job(args, world, seed)
             job.update(config=config.to_dict(), **source)
-        dqn = entry.dqn_of(config)
+        dqn = config.run_dqn
         check_training(entry, world, config, demos)
     writer = _tensorboard(args.tensorboard)
     make_folder(out, "--out")
     checkpointer = Checkpointer(out / CHECKPOINT_FILE, world, dqn, seed, args.checkpoint_every,
                                 replay=not args.no_checkpoint_replay, start_episodes=run.log.episodes if run else 0,
                                 job=job)
-    state = {"phase": "rl", "stop": False}  # (RIL names its phases as they start: `on_phase`)
+    state = {"phase": DQN_PHASE, "stop": False}  # (RIL names its phases as they start: `on_phase`)
 
     def on_interrupt(signum, frame) -> None:
-        if state["phase"] == "rl" and not state["stop"]:
+        if state["phase"] == DQN_PHASE and not state["stop"]:
             state["stop"] = True  # DQN: stop at the end of this step, where the state is whole
         else:
             raise KeyboardInterrupt  # any other phase, or a second Ctrl-C: now
@@ -313,7 +295,7 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
     except _Stop:  # raised at the end of a DQN step: the state is whole
         return _interrupted(args.algo, out, checkpointer, whole=True)
     except KeyboardInterrupt:  # whole unless it came in the middle of a DQN step (a second Ctrl-C)
-        return _interrupted(args.algo, out, checkpointer, whole=state["phase"] != "rl")
+        return _interrupted(args.algo, out, checkpointer, whole=state["phase"] != DQN_PHASE)
     finally:
         signal.signal(signal.SIGINT, previous)
         if writer is not None:
@@ -329,13 +311,6 @@ def run_eval(args: argparse.Namespace) -> int:
         raise ValueError(f"--test-maps {args.test_maps} is out of range: allowed 1..{RANGE_SIZE}")
     if args.json:
         check_writable(args.json)
-    import torch
-
-    from rilnav.agents.limits import evaluation_needs
-    from rilnav.agents.policies import load
-    from rilnav.evaluate import evaluate
-    from rilnav.memory import require_memory
-
     torch.set_num_threads(1)
     policy = load(args.run_dir)
     require_memory(evaluation_needs(policy, policy.world, args.test_maps, "--test-maps"),

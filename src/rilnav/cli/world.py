@@ -12,8 +12,10 @@ import argparse
 import tomllib
 from pathlib import Path
 
+from rilnav.env import core
 from rilnav.env.config import GridNavConfig
-from rilnav.worlds import World, as_world, make
+from rilnav.expert.collect import file_demonstrations
+from rilnav.worlds import World, as_world, catalog, make
 
 LEARNING_OBS_MODE = "egocentric"
 
@@ -48,8 +50,6 @@ def load_world(args: argparse.Namespace) -> GridNavConfig:
             config = config.replace(layout=text)
         except ValueError as error:
             raise ValueError(f"layout file {path}: {error}") from None
-    from rilnav.env import core
-
     core.reset(config, [0])  # a world that cannot make a map is refused here, before any output exists
     return config
 
@@ -74,15 +74,11 @@ def load_learning_world(args: argparse.Namespace) -> World:
 
 def _named_world(args: argparse.Namespace) -> World:
     """The training world of `--world` (for a transfer world, the one its learners train in)."""
-    from rilnav.worlds import catalog
-
     if args.config or args.layout or getattr(args, "env", None):
         raise ValueError("--world names the whole world: drop --config, --layout and --env")
     world = catalog.get(args.world).world
     world.check()
     if world.demonstrations is not None:
-        from rilnav.expert.collect import file_demonstrations
-
         file_demonstrations(world)  # a changed, malformed or foreign file is refused before any output exists
     return world
 

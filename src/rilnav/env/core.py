@@ -29,6 +29,7 @@ from numba import njit
 from rilnav.env.config import GridNavConfig, wall_lines
 from rilnav.env.counter_rng import STREAM_MAP, STREAM_MOVERS, draw_key, key_below
 from rilnav.env.reach import COL_DELTA, ROW_DELTA, is_reachable_with
+from rilnav.seeds import as_seeds
 
 ACTIONS = ("up", "down", "left", "right")
 COLLISION_CAUSES = ("none", "obstacle", "agent", "wall")
@@ -469,27 +470,6 @@ def episode_bytes(config: GridNavConfig) -> int:
     obs = int(np.prod(observation_shape(config))) * observation_dtype(config).itemsize
     cells = config.height * config.width
     return obs + 5 * cells + 8 * config.n_agents + 64
-
-
-def as_seeds(seeds: np.ndarray | list[int]) -> np.ndarray:
-    """Seeds as a (B,) uint64 array; each must be an integer in [0, 2**64)."""
-    if isinstance(seeds, np.ndarray):
-        if seeds.ndim != 1 or seeds.size == 0:
-            raise ValueError(f"seeds must be a non-empty 1-D sequence of integers, got shape {seeds.shape}")
-        if not np.issubdtype(seeds.dtype, np.integer):
-            raise ValueError(f"seeds must be integers, got dtype {seeds.dtype}")
-        if np.issubdtype(seeds.dtype, np.signedinteger) and (seeds < 0).any():
-            raise ValueError(f"seeds must be >= 0, got {seeds[seeds < 0][0]}")
-        return seeds.astype(np.uint64)
-    values = list(seeds)  # Python ints: NumPy would turn a mix of small and > int64 values into floats
-    if not values:
-        raise ValueError("seeds must be a non-empty 1-D sequence of integers, got none")
-    for value in values:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise ValueError(f"seeds must be integers, got {value!r}")
-        if not 0 <= int(value) < 2**64:
-            raise ValueError(f"seeds must be >= 0 and < 2**64, got {value}")
-    return np.array([int(value) for value in values], dtype=np.uint64)
 
 
 def _raise_map_failure(state: EnvState, failed: int) -> None:

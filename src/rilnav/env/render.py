@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from PIL import Image
 
 from rilnav.atomic import atomic_write, check_writable
 from rilnav.env.layouts import grid_to_text
@@ -29,7 +30,7 @@ MOVER = (50, 110, 210)
 
 def _pygame() -> Any:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-    import pygame
+    import pygame  # lazy: pygame starts SDL and greets on stdout; headless use never needs it
 
     return pygame
 
@@ -99,8 +100,6 @@ class Window:
 
 def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 8) -> Path:
     """Write RGB frames as an animated GIF, atomically (a temporary file in the same folder, then rename)."""
-    from PIL import Image
-
     if not frames:
         raise ValueError("no frames to save")
     path = check_writable(path)

@@ -5,6 +5,7 @@ results."""
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import signal
@@ -61,8 +62,6 @@ def init_worker(coordinator: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if sys.platform.startswith("linux"):
-        import ctypes
-
         pr_set_pdeathsig = 1
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
         if os.getppid() != coordinator:  # it died before the line above
@@ -88,7 +87,7 @@ def _run_pool(function: Callable[..., Any], tasks: Sequence[tuple], on_result: C
 
 def _start_ray(workers: int, address: str | None) -> None:
     """Start a local Ray with `workers` CPUs (0: one per core), or connect to the cluster at `address`."""
-    import ray
+    import ray  # optional dependency: rilnav[ray]
 
     options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
     if address is None:
@@ -108,7 +107,7 @@ def backend_session(backend: str, workers: int = 0, address: str | None = None) 
     if backend != "ray":
         yield
         return
-    import ray
+    import ray  # optional dependency: rilnav[ray]
 
     if ray.is_initialized():
         yield
@@ -122,7 +121,7 @@ def backend_session(backend: str, workers: int = 0, address: str | None = None) 
 
 def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Callable[[Any], None], workers: int,
              address: str | None, retries: int = 0) -> None:
-    import ray
+    import ray  # optional dependency: rilnav[ray]
 
     with backend_session("ray", workers, address):
         remote = ray.remote(num_cpus=1, max_retries=retries)(function)

@@ -16,21 +16,40 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from rilnav._version import __version__
+from rilnav.agents import registry
+from rilnav.agents.api import load, train
+from rilnav.agents.base import needs
+from rilnav.agents.bc.bc import BCConfig
+from rilnav.agents.dqn.dqn import DQNConfig
+from rilnav.agents.integration.gate import IntegratedPolicy
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.integration.gate_selection import REFERENCES
+from rilnav.agents.registry import IL, RIL, RL
+from rilnav.agents.ril.ril import DEFAULT_VARIANT, VARIANTS, RILConfig
 from rilnav.atomic import atomic_write
 from rilnav.checks import require_bools, require_ints
-from rilnav.worlds import World, as_world
+from rilnav.env.render import save_gif
+from rilnav.evaluate import evaluate, run_episodes
 from rilnav.experiments import compare_report, gate_study
 from rilnav.experiments.backends import cores, run_tasks
+from rilnav.experiments.gate_analysis import gate_map_figure
 from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import metric_bounds, summarise
+from rilnav.expert.collect import collect
+from rilnav.memory import require_memory
+from rilnav.policy import RandomPolicy
+from rilnav.rollout import policy_choice, rollout
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
+from rilnav.worlds import World
+from rilnav.worlds.gridnav import GridNavWorld
+
 
 def algorithms(chosen: tuple[str, ...] = ()) -> tuple[str, ...]:
     """What compare trains: `chosen` (default: every registered learner that learns in any world,
     `registry.learners()`), in registry order, so an algorithm comes after those it reuses."""
-    from rilnav.agents import registry
-
     learners = registry.learners()
     unknown = [name for name in chosen if name not in learners]
     if unknown:
@@ -42,7 +61,7 @@ ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
 """RIL's fine-tuned RL and IL parts alone, and its mixture with w fixed at 0.5: where its gain comes from."""
 
 
-ABLATION_PAIRS = (("ril_il_part", "il"), ("ril_fixed_0.5", "ril_il_part"), ("ril_rl_part", "rl"))
+ABLATION_PAIRS = (("ril_il_part", IL), ("ril_fixed_0.5", "ril_il_part"), ("ril_rl_part", RL))
 """Each step of RIL's gain, paired: DAgger (its IL part against BC), the even mixture (against the IL part),
 RL fine-tuning (its RL part against DQN)."""
 
@@ -51,9 +70,9 @@ def compared_pairs(algos: tuple[str, ...] | None = None) -> list[tuple[str, str]
     """The paired comparisons of the report: RIL against every other learner, its gate against w = 0.5, then
     the steps of `ABLATION_PAIRS` (those whose two sides were trained; none without RIL)."""
     algos = algorithms() if algos is None else algos
-    if "ril" not in algos:
+    if RIL not in algos:
         return []
-    return [("ril", name) for name in algos if name != "ril"] + [("ril", "ril_fixed_0.5")] + \
+    return [(RIL, name) for name in algos if name != RIL] + [(RIL, "ril_fixed_0.5")] + \
         [(a, b) for a, b in ABLATION_PAIRS if b in algos or b in ABLATIONS]
 
 
@@ -99,8 +118,6 @@ class CompareConfig:
         require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)  # one dataset's training maps
         require_ints(self, ("workers",), low=0)
         require_bools(self, ("quick", "small_validation", "check_learning", "gate_study"))
-        from rilnav.agents.ril import VARIANTS
-
         if self.variant is not None and self.variant not in VARIANTS:
             raise ValueError(f"variant={self.variant!r} is unknown: allowed {' or '.join(VARIANTS)}")
         if isinstance(self.algos, str) or not all(isinstance(name, str) for name in self.algos):
@@ -122,11 +139,6 @@ class CompareConfig:
 def ril_config(config: CompareConfig):
     """RIL's config in a comparison: these budgets, and the small validation budgets with `quick` or
     `small_validation`."""
-    from rilnav.agents.gate_training import GateConfig
-    from rilnav.agents.il import BCConfig
-    from rilnav.agents.ril import DEFAULT_VARIANT, RILConfig
-    from rilnav.agents.rl import DQNConfig
-
     ril = RILConfig(variant=config.variant or DEFAULT_VARIANT,
                     dqn=DQNConfig(episodes=config.episodes, iterations=config.updates,
                                    check_learning=config.check_learning),
@@ -145,23 +157,17 @@ def ril_config(config: CompareConfig):
 def check_memory(world: World, config: CompareConfig) -> None:
     """Refuse, in one line, a comparison whose largest learner and the test maps would not fit in memory with
     its seeds run `workers` at a time (checked before anything is written)."""
-    from rilnav.agents import limits, registry
-    from rilnav.memory import require_memory
-
     ril = ril_config(config)
-    runs = [limits.training_needs(registry.get(name), world, matched_config(name, ril), num_demos=config.num_demos)
+    runs = [needs.training_needs(registry.get(name), world, matched_config(name, ril), num_demos=config.num_demos)
             for name in config.trained]
-    peak = max(runs, key=lambda needs: sum(need.bytes for need in needs))
-    require_memory([*peak, *limits.played_need(world, config.test_maps, 2, "--test-maps")],
+    peak = needs.heaviest(*runs)
+    require_memory([*peak, *needs.played_need(world, config.test_maps, 2, "--test-maps")],
                    f"compare over {config.seeds} seed(s)", processes=min(config.seeds, config.workers or cores()))
 
 
 def matched_config(name: str, ril) -> object:
     """The config of `name` in a comparison whose RIL config is `ril`: the same DQN and BC, so equal budgets."""
-    from rilnav.agents import registry
-
-    entry = registry.get(name)
-    return entry.matched(ril) if entry.matched is not None else entry.config_type()
+    return registry.get(name).config_type.matched(ril)
 
 
 def train_learners(world: World, config: CompareConfig, seed: int, given: dict[str, object] | None = None
@@ -170,19 +176,13 @@ def train_learners(world: World, config: CompareConfig, seed: int, given: dict[s
     each one's training seconds (the suite calls this too). `given`: policies already trained with this seed in the
     same environment (the suite's demonstration-free learners, shared by worlds that differ in their demonstrator),
     which the others reuse as if trained here; they are returned with the rest, without seconds."""
-    import torch
-
-    from rilnav.agents import registry
-    from rilnav.agents.api import train
-    from rilnav.expert.collect import collect_demonstrations
-
     torch.set_num_threads(1)
     seconds: dict[str, float] = {}
     ril = ril_config(config)
     policies: dict[str, object] = dict(given or {})
     to_train = [name for name in config.trained if name not in policies]
     needs_demos = any(registry.get(name).demonstrations for name in to_train)
-    demos = collect_demonstrations(world, config.num_demos, seed=seed) if needs_demos else None
+    demos = collect(world, config.num_demos, seed=seed) if needs_demos else None
     # An algorithm that reuses others (RIL: the seed's IL and, in the paper variant, RL; JSRL: IL as its guide;
     # DAgger: IL, and RIL's label counts) starts from them: its extra cost is its own work, which the report lists.
     for name in to_train:
@@ -198,13 +198,10 @@ def train_learners(world: World, config: CompareConfig, seed: int, given: dict[s
 def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
     """Train every learner of the registry with one seed and evaluate them on the test maps (runs in a worker
     process)."""
-    from rilnav.agents.gate import IntegratedPolicy
-    from rilnav.evaluate import run_episodes
-
     start = time.perf_counter()
     policies, seconds = train_learners(world, config, seed)
     maps = world.seeds.test(config.test_maps)
-    extra, ril = {}, policies.get("ril")
+    extra, ril = {}, policies.get(RIL)
     if ril is not None:  # where RIL's gain comes from: its fine-tuned parts alone, and its mixture at w = 0.5
         even = IntegratedPolicy(ril.rl, ril.il, ril.gate, ril.temperature, fixed_weight=0.5)
         extra = {"ril_rl_part": ril.rl, "ril_il_part": ril.il, "ril_fixed_0.5": even}
@@ -230,8 +227,9 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
                 "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
                 "dagger_transitions": ril.metrics["dagger_transitions"],
                 "gate_kept": ril.metrics["gate_training"]["kept"], **gate_details}
-    if "dagger" in policies:
-        row["dagger_labels"] = policies["dagger"].metrics["dagger_labels"]
+    for policy in policies.values():  # DAgger's labels per round, matched to RIL's
+        if "dagger_labels" in getattr(policy, "metrics", {}):
+            row["dagger_labels"] = policy.metrics["dagger_labels"]
     return row
 
 
@@ -239,9 +237,6 @@ def warm_up(world: World) -> None:
     """The expert and a random policy on two test maps, the results dropped: compiles the world's Numba kernels
     (or loads them from Numba's cache) in this process before any seed starts, so the workers spawned next load
     them from the cache instead of each compiling them (docs/BENCHMARKS.md, "Startup")."""
-    from rilnav.evaluate import evaluate
-    from rilnav.policy import RandomPolicy
-
     maps = world.seeds.test(2)
     expert = world.expert()
     if expert is not None:
@@ -252,12 +247,7 @@ def warm_up(world: World) -> None:
 def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
                 progress: Callable[[dict], None] | None = None) -> dict:
     """Run the comparison; writes the run directories under `out_dir/runs` and returns the JSON document."""
-    from rilnav._version import __version__
-    from rilnav.evaluate import evaluate
-    from rilnav.policy import RandomPolicy
-
     start = time.perf_counter()
-    world = as_world(world)
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -284,7 +274,7 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
     ril = ril_config(config)
     return {
         **statistics(per_seed, references),
-        "config": {"world": world.to_dict(), "compare": asdict(config), "ril": ril.to_dict(),
+        "config": {"world": world.to_dict(), "compare": asdict(config), RIL: ril.to_dict(),
                    "workers": workers, "rilnav": __version__},
         "per_seed": per_seed,
         "seconds": time.perf_counter() - start,
@@ -308,7 +298,7 @@ def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
                                 [row["outcomes"][other] for row in per_seed]).to_dict()
                    for subject, other in compared_pairs(trained)],
     }
-    if "ril" in trained:
+    if RIL in trained:
         document["gate"] = gate_study.summary(per_seed, document["results"], document["ablations"])
     return document
 
@@ -324,7 +314,7 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
         with atomic_write(path) as file:
             file.write(text.encode())
     compare_report.bar_chart(paths["chart"], document["results"])
-    ril_run = out_dir / "runs" / "seed0" / "ril"
+    ril_run = out_dir / "runs" / "seed0" / RIL
     if not ril_run.is_dir() or not _ril_gif(ril_run, paths["gif"]):  # (no RIL in `--algos`, or a world not drawn)
         del paths["gif"]
     if ril_run.is_dir() and _gate_map(ril_run, out_dir / "gate_map.png"):
@@ -340,10 +330,6 @@ def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | N
 
 def _gate_map(run_dir: Path, path: Path) -> bool:
     """The gate's w over the map of test map 0 for RIL seed 0 (False, and none written, outside GridNav)."""
-    from rilnav.agents.policies import load
-    from rilnav.experiments.gate_analysis import gate_map_figure
-    from rilnav.worlds.gridnav import GridNavWorld
-
     policy = load(run_dir)
     if not isinstance(policy.world, GridNavWorld):
         return False
@@ -354,24 +340,25 @@ def _gate_map(run_dir: Path, path: Path) -> bool:
 def report_notes(document: dict) -> list[str]:
     """What the table alone does not say: budgets, RIL's extra validation work, the gate's validation scores."""
     config, per_seed = document["config"], document["per_seed"]
-    ril = config["ril"]
+    ril = config[RIL]
     compare = config["compare"]
     trained = [name for name in algorithms() if name in per_seed[0]["metrics"]]
     notes = [f"Budgets per seed: RL {compare['episodes']} training episodes; IL {compare['num_demos']} expert "
              "demonstrations."]
-    if "ril" in trained:
+    if RIL in trained:
         notes[0] += (
             f" RIL ({ril['variant']} variant) the same two, plus validation-map work: RL fine-tuning for "
             f"{ril['fine_tune_episodes']} episodes (kept only if it raised the validation return: kept on "
             f"{sum(row['rl_fine_tune_kept'] for row in per_seed)} of {len(per_seed)} seeds), {ril['dagger_rounds']} "
             f"DAgger round(s) of {ril['dagger_maps']} maps labelled by the expert, and the gate's training.")
-    shared = [name for name in ("dqfd", "jsrl", "sqil") if name in trained]
+    shared = [registry.get(name).label for name in trained if name != RIL and registry.get(name).online
+              and registry.get(name).demonstrations]
     if shared:
-        notes.append(f"{', '.join(n.upper() if n != 'dqfd' else 'DQfD' for n in shared)}: the same DQN settings and "
+        notes.append(f"{', '.join(shared)}: the same DQN settings and "
                      f"{compare['episodes']} training episodes as RL, and the same {compare['num_demos']} "
                      "demonstrations as IL (JSRL's guide is the seed's IL policy; DQfD adds pre-training updates on "
                      "the demonstrations).")
-    if "dagger" in trained:
+    if any("dagger_labels" in row for row in per_seed):
         labels = [sum(row.get("dagger_labels", [])) for row in per_seed]
         notes.append(f"DAgger: the seed's IL policy, then as many expert labels as RIL's IL part got in its DAgger "
                      f"rounds (per seed: {', '.join(map(str, labels))}).")
@@ -379,10 +366,10 @@ def report_notes(document: dict) -> list[str]:
                  f"{document['seconds']:.0f} s with {config['workers']} worker process(es).")
     if "gate" in document:
         notes += gate_study.lines(document["gate"])
-    for row in per_seed if "ril" in trained else ():
+    for row in per_seed if RIL in trained else ():
         val = row["validation"]
         shown = ", ".join(f"{name} {val[name]['success_rate']:.3f}/{val[name]['average_reward']:.3f}"
-                          for name in ("rl", "il", "fixed_0.5", "gate"))
+                          for name in REFERENCES)
         notes.append(f"Seed {row['seed']} validation (success/return, after fine-tuning): {shown}; kept gate: "
                      f"{row['gate_kept']} (untrained means w = 0.5 everywhere).")
     return notes
@@ -404,10 +391,6 @@ class _Frames:
 
 def _ril_gif(run_dir: Path, path: Path) -> bool:
     """A GIF of the run's policy on test map 0 (False, and none written, for a world that cannot draw)."""
-    from rilnav.agents.policies import load
-    from rilnav.env.render import save_gif
-    from rilnav.rollout import policy_choice, rollout
-
     policy = load(run_dir)
     world = policy.world
     frames = _Frames(world)

@@ -10,6 +10,11 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import matplotlib
+import matplotlib.pyplot as plt
+
+from rilnav.agents import registry
+from rilnav.agents.registry import RIL
 from rilnav.atomic import atomic_write, check_writable
 from rilnav.experiments.paired import ONE_SEED, PAIRED_METRICS, PairComparison, PairedDifference
 from rilnav.experiments.stats import CONFIDENCE, Summary
@@ -27,8 +32,6 @@ REFERENCE_LABELS = {"expert": "expert", "random": "random", "ril_rl_part": "RIL'
 
 def labels() -> dict[str, str]:
     """Display labels of the registered algorithms (registry order), then the references, in display order."""
-    from rilnav.agents import registry
-
     return {**{name: registry.get(name).label for name in registry.names()}, **REFERENCE_LABELS}
 METRICS = (
     "success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "time_to_goal_seconds", "timeout_rate"
@@ -161,7 +164,7 @@ def seed_count(summary: Summary | None) -> int:
 
 
 def _seed_total(results: Results) -> int:
-    subject = results.get("ril", {}).get("success_rate")
+    subject = results.get(RIL, {}).get("success_rate")
     if subject is not None:
         return len(subject["per_seed"])
     return max((len(s["per_seed"]) for metrics in results.values() for s in metrics.values()), default=0)
@@ -215,11 +218,7 @@ def write_markdown(
 def bar_chart(path: str | Path, results: Results) -> Path:
     """Write a PNG of the four chart metrics, a bar per algorithm with its interval as an error bar."""
     path = check_writable(path)
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     names = ordered(results)
     figure, axes = plt.subplots(2, 2, figsize=(9, 6.5), dpi=100)
     try:
@@ -244,8 +243,6 @@ def bar_chart(path: str | Path, results: Results) -> Path:
 
 def save_figure(figure: Any, path: Path) -> Path:
     """Render a matplotlib figure to PNG in memory, close it, then write the bytes atomically."""
-    import matplotlib.pyplot as plt
-
     try:
         figure.tight_layout()
         buffer = io.BytesIO()

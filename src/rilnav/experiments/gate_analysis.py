@@ -13,19 +13,24 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from matplotlib.colors import ListedColormap
 
-from rilnav.agents.gate import IntegratedPolicy
+from rilnav.agents.integration.gate import IntegratedPolicy
 from rilnav.atomic import check_writable
 from rilnav.env import core
-from rilnav.env.config import GridNavConfig
+from rilnav.env.render import BACKGROUND, GOAL, MOVER, OBSTACLE
 from rilnav.experiments.compare_report import save_figure
 from rilnav.experiments.crowding import near_agents
 from rilnav.experiments.stats import CONFIDENCE
 from rilnav.rollout import EpisodeOutcomes, rollout
-from rilnav.worlds import World, as_world
+from rilnav.seeds import as_seeds
+from rilnav.worlds import World
 from rilnav.worlds.base import EpisodeBatch, StepOutcome
+from rilnav.worlds.gridnav import GridNavWorld
 
 RESAMPLES = 1000
 """Cluster bootstrap resamples of each slope's interval."""
@@ -219,10 +224,10 @@ def _play(policy: IntegratedPolicy, world: World, seeds: np.ndarray) -> tuple[_R
     return recorder, outcomes
 
 
-def analyse_gate(policy: IntegratedPolicy, world: World | GridNavConfig, seeds: np.ndarray) -> GateAnalysis:
+def analyse_gate(policy: IntegratedPolicy, world: World, seeds: np.ndarray) -> GateAnalysis:
     """The gate's analysis on the states `policy` visits playing one greedy episode per map (`seeds`) of `world`;
     the crowding fields only for a GridNav world."""
-    recorder, _ = _play(policy, as_world(world), np.asarray(seeds))
+    recorder, _ = _play(policy, world, np.asarray(seeds))
     columns = {name: recorder.array(name) for name in (
         "weights", "confidence", "rl_actions", "il_actions", "actions", "episodes", "near")}
     return analyse_from_samples(**columns)
@@ -253,28 +258,19 @@ def _rgb(colour: tuple[int, int, int]) -> tuple[float, float, float]:
     return colour[0] / 255, colour[1] / 255, colour[2] / 255
 
 
-def gate_map_figure(path: str | Path, policy: IntegratedPolicy, world: World | GridNavConfig, seed: int) -> Path:
+def gate_map_figure(path: str | Path, policy: IntegratedPolicy, world: World, seed: int) -> Path:
     """Write a PNG of one test episode's map: obstacles dark, the goal, the moving agents' starting cells light,
     each cell the agent decided on coloured by the gate's mean w there (0 = IL, 1 = RL); the title says how the
     episode ended and its mean w. A world other than GridNav is refused (`ValueError`): it has no map to draw."""
-    from rilnav.env.render import BACKGROUND, GOAL, MOVER, OBSTACLE
-    from rilnav.worlds.gridnav import GridNavWorld
-
-    world = as_world(world)
     if not isinstance(world, GridNavWorld):
         raise ValueError(f"the gate's map needs a GridNav world: {world.describe()} has no grid of obstacles, goal "
                          "and moving agents to draw")
     path = check_writable(path)
-    recorder, outcomes = _play(policy, world, core.as_seeds([seed]))
+    recorder, outcomes = _play(policy, world, as_seeds([seed]))
     first, weights, cells = recorder.first, recorder.array("weights"), recorder.array("cells")
     assert first is not None and weights is not None and cells is not None  # GridNav records its state
     height, width = first.obstacles.shape[1:]
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
-
     figure, axes = plt.subplots(figsize=(0.45 * width + 2.6, 0.45 * height + 1.2), dpi=100)
     try:
         axes.imshow(first.obstacles[0], cmap=ListedColormap([_rgb(BACKGROUND), _rgb(OBSTACLE)]), vmin=0, vmax=1)

@@ -6,10 +6,20 @@ worker and `summary` on the rows.
 
 from __future__ import annotations
 
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
 
+from rilnav.agents.base.networks import HIDDEN
+from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.integration.gate_fit import train_gate
+from rilnav.agents.registry import RIL, Role, with_role
+from rilnav.evaluate import run_episodes
+from rilnav.experiments.gate_analysis import analyse_gate
+from rilnav.experiments.oracle import oracle_outcomes
 from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import summarise
 from rilnav.worlds import World
@@ -30,14 +40,9 @@ def seed_extras(ril: Any, world: World, maps: np.ndarray, study: bool, seed: int
     """(with `study`: the test outcomes of the oracle, keyed `ORACLE`, and of a gate fitted by the other method
     on the same parts, keyed `OTHER_METHOD`; details for the seed's row: the gate analysis, and with `study` the
     oracle's log and the other fit's log)."""
-    from rilnav.experiments.gate_analysis import analyse_gate
-
     details: dict[str, Any] = {"gate_analysis": analyse_gate(ril, world, maps[:ANALYSIS_MAPS]).to_dict()}
     episodes = {}
     if study:
-        from rilnav.evaluate import run_episodes
-        from rilnav.experiments.oracle import oracle_outcomes
-
         episodes[ORACLE], log = oracle_outcomes(ril.rl, ril.il, world, maps[:ORACLE_MAPS], ril.temperature)
         details["oracle"] = log.to_dict()
         other, details["other_method"] = refit(ril, world, seed)
@@ -48,18 +53,11 @@ def seed_extras(ril: Any, world: World, maps: np.ndarray, study: bool, seed: int
 def refit(ril: Any, world: World, seed: int) -> tuple[Any, dict]:
     """RIL's parts with a fresh gate fitted by the method RIL did not use (CEM for counterfactual and back), on
     the same maps with the same sizes: the two methods compared on one pair of policies."""
-    from dataclasses import asdict, replace
-
-    from rilnav.agents import ril as ril_module
-    from rilnav.agents.gate import Gate, IntegratedPolicy
-    from rilnav.agents.gate_training import GateConfig, train_gate
-    from rilnav.agents.networks import HIDDEN
-
     config = GateConfig(**ril.algo_config["gate"])
     config = replace(config, method="cem" if config.method == "counterfactual" else "counterfactual")
     policy = IntegratedPolicy(ril.rl, ril.il, Gate(2 * HIDDEN), ril.temperature)
-    log = train_gate(policy, world, ril_module._seeds(world, seed, ril_module._GATE_TRAIN, config.train_maps),
-                     ril_module._seeds(world, seed, ril_module._SELECTION, config.selection_maps), config, seed=seed)
+    log = train_gate(policy, world, GATE_FIT.maps(world, seed, config.train_maps),
+                     SELECTION.maps(world, seed, config.selection_maps), config, seed=seed)
     return policy, {key: value for key, value in asdict(log).items() if key != "references"}
 
 
@@ -81,8 +79,9 @@ def summary(per_seed: list[dict], results: dict, ablations: dict) -> dict:
     learned gate closes, and the gate analysis over seeds."""
     best = best_fixed(ablations)
     table = {name: ablations[name]["success_rate"] for name in (*FIXED, OTHER_METHOD, ORACLE) if name in ablations}
-    table |= {name: results[name]["success_rate"] for name in ("ril", "threshold") if name in results}
-    gates = [name for name in ("ril", OTHER_METHOD, "threshold", ORACLE) if name in table]
+    integrations = with_role(Role.INTEGRATION)
+    table |= {name: results[name]["success_rate"] for name in (RIL, *integrations) if name in results}
+    gates = [name for name in (RIL, OTHER_METHOD, *integrations, ORACLE) if name in table]
     paired = {name: _paired(per_seed, name, best) for name in gates}
     out: dict[str, Any] = {"best_fixed": best, "success": table, "against_best_fixed": paired,
                            "disjoint_above_best_fixed": {name: disjoint(table[name], table[best])
@@ -90,7 +89,7 @@ def summary(per_seed: list[dict], results: dict, ablations: dict) -> dict:
     if ORACLE in paired:  # on the oracle's maps: its headroom, and what the learned gate gains there
         headroom = paired[ORACLE]["difference"]
         maps = paired[ORACLE]["maps"]
-        gained = _paired(per_seed, "ril", best, maps)["difference"] if "ril" in paired else None
+        gained = _paired(per_seed, RIL, best, maps)["difference"] if RIL in paired else None
         out["headroom"] = paired[ORACLE]
         out["gained_on_oracle_maps"] = gained
         # a share of a headroom whose interval reaches 0 is noise over noise (it read 200% on blind-demos)

@@ -10,14 +10,19 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 
+from rilnav.agents.registry import RIL
 from rilnav.atomic import atomic_write, check_writable
+from rilnav.experiments.compare import algorithms
 from rilnav.experiments.compare_report import format_cell, label, markdown_rows, save_figure
 from rilnav.experiments.paired import BETTER, compare_pair
 from rilnav.experiments.stats import Summary, metric_bounds, summarise
 from rilnav.experiments.store import ResultsStore
 from rilnav.experiments.suite import PREFIX, REFERENCES, suite_worlds
+from rilnav.worlds import catalog
 
 NAME = "LEADERBOARD.md"
 METRICS = ("success_rate", "collision_rate")
@@ -73,9 +78,6 @@ class WorldBoard:
 
 def load_boards(db_path: str | Path) -> list[WorldBoard]:
     """Every suite world of the database, in the shipped order (then others by name)."""
-    from rilnav.experiments.compare import algorithms
-    from rilnav.worlds import catalog
-
     store = ResultsStore(db_path, create=False)
     configs = suite_worlds(store)
     if not configs:
@@ -137,11 +139,11 @@ def leaderboard_markdown(boards: list[WorldBoard], algos: list[str], command: st
                              "expert − best", "RIL's rank"],
                             [[b.name, label(b.ranked[0]) if b.learners else "-", b.best_against_runner_up(),
                               "-" if b.headroom is None else f"{b.headroom:+.3f}",
-                              f"{b.ranked.index('ril') + 1} of {len(b.ranked)}" if "ril" in b.learners else "-"]
+                              f"{b.ranked.index(RIL) + 1} of {len(b.ranked)}" if RIL in b.learners else "-"]
                              for b in boards]), ""]
-    not_best = [b.name for b in boards if "ril" in b.learners and b.ranked[0] != "ril"]
+    not_best = [b.name for b in boards if RIL in b.learners and b.ranked[0] != RIL]
     if not_best:
-        lines += [f"RIL is not the best learner on {len(not_best)} of {sum('ril' in b.learners for b in boards)} "
+        lines += [f"RIL is not the best learner on {len(not_best)} of {sum(RIL in b.learners for b in boards)} "
                   f"worlds: {', '.join(not_best)}.", ""]
     headroom = [b.name for b in boards if b.headroom is not None and b.headroom >= 0.05]
     lines += [f"Worlds where the best learner is at least 5 points of success below the expert: "
@@ -158,11 +160,7 @@ def leaderboard_markdown(boards: list[WorldBoard], algos: list[str], command: st
 
 
 def heatmap(path: Path, boards: list[WorldBoard], algos: list[str], metric: str) -> Path:
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     values = np.array([[b.learners[a][metric]["mean"] if a in b.learners else np.nan for a in algos]
                        for b in boards], dtype=float)
     figure, axes = plt.subplots(figsize=(1.1 * len(algos) + 2.5, 0.45 * len(boards) + 1.6))
@@ -183,8 +181,6 @@ def heatmap(path: Path, boards: list[WorldBoard], algos: list[str], metric: str)
 
 def build_leaderboard(db_path: str | Path, out_dir: str | Path, command: str | None = None) -> list[Path]:
     """The heatmaps, then LEADERBOARD.md, in `out_dir`; returns the paths written."""
-    from rilnav.experiments.compare import algorithms
-
     boards = load_boards(db_path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -18,9 +18,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
-from rilnav.agents.counterfactual import action_returns
-from rilnav.agents.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.branching import action_returns
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy
 from rilnav.checks import require_ints, require_numbers
+from rilnav.env import core
+from rilnav.experiments.crowding import near_agents
 from rilnav.rollout import EpisodeOutcomes, rollout
 from rilnav.worlds import World
 
@@ -96,9 +98,6 @@ def oracle_outcomes(rl, il, world: World, seeds: np.ndarray, temperature: float,
 
 
 def _count_by_near(log: OracleLog, state, rows: np.ndarray, better: np.ndarray) -> None:
-    from rilnav.env import core
-    from rilnav.experiments.crowding import near_agents
-
     if not isinstance(state, core.EnvState):
         return
     near = np.minimum(near_agents(state)[rows], 2)

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.stats import t
 
 from rilnav.experiments.stats import CONFIDENCE, t_interval, t_quantile
 from rilnav.rollout import HIGHER_IS_BETTER, EpisodeOutcomes
@@ -236,8 +237,6 @@ def detectable_difference(components: VarianceComponents, seeds: int, maps: int,
     if not 0.0 < power < 1.0:
         raise ValueError(f"power={power} must lie strictly between 0 and 1")
     df = components.degrees_of_freedom(seeds, max(maps, 2))
-    from scipy.stats import t
-
     factor = t_quantile(confidence, df) + float(t.ppf(power, df))
     return factor * math.sqrt(components.variance_of_mean(seeds, maps))
 

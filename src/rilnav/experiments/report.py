@@ -22,31 +22,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
+from rilnav.agents.registry import RIL
 from rilnav.atomic import atomic_write, check_writable
-from rilnav.experiments.compare_report import (
-    CHART_METRICS,
-    HIGHER_IS_BETTER,
-    METRICS,
-    difference_cell,
-    format_cell,
-    improvement_cell,
-    label,
-    markdown_rows,
-    ordered,
-    save_figure,
-    seed_count,
-)
-from rilnav.experiments.paired import (
-    BETTER,
-    ONE_SEED,
-    UNCLEAR,
-    WORSE,
-    PairComparison,
-    compare_pair,
-    seed_paired_difference,
-)
+from rilnav.experiments.compare_report import (CHART_METRICS, HIGHER_IS_BETTER, METRICS, difference_cell, format_cell,
+                                               improvement_cell, label, markdown_rows, ordered, save_figure, seed_count)
+from rilnav.experiments.paired import (BETTER, ONE_SEED, UNCLEAR, WORSE, PairComparison, compare_pair,
+                                       seed_paired_difference)
 from rilnav.experiments.stats import (  # noqa: F401  (interquartile_mean: part of this module's API)
     CONFIDENCE,
     RESAMPLES,
@@ -59,7 +45,7 @@ from rilnav.experiments.stats import (  # noqa: F401  (interquartile_mean: part 
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
 from rilnav.experiments.sweep import SWEEPS  # report order; other sweeps found in a database follow, by name
 
-SUBJECT = "ril"
+SUBJECT = RIL
 """The algorithm whose claims are tested against every other one of its sweep."""
 REFERENCES = ("expert", "random")
 """The algorithms of the reference pseudo-sweep, drawn as horizontal lines."""
@@ -524,11 +510,7 @@ def line_figure(path: Path, sweep: SweepData, metric: str, references: Mapping[s
                 colours: Mapping[str, str]) -> Path:
     """Write one sweep's figure of one metric: a curve and band per algorithm, dashed reference lines."""
     path = check_writable(path)
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=100)
     try:
         for algo in sweep.algos:
@@ -552,12 +534,7 @@ def line_figure(path: Path, sweep: SweepData, metric: str, references: Mapping[s
 def gate_figure(path: Path, gate: Sequence[GateRow]) -> Path:
     """Write the gate figure: mean w against near moving agents, one line and band per sweep, 0.5 dotted."""
     path = check_writable(path)
-    import matplotlib
-
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-
     figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=100)
     try:
         for i, sweep in enumerate(_sweep_order({g.sweep for g in gate})):

@@ -13,6 +13,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
+from scipy.stats import t
 
 from rilnav.rollout import RATE_METRICS
 
@@ -78,8 +79,6 @@ def t_interval(values: Iterable[float | None], confidence: float = CONFIDENCE) -
 
 def t_quantile(confidence: float, degrees_of_freedom: float) -> float:
     """The two-sided critical value of Student's t: P(|T| <= value) = confidence."""
-    from scipy.stats import t
-
     return float(t.ppf(0.5 + confidence / 2.0, degrees_of_freedom))
 
 

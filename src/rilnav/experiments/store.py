@@ -16,6 +16,7 @@ The expert and the random policy are rows of the pseudo-sweep "reference" (x = 0
 from __future__ import annotations
 
 import csv
+import io
 import json
 import sqlite3
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -218,8 +219,6 @@ def _column(row: Mapping[str, Any], name: str) -> Any:
 
 
 def _csv_text(rows: Iterable[Mapping[str, Any]]) -> str:
-    import io
-
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(COLUMNS)

@@ -23,13 +23,20 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
+from rilnav._version import __version__
+from rilnav.agents import registry
+from rilnav.agents.registry import RIL
 from rilnav.checks import require_bools, require_ints
+from rilnav.evaluate import run_episodes
 from rilnav.experiments.backends import run_tasks
-from rilnav.experiments.compare import CompareConfig, algorithms, ril_config, train_learners
+from rilnav.experiments.compare import CompareConfig, algorithms, ril_config, train_learners, warm_up
 from rilnav.experiments.store import ResultsStore, StoreError
+from rilnav.expert.collect import file_demonstrations
+from rilnav.policy import RandomPolicy
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
-from rilnav.worlds import World
+from rilnav.worlds import World, catalog
 from rilnav.worlds.catalog import NamedWorld
+from rilnav.worlds.gridnav import GridNavWorld
 
 PREFIX = "suite:"
 REFERENCES = ("expert", "demonstrator", "random")
@@ -86,8 +93,6 @@ class SuiteConfig:
         return algorithms(self.algos)
 
     def world_names(self) -> tuple[str, ...]:
-        from rilnav.worlds import catalog
-
         return self.worlds or (QUICK_WORLDS if self.quick else catalog.names())
 
     def compare_config(self, named: NamedWorld, algos: Sequence[str]) -> CompareConfig:
@@ -96,8 +101,6 @@ class SuiteConfig:
         validation budgets (`CompareConfig.small_validation`) under the update cap, so that RIL's work beyond the
         DQN it shares with the others (fine-tuning, DAgger rounds, the gate fit) stays small too; without the cap,
         only where the world is a Python Gymnasium env (slow to play)."""
-        from rilnav.worlds.gridnav import GridNavWorld
-
         small = self.updates is not None or not isinstance(named.world, GridNavWorld)
         return CompareConfig(seeds=self.seeds, episodes=self.episodes, updates=self.updates, num_demos=self.num_demos,
                              test_maps=self.test_maps, quick=self.quick, check_learning=False, algos=tuple(algos),
@@ -107,7 +110,7 @@ class SuiteConfig:
         """What a world's rows depend on (not the algorithms or seeds, which a resume may add to)."""
         return {"world": named.identity(), "test_maps": self.test_maps, "episodes": self.episodes,
                 "num_demos": self.num_demos, "quick": self.quick,
-                "ril": ril_config(self.compare_config(named, ())).to_dict()} | \
+                RIL: ril_config(self.compare_config(named, ())).to_dict()} | \
             ({} if self.updates is None else {"updates": self.updates})
 
     def config_hash(self, named: NamedWorld) -> str:
@@ -116,11 +119,6 @@ class SuiteConfig:
 
 def load_worlds(config: SuiteConfig) -> list[NamedWorld]:
     """The named worlds of `config`, each checked (it can make an episode); a bad name or file is a ValueError."""
-    from rilnav.agents import registry
-    from rilnav.worlds import catalog
-
-    from rilnav.expert.collect import file_demonstrations
-
     worlds = [catalog.get(name) for name in config.world_names()]
     for named in worlds:
         named.world.check()
@@ -143,8 +141,6 @@ def _now() -> str:
 
 def _closure(names: Sequence[str]) -> tuple[str, ...]:
     """`names` and what they reuse, in registry order."""
-    from rilnav.agents import registry
-
     wanted, stack = set(), list(names)
     while stack:
         name = stack.pop()
@@ -161,8 +157,6 @@ def environment_key(world: World) -> str:
 
 
 def _demonstration_free(names: Sequence[str]) -> tuple[str, ...]:
-    from rilnav.agents import registry
-
     return tuple(name for name in names if not registry.get(name).demonstrations)
 
 
@@ -171,9 +165,6 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, m
     """Train the learners missing in any world of `group` (which all train in the same environment) with one seed,
     and test each in every world of the group that misses it. The learners without demonstrations are trained once
     for the group; the others once per demonstrator. Rows without `config_hash` (the coordinator adds it)."""
-    from rilnav._version import __version__
-    from rilnav.evaluate import run_episodes
-
     started = _now()
     wanted = _closure(sorted({name for names in missing.values() for name in names}))
     shared = _demonstration_free(wanted)
@@ -211,10 +202,6 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, m
 def run_reference_task(named: NamedWorld, config: SuiteConfig, missing: tuple[tuple[str, int], ...]) -> list[dict]:
     """The reference rows of one world: the expert once, its demonstrator once (where it is another policy), a
     random policy per seed, on the world's test maps."""
-    from rilnav._version import __version__
-    from rilnav.evaluate import run_episodes
-    from rilnav.policy import RandomPolicy
-
     world = named.test_world
     maps = world.seeds.test(config.test_maps)
     rows = []
@@ -263,8 +250,6 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
 def _expected_cost(group: list[NamedWorld]) -> tuple[bool, int]:
     """A group's rank by cost: worlds stepped in Python (a Gymnasium env's, about 100 times GridNav's cost a step)
     first, then groups training more learners (more worlds)."""
-    from rilnav.worlds.gridnav import GridNavWorld
-
     return not isinstance(group[0].world, GridNavWorld), len(group)
 
 
@@ -276,8 +261,6 @@ def run_suite(config: SuiteConfig, db: str | Path, backend: str = "process", wor
               address: str | None = None, progress: Callable[[int, int, list[dict]], None] | None = None) -> int:
     """Run what the database still lacks; returns the number of rows written. Refuses (before any task) a
     database holding one of these worlds with another configuration."""
-    from rilnav.experiments.compare import warm_up
-
     worlds = load_worlds(config)
     store = ResultsStore(db)
     hashes = {named.name: config.config_hash(named) for named in worlds}

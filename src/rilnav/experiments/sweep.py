@@ -12,7 +12,7 @@ How cells are trained (the report quotes `method`):
   fits its gate with the smaller budgets of `sweep_ril_config`.
 - Any other registered learner whose entry lists the axis in `sweep_axes` (`SweepConfig.algos`: DQfD, JSRL, SQIL,
   DAgger) is trained from scratch per cell with `rilnav.agents.api.train`, its config matched to RIL's (the same
-  DQN and BC, `Algorithm.matched`) with the learning checks off, the cell's budget (`_budget`) and demonstrations
+  DQN and BC, its config's `matched`) with the learning checks off (its config's `unchecked`), the cell's budget (`_budget`) and demonstrations
   (`_demos_at`), and the parts it reuses from the same cell (JSRL's guide: the cell's IL; DAgger: the cell's IL,
   and RIL's label counts where RIL is in the sweep).
 A task is one (sweep, seed) with the cells still missing; it returns rows, and only the coordinator writes them.
@@ -29,10 +29,28 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import torch
+
+from rilnav._version import __version__
+from rilnav.agents import registry
+from rilnav.agents.api import train
+from rilnav.agents.base import needs
+from rilnav.agents.base.networks import QNetwork
+from rilnav.agents.base.policies import DQNPolicy
+from rilnav.agents.dqn.dqn import Snapshots, dqn_metrics, train_dqn
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.registry import IL, RIL, RL
+from rilnav.agents.ril.ril import RILConfig, train_ril_policy
 from rilnav.checks import require_bools, require_ints
-from rilnav.worlds import World, as_world
+from rilnav.evaluate import evaluate, run_episodes
+from rilnav.experiments.backends import backend_session, check_backend, run_tasks
+from rilnav.experiments.crowding import weight_by_crowding
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
-from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
+from rilnav.expert.collect import collect
+from rilnav.memory import require_memory
+from rilnav.policy import RandomPolicy
+from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE, test_seeds
+from rilnav.worlds import World
 
 
 @dataclass(frozen=True)
@@ -47,9 +65,9 @@ class Axis:
 
 
 AXES = {
-    "episodes": Axis(("rl", "il", "ril"), (100, 1000, 100), (100, 300, 100), "training episodes"),
-    "iterations": Axis(("rl", "ril"), (1000, 10000, 1000), (1000, 3000, 1000), "gradient updates"),
-    "demos": Axis(("il", "ril"), (500, 5000, 500), (500, 1500, 500), "expert demonstrations"),
+    "episodes": Axis((RL, IL, RIL), (100, 1000, 100), (100, 300, 100), "training episodes"),
+    "iterations": Axis((RL, RIL), (1000, 10000, 1000), (1000, 3000, 1000), "gradient updates"),
+    "demos": Axis((IL, RIL), (500, 5000, 500), (500, 1500, 500), "expert demonstrations"),
 }
 SWEEPS = tuple(AXES)
 _LONGEST_FIRST = ("demos", "episodes", "iterations")
@@ -81,9 +99,6 @@ def sweep_ril_config(quick: bool = False):
     one DAgger round of 500 maps, a gate fitted on 500 maps in 3 counterfactual rounds of 1,000 states x 4 rollouts)
     so 150 RIL cells fit the time target. The learning
     check is off (`unchecked`)."""
-    from rilnav.agents.gate_training import GateConfig
-    from rilnav.agents.ril import RILConfig
-
     if quick:
         return RILConfig(fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
                          gate=GateConfig(generations=3, population=8, elites=2, train_maps=200, selection_maps=300,
@@ -91,12 +106,6 @@ def sweep_ril_config(quick: bool = False):
     return RILConfig(fine_tune_episodes=50, dagger_rounds=1, dagger_maps=500,
                      gate=GateConfig(generations=4, population=8, elites=2, train_maps=500, selection_maps=500,
                                      rounds=3, states=1000, rollouts=4))
-
-
-def unchecked(ril):
-    """`ril` with its DQN's and BC's learning checks off: a learning curve's small budgets at chance are
-    measurements, not failures."""
-    return replace(ril, dqn=replace(ril.dqn, check_learning=False), bc=replace(ril.bc, check_learning=False))
 
 
 @dataclass(frozen=True)
@@ -139,7 +148,8 @@ class SweepConfig:
             raise ValueError(f"xs up to {xs[-1]} is too large for the {self.sweep} sweep: IL's demonstrations come "
                              f"from one dataset's {DATASET_STRIDE} training maps")
         object.__setattr__(self, "xs", xs)
-        ril = unchecked(self.ril if self.ril is not None else sweep_ril_config(self.quick))
+        # a learning curve's small budgets at chance are measurements, not failures: no learning checks
+        ril = (self.ril if self.ril is not None else sweep_ril_config(self.quick)).unchecked()
         if ril.variant != "paper":
             raise ValueError(f"the sweeps run RIL's paper variant (its RL part is the cell's RL), not {ril.variant!r}")
         object.__setattr__(self, "ril", ril)
@@ -166,7 +176,7 @@ class SweepConfig:
         The algorithms only where they are not the axis's paper ones, so a default sweep's hash is what it was
         before sweeps could run other algorithms."""
         identity = {"sweep": self.sweep, "world": world.to_dict(), "test_maps": self.test_maps, "quick": self.quick,
-                    "episodes": self.episodes, "num_demos": self.num_demos, "ril": self.ril.to_dict()}
+                    "episodes": self.episodes, "num_demos": self.num_demos, RIL: self.ril.to_dict()}
         if self.trained != AXES[self.sweep].algos:
             identity["algos"] = list(self.trained)
         return identity
@@ -180,7 +190,7 @@ class SweepConfig:
                 "xs": list(self.xs), "seeds": self.seeds, "algos": list(self.trained)}
 
 
-_PAPER = ("rl", "il", "ril")
+_PAPER = (RL, IL, RIL)
 """The paper's algorithms, whose cells share learning curves and parts (`_part`)."""
 
 
@@ -192,8 +202,6 @@ def sweep_algorithms(sweep: str, chosen: Sequence[str] = ()) -> tuple[str, ...]:
         raise ValueError(f"algos={chosen!r} must be a list of algorithm names")
     if not chosen:
         return ()
-    from rilnav.agents import registry
-
     allowed = tuple(name for name in registry.names() if sweep in registry.get(name).sweep_axes)
     for name in chosen:
         if name not in registry.names():
@@ -220,24 +228,22 @@ def method(config: SweepConfig) -> str:
     curve = ("one DQN run per seed to the largest x, its network copied at each x on the way (a learning curve, "
              "bit-identical to training from scratch with budget x: no schedule depends on the total budget).")
     if config.sweep == "episodes":
-        texts = [("rl", f"RL: {curve}"),
-                 ("il", "IL: behaviour cloning on the first x expert demonstrations, a run per x (every algorithm "
+        texts = [(RL, f"RL: {curve}"),
+                 (IL, "IL: behaviour cloning on the first x expert demonstrations, a run per x (every algorithm "
                         "gets x episodes of experience).")]
     elif config.sweep == "iterations":
-        texts = [("rl", f"RL: x gradient updates with no episode limit; {curve}"),
-                 ("ril", f"RIL's IL part: behaviour cloning on {config.num_demos} demonstrations, shared by every x.")]
+        texts = [(RL, f"RL: x gradient updates with no episode limit; {curve}"),
+                 (RIL, f"RIL's IL part: behaviour cloning on {config.num_demos} demonstrations, shared by every x.")]
     else:
-        texts = [("il", "IL: behaviour cloning on the first x demonstrations of one collection per seed, a run per x."),
-                 ("ril", f"RIL's RL part: one DQN run of {config.episodes} episodes per seed, shared by every x.")]
-    texts.append(("ril", ril_text))
+        texts = [(IL, "IL: behaviour cloning on the first x demonstrations of one collection per seed, a run per x."),
+                 (RIL, f"RIL's RL part: one DQN run of {config.episodes} episodes per seed, shared by every x.")]
+    texts.append((RIL, ril_text))
     return " ".join([*(text for algo, text in texts if algo in config.trained),
                      *(_added_text(config, name) for name in config.added)])
 
 
 def _added_text(config: SweepConfig, name: str) -> str:
     """How the cells of an added algorithm (`SweepConfig.added`) are trained, for `method`."""
-    from rilnav.agents import registry
-
     entry = registry.get(name)
     budget = _budget(entry, config, None)
     spend = {"episodes": "x training episodes" if budget.get("episodes") == "x" else
@@ -249,12 +255,12 @@ def _added_text(config: SweepConfig, name: str) -> str:
                      f"the seed's {config.num_demos} demonstrations")
     text = (f"{entry.label}: a run of its own at each x (not a learning curve) with RIL's DQN and BC settings "
             f"and no learning check, on {' and '.join(parts) or 'its own defaults'}")
-    reused = [part for part in entry.reuses if part == "il" or (part == "ril" and "ril" in config.trained)]
+    reused = [part for part in entry.reuses if part == IL or (part == RIL and RIL in config.trained)]
     if reused:
         text += f"; it starts from that cell's {' and '.join(registry.get(part).label for part in reused)}"
-        if "ril" in reused:
+        if RIL in reused:
             text += " (taking RIL's DAgger label counts)"
-    if "ril" in entry.reuses and "ril" not in config.trained:
+    if RIL in entry.reuses and RIL not in config.trained:
         text += " (RIL is not in this sweep: its own rounds, not RIL's label counts)"
     return text + "."
 
@@ -293,9 +299,6 @@ class _Cells:
         return self._cache[key]
 
     def record(self, algo: str, x: int, policy: Any, started: str, seconds: float, details: dict) -> None:
-        from rilnav._version import __version__
-        from rilnav.evaluate import run_episodes
-
         clock = time.perf_counter()
         outcomes = run_episodes(policy, self.world, self.maps)
         self.rows.append({"sweep": self.config.sweep, "algo": algo, "x": x, "seed": self.seed,
@@ -307,12 +310,7 @@ class _Cells:
 def run_cells(world: World, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
               ) -> tuple[list[dict], list[GateWeight]]:
     """Train and evaluate one seed's cells of a sweep (runs in a worker); returns rows and gate weights."""
-    import torch
-
-    from rilnav.seeds import test_seeds
-
     torch.set_num_threads(1)
-    world = as_world(world)
     work = _Cells(world, config, seed, test_seeds(config.test_maps), config.config_hash(world))
     for x in sorted({x for _, x in cells}):
         wanted = {algo for algo, at in cells if at == x}
@@ -322,27 +320,25 @@ def run_cells(world: World, config: SweepConfig, seed: int, cells: Sequence[tupl
                 policy, seconds, details = _part(work, algo, x)
                 work.record(algo, x, policy, started, seconds if seconds is not None else
                             time.perf_counter() - clock, details)
-                if algo == "ril":
+                if algo == RIL:
                     work.gates += _crowding(work, x, policy)
     return work.rows, work.gates
 
 
 def _crowding(work: _Cells, x: int, policy: Any) -> list[GateWeight]:
     """RIL's gate weight by crowding on (up to 200 of) the test maps."""
-    from rilnav.experiments.crowding import weight_by_crowding
-
     return [GateWeight(work.config.sweep, x, work.seed, near, steps, weight)
             for near, steps, weight in weight_by_crowding(policy, work.world, work.maps[:200])]
 
 
 def _part(work: _Cells, algo: str, x: int) -> tuple[Any, float | None, dict]:
     """(policy, seconds of its own training or None to time the call, details) of one cell."""
-    if algo == "rl":
+    if algo == RL:
         policy, seconds, log = _rl_at(work, x)
         return policy, seconds, {"episodes": log.episodes, "updates": log.updates, "transitions": log.transitions}
-    if algo == "il":
+    if algo == IL:
         return _il_at(work, x), None, {"demonstrations": _demos_at(work, x).n_episodes}
-    if algo == "ril":
+    if algo == RIL:
         return _ril_at(work, x)
     return _learner_at(work, algo, x)
 
@@ -362,19 +358,14 @@ def _learner_at(work: _Cells, name: str, x: int) -> tuple[Any, float, dict]:
     """An added algorithm's cell: trained from scratch with `rilnav.train`, its config matched to RIL's and
     unchecked, the cell's budget and demonstrations, and the cell's IL (and RIL, where RIL is in the sweep) as the
     parts it reuses; timed without building those parts."""
-    from rilnav.agents import registry
-    from rilnav.agents.api import train
-
     entry = registry.get(name)
-    settings = entry.matched(work.config.ril) if entry.matched is not None else entry.config_type()
-    if entry.unchecked is not None:
-        settings = entry.unchecked(settings)
+    settings = entry.config_type.matched(work.config.ril).unchecked()
     demos = _demos_at(work, x) if entry.demonstrations else None
     parts = {}
-    if "il" in entry.reuses:
-        parts["il"] = _il_at(work, x)
-    if "ril" in entry.reuses and "ril" in work.config.trained:
-        parts["ril"] = _ril_at(work, x)[0]
+    if IL in entry.reuses:
+        parts[IL] = _il_at(work, x)
+    if RIL in entry.reuses and RIL in work.config.trained:
+        parts[RIL] = _ril_at(work, x)[0]
     clock = time.perf_counter()
     policy = train(name, work.world, **_budget(entry, work.config, x), demos=demos, seed=work.seed,
                    algo_config=settings, parts=parts)
@@ -382,27 +373,23 @@ def _learner_at(work: _Cells, name: str, x: int) -> tuple[Any, float, dict]:
     metrics = getattr(policy, "metrics", None) or {}
     details = {key: metrics[key] for key in ("episodes", "updates", "transitions", "demonstrations",
                                              "dagger_labels", "pretrain_updates", "final_horizon") if key in metrics}
-    if "ril" in parts:
+    if RIL in parts:
         details["labels_from_ril"] = True
     return policy, seconds, details
 
 
 def _demos_at(work: _Cells, x: int):
     """The demonstrations of a cell: a prefix of one collection per seed."""
-    from rilnav.expert.collect import collect_demonstrations
-
     config = work.config
     total = max(config.xs) if config.sweep in ("episodes", "demos") else config.num_demos
-    demos = work.once("demos", lambda: collect_demonstrations(work.world, total, seed=work.seed))
+    demos = work.once("demos", lambda: collect(work.world, total, seed=work.seed))
     count = x if config.sweep in ("episodes", "demos") else config.num_demos
     return demos if count == demos.n_episodes else demos.select_episodes(range(count))
 
 
 def _il_at(work: _Cells, x: int):
-    from rilnav.agents.api import train
-
-    key = ("il", x if work.config.sweep in ("episodes", "demos") else None)
-    return work.once(key, lambda: train("il", work.world, demos=_demos_at(work, x), seed=work.seed,
+    key = (IL, x if work.config.sweep in ("episodes", "demos") else None)
+    return work.once(key, lambda: train(IL, work.world, demos=_demos_at(work, x), seed=work.seed,
                                         algo_config=work.config.ril.bc))
 
 
@@ -418,37 +405,28 @@ def _rl_budget(config: SweepConfig) -> tuple[dict, str, tuple[int, ...]]:
 def check_memory(world: World, configs: Sequence[SweepConfig], processes: int) -> None:
     """Refuse, in one line, sweeps whose largest task (a seed's DQN run, its BC on the most demonstrations,
     RIL, the test maps) would not fit in memory with `processes` tasks at a time (before the database is made)."""
-    from rilnav.agents import limits, registry
-    from rilnav.memory import require_memory
-
-    world = as_world(world)
     runs = []
     for config in configs:
         dqn = replace(config.ril.dqn, **_rl_budget(config)[0])
         demos = max(config.xs) if config.sweep in ("episodes", "demos") else config.num_demos
-        runs += [limits.training_needs(registry.get("rl"), world, dqn),
-                 limits.training_needs(registry.get("il"), world, config.ril.bc, num_demos=demos),
-                 limits.training_needs(registry.get("ril"), world, replace(config.ril, dqn=dqn), num_demos=demos)]
+        runs += [needs.training_needs(registry.get(RL), world, dqn),
+                 needs.training_needs(registry.get(IL), world, config.ril.bc, num_demos=demos),
+                 needs.training_needs(registry.get(RIL), world, replace(config.ril, dqn=dqn), num_demos=demos)]
         for name in config.added:  # at the largest x: the most episodes, updates and demonstrations
             entry = registry.get(name)
-            settings = entry.matched(config.ril) if entry.matched is not None else entry.config_type()
             budget = _budget(entry, config, max(config.xs))
-            settings = entry.with_budgets(settings, budget.get("episodes"), budget.get("iterations"))
-            runs.append(limits.training_needs(entry, world, settings, num_demos=demos))
-    peak = max(runs, key=lambda needs: sum(need.bytes for need in needs))
+            settings = entry.config_type.matched(config.ril).with_budgets(budget.get("episodes"),
+                                                                          budget.get("iterations"))
+            runs.append(needs.training_needs(entry, world, settings, num_demos=demos))
+    peak = needs.heaviest(*runs)
     test_maps = max(config.test_maps for config in configs)
-    require_memory([*peak, *limits.played_need(world, test_maps, 2, "--test-maps")],
+    require_memory([*peak, *needs.played_need(world, test_maps, 2, "--test-maps")],
                    f"the sweep(s) {', '.join(config.sweep for config in configs)}", processes=processes)
 
 
 def _rl_at(work: _Cells, x: int):
     """(policy, training seconds up to x, log at x): a learning-curve snapshot, or the shared RL of the demos
     sweep."""
-    from rilnav.agents.api import dqn_metrics
-    from rilnav.agents.networks import QNetwork
-    from rilnav.agents.policies import DQNPolicy
-    from rilnav.agents.rl import Snapshots, train_dqn
-
     config = work.config
     budget, axis, at = _rl_budget(config)
     dqn = replace(config.ril.dqn, **budget)
@@ -469,18 +447,12 @@ def _rl_at(work: _Cells, x: int):
 def _ril_at(work: _Cells, x: int) -> tuple[Any, float, dict]:
     """(RIL's policy, its own training seconds, details) at x; kept for the task where an added algorithm reuses
     it (DAgger takes its label counts), so it is trained once."""
-    from rilnav.agents import registry
-
-    if not any("ril" in registry.get(name).reuses for name in work.config.added):
+    if not any(RIL in registry.get(name).reuses for name in work.config.added):
         return _train_ril(work, x)
-    return work.once(("ril", x), lambda: _train_ril(work, x))
+    return work.once((RIL, x), lambda: _train_ril(work, x))
 
 
 def _train_ril(work: _Cells, x: int) -> tuple[Any, float, dict]:
-    import torch
-
-    from rilnav.agents.api import train_ril_policy
-
     rl, _, _ = _rl_at(work, x)
     il = _il_at(work, x)
     clock = time.perf_counter()
@@ -507,12 +479,6 @@ class SweepProgress:
 
 def record_references(store: ResultsStore, world: World, test_maps: int, seeds: int) -> int:
     """The expert (once) and the random policy (per seed) on the test maps, if not stored yet."""
-    from rilnav._version import __version__
-    from rilnav.evaluate import evaluate
-    from rilnav.policy import RandomPolicy
-    from rilnav.seeds import test_seeds
-
-    world = as_world(world)
     identity = {"world": world.to_dict(), "test_maps": test_maps}
     config_hash = _hash(identity)
     store.register_sweep(REFERENCE, {**identity, "method": "the expert planner once; a uniform random policy "
@@ -537,8 +503,6 @@ def run_sweeps(world: World, configs: Sequence[SweepConfig], db: str | Path, bac
                progress: Callable[[SweepProgress], None] | None = None) -> int:
     """Run the cells of every sweep in `configs` not yet in the database `db`, all in one pool (so no core idles
     between sweeps); returns the number of rows written."""
-    from rilnav.experiments.backends import backend_session, check_backend, run_tasks
-
     check_backend(backend, address)
     if len({config.test_maps for config in configs}) > 1:
         raise ValueError("sweeps written to one database must share their test maps (--test-maps)")

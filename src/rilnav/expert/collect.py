@@ -66,6 +66,14 @@ def collect_demonstrations(world: World | GridNavConfig | str, episodes: int, se
                            include_failures: bool = False, batch_size: int = 1024,
                            policy: Policy | StatePolicy | None = None,
                            progress: Callable[[int, int, int], None] | None = None) -> Demonstrations:
+    """`collect` for what a user gives (a world, a `GridNavConfig` or a registered env id): the library's entry
+    point; rilnav's own code has a `World` already and calls `collect`."""
+    return collect(as_world(world), episodes, seed, include_failures, batch_size, policy, progress)
+
+
+def collect(world: World, episodes: int, seed: int = 0, include_failures: bool = False, batch_size: int = 1024,
+            policy: Policy | StatePolicy | None = None, progress: Callable[[int, int, int], None] | None = None
+            ) -> Demonstrations:
     """`episodes` demonstrations of the world's expert (or `policy`) on training maps of dataset `seed`.
 
     Only successful episodes are kept unless `include_failures`; attempts go on until `episodes` are kept.
@@ -73,7 +81,6 @@ def collect_demonstrations(world: World | GridNavConfig | str, episodes: int, se
     A world whose demonstrations come from a file (`World.demonstrations`) gives them from it instead
     (`from_file`), unless `policy` is given.
     """
-    world = as_world(world)
     if world.demonstrations is not None and policy is None:
         return from_file(world, episodes, seed)
     stride = world.seeds.dataset_stride

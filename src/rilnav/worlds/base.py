@@ -120,6 +120,13 @@ def file_sha256(path: str | Path) -> str:
         raise WorldError(f"demonstrations file {path} cannot be read: {error}") from None
 
 
+DEMONSTRATORS = ("expert", "blind", "noisy")
+"""Who gives a GridNav world's demonstrations and DAgger labels: the expert planner, the planner blind to the
+moving agents (`ShortestPathPolicy`), or the expert with a share `demo_noise` of random actions."""
+DEMONSTRATOR_FIELDS = ("demonstrator", "demo_noise")
+"""The keys a GridNav world's description adds to its config's fields."""
+
+
 class World(ABC):
     """The interface learners, evaluation and collection see. Subclasses: `GridNavWorld`, `GymWorld`."""
 

@@ -23,8 +23,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from rilnav import worlds
 from rilnav.env.config import GridNavConfig
-from rilnav.worlds.base import DemonstrationsFile, World, WorldError
+from rilnav.worlds.base import DEMONSTRATOR_FIELDS, DemonstrationsFile, World, WorldError
 
 _KEYS = {"description", "expert_success", "order", "world", "env", "env_kwargs", "train", "test", "demonstrations"}
 
@@ -145,14 +146,12 @@ def _shipped(name: str, resolving: tuple[str, ...]) -> NamedWorld:
 
 
 def _env_world(label: str, env_id: Any, kwargs: Any) -> World:
-    from rilnav.worlds import make
-
     if not isinstance(env_id, str):
         raise WorldError(f"{label}: env={env_id!r} must be a Gymnasium env id")
     if not isinstance(kwargs, dict):
         raise WorldError(f"{label}: env_kwargs must be a table of {env_id}'s keyword arguments")
     try:
-        return make(env_id, **kwargs)  # the world makes one env: a wrong argument or value is refused here
+        return worlds.make(env_id, **kwargs)  # the world makes one env: a wrong argument or value is refused here
     except WorldError as error:
         raise WorldError(f"{label}: {error}") from None
     except (TypeError, ValueError, AssertionError) as error:
@@ -160,13 +159,11 @@ def _env_world(label: str, env_id: Any, kwargs: Any) -> World:
 
 
 def _grid_world(label: str, table: Any) -> World:
-    from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS, GridNavWorld
-
     if not isinstance(table, dict):
         raise WorldError(f"{label}: [world] must be a table of GridNav fields")
     fields = dict(table)
     demonstrator = {key: fields.pop(key) for key in DEMONSTRATOR_FIELDS if key in fields}
     try:
-        return GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
+        return worlds.GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
     except ValueError as error:
         raise WorldError(f"{label}: {error}") from None

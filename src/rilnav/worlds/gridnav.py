@@ -12,8 +12,11 @@ from rilnav.env import core, spaces
 from rilnav.env.config import GridNavConfig
 from rilnav.env.counter_rng import GOLDEN, mix
 from rilnav.env.symmetry import Symmetries, mirror_symmetries
+from rilnav.env.render import rgb_frame
 from rilnav.env.vector import GridNavVectorEnv
-from rilnav.worlds.base import StepOutcome, World
+from rilnav.expert.noisy import NoisyPolicy
+from rilnav.expert.planner import ExpertPolicy, ShortestPathPolicy
+from rilnav.worlds.base import DEMONSTRATOR_FIELDS, DEMONSTRATORS, StepOutcome, World  # noqa: F401 (re-exported)
 
 
 class GridNavEpisodes:
@@ -41,13 +44,6 @@ class GridNavEpisodes:
         for target, source in zip(self.state.arrays(), snapshot.arrays(), strict=True):
             target[...] = source
         self._fresh = False
-
-
-DEMONSTRATORS = ("expert", "blind", "noisy")
-"""Who gives a GridNav world's demonstrations and DAgger labels: the expert planner, the planner blind to the
-moving agents (`ShortestPathPolicy`), or the expert with a share `demo_noise` of random actions."""
-DEMONSTRATOR_FIELDS = ("demonstrator", "demo_noise")
-"""The keys a GridNav world's description adds to its config's fields."""
 
 
 class GridNavWorld(World):
@@ -88,9 +84,6 @@ class GridNavWorld(World):
         return envs.state
 
     def expert(self):
-        from rilnav.expert.noisy import NoisyPolicy
-        from rilnav.expert.planner import ExpertPolicy, ShortestPathPolicy
-
         if self.demonstrator == "blind":
             return ShortestPathPolicy(self.config)
         if self.demonstrator == "noisy":
@@ -98,8 +91,6 @@ class GridNavWorld(World):
         return ExpertPolicy(self.config)
 
     def planner(self):
-        from rilnav.expert.planner import ExpertPolicy
-
         return ExpertPolicy(self.config)
 
     def symmetries(self) -> Symmetries:
@@ -128,8 +119,6 @@ class GridNavWorld(World):
         return GridNavEpisodes(self.config, arrays[0], state=state)
 
     def frame(self, batch: GridNavEpisodes, index: int) -> np.ndarray:
-        from rilnav.env.render import rgb_frame
-
         return rgb_frame(batch.state, index)
 
     @property

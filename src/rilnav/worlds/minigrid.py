@@ -12,6 +12,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from rilnav.expert.minigrid_planner import DynamicObstaclesExpert
 from rilnav.worlds.base import WorldError
 from rilnav.worlds.gym_adapter import GymWorld, Reading, terminated_with_penalty, terminated_with_reward
 
@@ -30,7 +31,7 @@ def import_minigrid() -> None:
 
 def flat_image(env: gymnasium.Env) -> gymnasium.Env:
     """MiniGrid's dict observation -> its (7, 7, 3) image, flattened and scaled to float32 in [0, 1]."""
-    from minigrid.wrappers import ImgObsWrapper
+    from minigrid.wrappers import ImgObsWrapper  # optional dependency: rilnav[minigrid]
 
     image = ImgObsWrapper(env)
     size = int(np.prod(image.observation_space.shape))
@@ -50,8 +51,6 @@ class MiniGridExpert:
     """The Dynamic-Obstacles planner over a batch's envs (see `rilnav.expert.minigrid_planner`)."""
 
     def __init__(self) -> None:
-        from rilnav.expert.minigrid_planner import DynamicObstaclesExpert
-
         self.planner = DynamicObstaclesExpert()
 
     def act_state(self, envs: list[gymnasium.Env]) -> np.ndarray:

@@ -5,65 +5,29 @@ threshold, IL's elsewhere.
     a_rl = argmax_a Q(s, a),  a_il = argmax_a pi_il(a|s)
     pi(s) = a_rl if Q(s, a_rl) - Q(s, a_il) > threshold, else a_il      (0: pure RL; +inf: pure IL)
 
-The one parameter is chosen on RIL's gate-training validation maps: RIL's even mixture (w = 0.5) plays them
-greedily, RL's advantage is recorded where the two parts disagree, and 0, +inf and quantiles of those advantages
-are each scored by the greedy return on the same maps, every candidate in one batched rollout (the same maps and
-moving-agent randomness for all). The RL and IL networks are only read: nothing is trained here.
+The one parameter is chosen on validation maps (`rilnav.agents.ril.threshold`: RIL's gate-fitting maps): RIL's
+even mixture (w = 0.5) plays them greedily, RL's advantage is recorded where the two parts disagree, and 0, +inf
+and quantiles of those advantages are each scored by the greedy return on the same maps, every candidate in one
+batched rollout (the same maps and moving-agent randomness for all). The RL and IL networks are only read:
+nothing is trained here.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from rilnav.agents import checkpoint
-from rilnav.agents.gate import mixture
-from rilnav.agents.networks import PolicyNetwork, QNetwork
-from rilnav.agents.policies import BCPolicy, DQNPolicy, _load_as
-from rilnav.agents.ril import _GATE_TRAIN, _SELECTION, RILConfig, _seeds, train_ril_policy
-from rilnav.agents.ril import unchecked as ril_unchecked
-from rilnav.agents.ril import with_budget as ril_with_budget
-from rilnav.checks import require_ints
-from rilnav.env.config import GridNavConfig
-from rilnav.evaluate import run_episodes
-from rilnav.memory import Need
+from rilnav.agents.base import run_dir as runs
+from rilnav.agents.base.networks import PolicyNetwork, QNetwork
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy, load_as
+from rilnav.agents.integration.gate import mixture
 from rilnav.rollout import copies, rollout
-from rilnav.seeds import DATASET_STRIDE
-from rilnav.worlds import World, as_world
-
-
-@dataclass(frozen=True)
-class ThresholdConfig:
-    """The threshold's fitting: RIL's config (when no RIL run is given), the quantiles tried and the maps."""
-
-    ril: RILConfig = field(default_factory=RILConfig)
-    """The RIL run whose parts are arbitrated, trained first only when none is given (`parts["ril"]`)."""
-    candidates: int = 15
-    """Quantiles of RL's advantage tried besides 0 and +inf (levels k / (candidates + 1), k = 1 .. candidates)."""
-    train_maps: int = 1500
-    """RIL's gate-training validation maps: where advantages are collected and every candidate is scored."""
-    selection_maps: int = 1000
-    """RIL's selection validation maps on which the chosen policy's greedy metrics are reported."""
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.ril, RILConfig):
-            raise ValueError(f"ril={self.ril!r} must be a RILConfig")
-        require_ints(self, ("candidates",), low=0)
-        require_ints(self, ("train_maps",), high=_SELECTION - _GATE_TRAIN)  # (the gate's block of maps)
-        require_ints(self, ("selection_maps",), high=DATASET_STRIDE - _SELECTION)  # (the selection block)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> ThresholdConfig:
-        """Inverse of `to_dict` (raises `ValueError`/`TypeError` on unknown or bad fields)."""
-        return cls(**{key: RILConfig.from_dict(value) if key == "ril" else value for key, value in data.items()})
+from rilnav.worlds import World
 
 
 def choices(q_values: torch.Tensor, il_logits: torch.Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -93,11 +57,12 @@ class ThresholdPolicy:
     holds both networks and the threshold."""
 
     algo = "threshold"
+    networks = 2
 
-    def __init__(self, rl: DQNPolicy, il: BCPolicy, threshold: float, world: World | GridNavConfig,
-                 algo_config: dict, seed: int, metrics: dict | None = None) -> None:
+    def __init__(self, rl: DQNPolicy, il: BCPolicy, threshold: float, world: World, algo_config: dict, seed: int,
+                 metrics: dict | None = None) -> None:
         self.rl, self.il, self.threshold = rl, il, _checked_threshold(threshold)
-        self.world, self.algo_config, self.seed, self.metrics = as_world(world), algo_config, seed, metrics or {}
+        self.world, self.algo_config, self.seed, self.metrics = world, algo_config, seed, metrics or {}
 
     def advantages(self, observations: np.ndarray) -> np.ndarray:
         """Q(s, a_rl) - Q(s, a_il) for each observation: what `act` compares with the threshold."""
@@ -108,23 +73,23 @@ class ThresholdPolicy:
 
     @classmethod
     def load(cls, run_dir: str | Path, device: str | torch.device = "cpu") -> ThresholdPolicy:
-        return _load_as(cls, run_dir, device)
+        return load_as(cls, run_dir, device)
 
     @classmethod
     def from_run(cls, meta: dict, world: World, tensors: dict, metrics: dict, where: Path,
                  device: str | torch.device) -> ThresholdPolicy:
         config = meta["algo_config"]
         if not isinstance(config, dict) or not isinstance(config.get("ril"), dict):
-            raise checkpoint.CheckpointError(f"{where.parent / checkpoint.CONFIG_FILE}: algo_config.ril missing or "
+            raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.ril missing or "
                                              "not an object")
         threshold = tensors.get("threshold")
         if (threshold is None or tuple(threshold.shape) != (1,) or threshold.dtype != torch.float64
                 or not float(threshold[0]) >= 0):
-            raise checkpoint.CheckpointError(f"{where}: threshold missing or not a 1-element float64 tensor >= 0 "
+            raise runs.CheckpointError(f"{where}: threshold missing or not a 1-element float64 tensor >= 0 "
                                              "(+inf allowed)")
         q_network, policy_network = QNetwork(world), PolicyNetwork(world)
-        checkpoint.load_state_dict_checked(q_network, tensors, "rl", where)
-        checkpoint.load_state_dict_checked(policy_network, tensors, "il", where)
+        runs.load_state_dict_checked(q_network, tensors, "rl", where)
+        runs.load_state_dict_checked(policy_network, tensors, "il", where)
         seed, ril = meta["seed"], config["ril"]
         rl = DQNPolicy(q_network, world, ril.get("dqn", {}), seed, device=device)
         il = BCPolicy(policy_network, world, ril.get("bc", {}), seed, device=device)
@@ -134,7 +99,7 @@ class ThresholdPolicy:
         tensors = {f"rl.{name}": t for name, t in self.rl.network.state_dict().items()}
         tensors |= {f"il.{name}": t for name, t in self.il.network.state_dict().items()}
         tensors["threshold"] = torch.tensor([self.threshold], dtype=torch.float64)
-        return checkpoint.save_run(run_dir, self.algo, self.world, self.algo_config, self.seed, tensors,
+        return runs.save_run(run_dir, self.algo, self.world, self.algo_config, self.seed, tensors,
                                    self.metrics)
 
 
@@ -156,7 +121,7 @@ def fit_threshold(rl, il, temperature: float, world: World, seeds: np.ndarray, c
     """The threshold with the best mean greedy return on `seeds` among 0, +inf and `candidates` quantiles of RL's
     advantage where the even mixture's parts disagree; ties go to the smallest threshold (the first candidate)."""
     start = time.perf_counter()
-    world, seeds = as_world(world), np.asarray(seeds, dtype=np.uint64)
+    seeds = np.asarray(seeds, dtype=np.uint64)
     advantages, states = disagreement_advantages(rl, il, temperature, world, seeds)
     grid = candidate_thresholds(advantages, candidates)
     returns = candidate_returns(rl, il, world, seeds, grid)
@@ -201,50 +166,3 @@ def candidate_returns(rl, il, world: World, seeds: np.ndarray, thresholds: np.nd
 
     returns = copies(world, seeds, count, choose).returns
     return returns.reshape(count, maps).mean(axis=1)
-
-
-def train_threshold(request):
-    """The registry's train function: the fine-tuned parts of the RIL run in `parts` (or of one trained here with
-    `config.ril`), the threshold fitted on RIL's gate-training maps, its greedy metrics on RIL's selection maps."""
-    config: ThresholdConfig = request.algo_config
-    world, seed = request.world, request.seed
-    ril = request.parts.get("ril")
-    trained_here = ril is None
-    if trained_here:
-        ril = train_ril_policy(world, config.ril, request.demos, seed, request.device, on_phase=request.on_phase)
-    fit = fit_threshold(ril.rl, ril.il, ril.temperature, world, _seeds(world, seed, _GATE_TRAIN, config.train_maps),
-                        config.candidates)
-    metrics = {"demonstrations": request.demos.n_episodes, "ril_trained": trained_here, **asdict(fit)}
-    if trained_here:
-        metrics["ril_metrics"] = ril.metrics
-    policy = ThresholdPolicy(ril.rl, ril.il, fit.threshold, world, config.to_dict(), seed, metrics)
-    selection = run_episodes(policy, world, _seeds(world, seed, _SELECTION, config.selection_maps))
-    policy.metrics |= {"selection": selection.summary().to_dict(),
-                       "episodes_played": fit.episodes_played + config.selection_maps}
-    return policy
-
-
-def with_budget(config: ThresholdConfig, episodes: int | None, iterations: int | None) -> ThresholdConfig:
-    """`config` with these budgets on its RIL's RL part."""
-    return replace(config, ril=ril_with_budget(config.ril, episodes, iterations))
-
-
-def unchecked(config: ThresholdConfig) -> ThresholdConfig:
-    return replace(config, ril=ril_unchecked(config.ril))
-
-
-def matched(ril: RILConfig) -> ThresholdConfig:
-    """The threshold in a comparison: RIL's config, and as many training and selection maps as RIL's gate gets (so
-    a comparison with small validation budgets stays small)."""
-    return ThresholdConfig(ril=ril, train_maps=ril.gate.train_maps, selection_maps=ril.gate.selection_maps)
-
-
-def memory(world, config: ThresholdConfig, transitions: int) -> list[Need]:
-    """The larger of RIL's run (counted even where one is given: the estimate comes before the parts) and the
-    fit's batch of every candidate on every training map."""
-    from rilnav.agents import limits
-
-    ril = limits.ril_needs(world, config.ril, transitions)
-    fit = [limits.networks_need(world, 2, "the RL and IL parts' networks"),
-           *limits.played_need(world, (config.candidates + 2) * config.train_maps, 2, "candidates x train_maps")]
-    return max((ril, fit), key=lambda needs: sum(need.bytes for need in needs))

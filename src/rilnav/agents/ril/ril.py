@@ -8,8 +8,8 @@ Two variants:
   inclusion of guidance").
 Fine-tuning on validation maps, in both: RL gets more Q-updates on validation interaction; IL is trained
 further on the states the integrated policy visits there, labelled by the expert (DAgger).
-Validation maps are split by purpose (RL fine-tuning, DAgger, gate fitting, model selection), so no map serves
-two of them; they come from the validation seed range, disjoint from training and test maps.
+Validation maps are split by purpose (RL fine-tuning, DAgger, gate fitting, model selection: the blocks of
+`rilnav.agents.base.validation_maps`), so no map serves two of them.
 """
 
 from __future__ import annotations
@@ -17,32 +17,37 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
-import numpy as np
 import torch
 
-from rilnav.agents.gate import Gate, IntegratedPolicy
-from rilnav.agents.gate_training import GateConfig, train_gate
-from rilnav.agents.il import BCConfig, fit_bc, train_bc
-from rilnav.agents.limits import check_ril
-from rilnav.agents.networks import HIDDEN
-from rilnav.agents.rl import DQNConfig, DQNRun, Guidance, TrainingLog, train_dqn
+from rilnav.agents.base import run_dir as runs
+from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
+from rilnav.agents.base.needs import TRANSITION_BYTES, heaviest, networks_need, played_need, typical_steps
+from rilnav.agents.base.networks import HIDDEN, PolicyNetwork, QNetwork
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy, load_as
+from rilnav.agents.base.validation_maps import DAGGER, FINE_TUNE, GATE_FIT, SELECTION
+from rilnav.agents.bc.bc import BCConfig, bc_needs, train_bc
+from rilnav.agents.bc.dagger import aggregate, copied_network, visited_states
+from rilnav.agents.dqn.config import dqn_needs
+from rilnav.agents.dqn.dqn import DQNConfig, DQNRun, Guidance, TrainingLog, train_dqn
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.gate_config import GateConfig
+from rilnav.agents.integration.gate_fit import train_gate
 from rilnav.checks import require_ints, require_numbers
 from rilnav.demos import Demonstrations
-from rilnav.env.config import GridNavConfig
 from rilnav.evaluate import run_episodes
-from rilnav.rollout import rollout
-from rilnav.worlds import StatePolicy, World, as_world
+from rilnav.memory import Need
+from rilnav.worlds import World
 
 VARIANTS = ("paper", "guided")
 DEFAULT_VARIANT = "paper"
-
-# Offsets, inside a seed's block of validation seeds, of the maps used for each purpose.
-_FINE_TUNE, _DAGGER, _GATE_TRAIN, _SELECTION = 0, 100_000, 200_000, 300_000
+DQN_PHASE = "rl"
+"""The phase (`on_phase`) in which RIL's DQN trains: the one a training checkpoint can stop and resume."""
 
 
 @dataclass(frozen=True)
-class RILConfig:
+class RILConfig(LearnerConfig):
     """RIL hyper-parameters (with those of its RL, IL and gate parts); invalid values raise `ValueError`."""
 
     variant: str = DEFAULT_VARIANT
@@ -72,10 +77,46 @@ class RILConfig:
         require_ints(self, ("dagger_maps", "guide_decay_steps"))
         require_numbers(self, ("fine_tune_learning_rate",), 0, 1, low_open=True)
         require_numbers(self, ("fine_tune_epsilon", "guide_start"), 0, 1)
-        check_ril(self)
+        if self.fine_tune_episodes and self.dqn.num_envs > FINE_TUNE.size:
+            raise ValueError(f"dqn.num_envs={self.dqn.num_envs} is too large for RIL's fine-tuning: it plays on "
+                             f"{FINE_TUNE.size} validation maps at most (fine_tune_episodes=0 skips it)")
+        if self.dagger_rounds * self.dagger_maps > DAGGER.size:
+            raise ValueError(f"dagger_rounds={self.dagger_rounds} x dagger_maps={self.dagger_maps} is too large: "
+                             f"DAgger has {DAGGER.size} validation maps in all")
+        GATE_FIT.check(self.gate.train_maps, "gate.train_maps")
+        SELECTION.check(self.gate.selection_maps, "gate.selection_maps")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def with_budgets(self, episodes: int | None, iterations: int | None) -> RILConfig:
+        """This config with these budgets on its RL part."""
+        return replace(self, dqn=self.dqn.with_budgets(episodes, iterations))
+
+    def unchecked(self) -> RILConfig:
+        """This config with its DQN's and BC's learning checks off."""
+        return replace(self, dqn=self.dqn.unchecked(), bc=self.bc.unchecked())
+
+    @property
+    def run_dqn(self) -> DQNConfig:
+        return self.dqn
+
+    @classmethod
+    def matched(cls, ril: RILConfig) -> RILConfig:
+        return ril
+
+    def needs(self, world: World, transitions: int) -> list[Need]:
+        """The networks it keeps, plus its largest phase (RL training, fine-tuning, BC, DAgger, the gate's fit,
+        the selection maps)."""
+        obs, steps, gate = world.observation_bytes, typical_steps(world), self.gate
+        dagger_rows = transitions + self.dagger_rounds * self.dagger_maps * steps
+        phases = [dqn_needs(world, self.dqn, prefill=transitions if self.variant == "guided" else 0),
+                  bc_needs(world, self.bc, transitions),
+                  [*played_need(world, self.dagger_maps, 2, "dagger_maps"),
+                   Need("DAgger's labelled states", 3 * dagger_rows * (obs + TRANSITION_BYTES),
+                        "dagger_rounds, dagger_maps")],
+                  gate.needs(world, steps, 2 * HIDDEN),
+                  played_need(world, gate.selection_maps, 2, "gate.selection_maps")]
+        if self.fine_tune_episodes:  # (its replay buffer holds what the fine-tuning episodes collect)
+            phases.append(dqn_needs(world, fine_tuning(self)))
+        return [networks_need(world, 2, "the trained parts' networks"), *heaviest(*phases)]
 
     @classmethod
     def from_dict(cls, data: dict) -> RILConfig:
@@ -106,11 +147,15 @@ class RILParts:
     gate: Gate
 
 
-def _seeds(world: World, seed: int, purpose: int, n: int) -> np.ndarray:
-    return world.seeds.validation(n, seed * world.seeds.dataset_stride + purpose)
+def fine_tuning(config: RILConfig) -> DQNConfig:
+    """The DQN config of RIL's RL fine-tuning on validation maps."""
+    return replace(config.dqn, episodes=config.fine_tune_episodes, iterations=None,
+                   epsilon_start=config.fine_tune_epsilon, epsilon_end=config.fine_tune_epsilon,
+                   learning_rate=config.fine_tune_learning_rate,
+                   learning_starts=min(config.dqn.learning_starts, 500))
 
 
-def train_ril(world: World | GridNavConfig, config: RILConfig, demos: Demonstrations, seed: int,
+def train_ril(world: World, config: RILConfig, demos: Demonstrations, seed: int,
               make_rl: Callable[[torch.nn.Module], object], make_il: Callable[[torch.nn.Module], object],
               device: str | torch.device = "cpu", rl: object | None = None, il: object | None = None,
               callback: Callable[[TrainingLog], bool | None] | None = None, *,
@@ -122,9 +167,8 @@ def train_ril(world: World | GridNavConfig, config: RILConfig, demos: Demonstrat
     `act`. `rl` / `il`: already trained parts to start from (e.g. the baselines trained with the same budgets;
     "paper" variant only for `rl`, since the guided variant trains RL differently). They are not modified.
     `on_step` / `run`: checkpoint hooks of the RL part's training (see `train_dqn`). `on_phase(name)` is called
-    as each phase starts: "il", "rl", "validation", "rl_fine_tune", "il_dagger", "gate".
+    as each phase starts: "il", `DQN_PHASE` ("rl"), "validation", "rl_fine_tune", "il_dagger", "gate".
     """
-    world = as_world(world)
     phase = on_phase or (lambda name: None)
     if config.dagger_rounds:
         world.require_expert("RIL's DAgger rounds (dagger_rounds=0 skips them)")
@@ -141,7 +185,7 @@ def train_ril(world: World | GridNavConfig, config: RILConfig, demos: Demonstrat
     log.seconds["il"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    phase("rl")
+    phase(DQN_PHASE)
     if rl is None:
         guidance = None
         if config.variant == "guided":
@@ -153,19 +197,16 @@ def train_ril(world: World | GridNavConfig, config: RILConfig, demos: Demonstrat
     log.seconds["rl"] = time.perf_counter() - clock
 
     phase("validation")
-    selection = _seeds(world, seed, _SELECTION, config.gate.selection_maps)
+    selection = SELECTION.maps(world, seed, config.gate.selection_maps)
     log.validation_before = {name: run_episodes(part, world, selection).summary().to_dict()
                              for name, part in (("rl", rl), ("il", il))}
 
     clock = time.perf_counter()
     phase("rl_fine_tune")
     if config.fine_tune_episodes:
-        fine = replace(config.dqn, episodes=config.fine_tune_episodes, iterations=None,
-                       epsilon_start=config.fine_tune_epsilon, epsilon_end=config.fine_tune_epsilon,
-                       learning_rate=config.fine_tune_learning_rate,
-                       learning_starts=min(config.dqn.learning_starts, 500))
+        fine = fine_tuning(config)
         q_network, fine_log = train_dqn(world, fine, seed=seed, device=device, q_net=rl.network,
-                                        map_seeds=_seeds(world, seed, _FINE_TUNE, fine.num_envs))
+                                        map_seeds=FINE_TUNE.maps(world, seed, fine.num_envs))
         tuned = make_rl(q_network)
         after = run_episodes(tuned, world, selection).summary().to_dict()
         kept = after["average_reward"] > log.validation_before["rl"]["average_reward"]
@@ -183,46 +224,20 @@ def train_ril(world: World | GridNavConfig, config: RILConfig, demos: Demonstrat
     clock = time.perf_counter()
     phase("gate")
     integrated = IntegratedPolicy(rl, il, gate, config.gate.temperature)
-    gate_log = train_gate(integrated, world, _seeds(world, seed, _GATE_TRAIN, config.gate.train_maps), selection,
+    gate_log = train_gate(integrated, world, GATE_FIT.maps(world, seed, config.gate.train_maps), selection,
                           config.gate, seed=seed)
     log.gate = asdict(gate_log)
     log.seconds["gate"] = time.perf_counter() - clock
     return RILParts(rl, il, gate), log
 
 
-def with_budget(config: RILConfig, episodes: int | None, iterations: int | None) -> RILConfig:
-    """`config` with these budgets on its RL part."""
-    from rilnav.agents.rl import with_budget as dqn_with_budget
-
-    return replace(config, dqn=dqn_with_budget(config.dqn, episodes, iterations))
-
-
-def unchecked(config: RILConfig) -> RILConfig:
-    """`config` with its DQN's and BC's learning checks off."""
-    return replace(config, dqn=replace(config.dqn, check_learning=False),
-                   bc=replace(config.bc, check_learning=False))
-
-
-def train_ril_request(request):
-    """The registry's train function: a `RILPolicy`."""
-    config = request.algo_config
-    rl = request.parts.get("rl") if config.variant == "paper" else None  # the guided variant trains its own
-    return train_ril_policy(request.world, config, request.demos, request.seed, request.device,
-                            callback=request.callback, rl=rl, il=request.parts.get("il"), on_step=request.on_step,
-                            run=request.run, on_phase=request.on_phase)
-
-
-def train_ril_policy(world: World | GridNavConfig, ril: RILConfig, demos: Demonstrations, seed: int,
+def train_ril_policy(world: World, ril: RILConfig, demos: Demonstrations, seed: int,
                      device: torch.device, callback: Callable[[TrainingLog], bool | None] | None = None,
                      rl: object | None = None, il: object | None = None, *,
                      on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
                      on_phase: Callable[[str], None] | None = None):
     """RIL (Alg. 4) as a saveable `RILPolicy`; `rl`/`il` reuse already trained baselines as its starting parts.
     `on_step`, `run`, `on_phase`: checkpoint hooks (see `train_ril`)."""
-    from rilnav.agents.policies import BCPolicy, DQNPolicy, RILPolicy
-
-    world = as_world(world)
-
     def make_rl(network: torch.nn.Module) -> DQNPolicy:
         return DQNPolicy(network, world, ril.dqn.to_dict(), seed, device=device)
 
@@ -244,46 +259,72 @@ def train_ril_policy(world: World | GridNavConfig, ril: RILConfig, demos: Demons
 
 def _dagger(world: World, config: RILConfig, demos: Demonstrations, seed: int, rl: object, il: object,
             gate: Gate, make_il: Callable[[torch.nn.Module], object], device: torch.device, log: RILLog) -> object:
-    """DAgger on validation maps: the integrated policy (untrained gate, w = 0.5) plays, the expert labels
-    the states it visits, and IL trains further on the demonstrations plus every label so far."""
+    """DAgger on validation maps (`dagger.aggregate`): the integrated policy (untrained gate, w = 0.5) plays, the
+    expert labels the states it visits, and IL trains further on the demonstrations plus every label so far."""
     if not config.dagger_rounds:
         return il
-    train, validation = demos.split(config.bc.validation_fraction, seed=seed)
-    extra_obs, extra_actions = [train.observations], [train.actions]
-    val_obs, val_actions = [validation.observations], [validation.actions]
-    network = type(il.network)(world).to(device)
-    network.load_state_dict(il.network.state_dict())
+    network = copied_network(il.network, world, device)
     il = make_il(network)
     expert = world.require_expert("RIL's DAgger rounds")
-    for round_ in range(config.dagger_rounds):
-        maps = _seeds(world, seed, _DAGGER + round_ * config.dagger_maps, config.dagger_maps)
-        obs, labels, episode = visited_states(IntegratedPolicy(rl, il, gate, config.gate.temperature), expert,
-                                               world, maps)
-        held_out = episode % 10 == 0  # whole episodes, like the demonstrations' split
-        extra_obs.append(obs[~held_out])
-        extra_actions.append(labels[~held_out])
-        val_obs.append(obs[held_out])
-        val_actions.append(labels[held_out])
-        log.dagger_transitions.append(len(labels))
-        fit_bc(network, (np.concatenate(extra_obs), np.concatenate(extra_actions)),
-               (np.concatenate(val_obs), np.concatenate(val_actions)), config.bc, seed=seed + round_ + 1,
-               device=device, world=world, keep_start=True)
-        network.eval()
+
+    def label_round(round_: int):
+        maps = DAGGER.maps(world, seed, config.dagger_maps, skip=round_ * config.dagger_maps)
+        return visited_states(IntegratedPolicy(rl, il, gate, config.gate.temperature), expert, world, maps)
+
+    log.dagger_transitions += aggregate(network, demos, config.bc, seed, device, world, label_round,
+                                        config.dagger_rounds)
     return il
 
 
-def visited_states(policy: IntegratedPolicy, expert: StatePolicy, world: World,
-                    seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every state `policy` visits in one episode per map: observations, the expert's actions there, and
-    the index of the episode each belongs to."""
-    seen_obs, seen_labels, seen_episode = [], [], []
+def train(request: TrainRequest) -> RILPolicy:
+    """The registry's train function: a `RILPolicy`."""
+    config = request.algo_config
+    rl = request.parts.get("rl") if config.variant == "paper" else None  # the guided variant trains its own
+    return train_ril_policy(request.world, config, request.demos, request.seed, request.device,
+                            callback=request.callback, rl=rl, il=request.parts.get("il"), on_step=request.on_step,
+                            run=request.run, on_phase=request.on_phase)
 
-    def choose(batch, rows: np.ndarray) -> np.ndarray:
-        obs = batch.observations()
-        seen_obs.append(obs[rows].copy())
-        seen_labels.append(np.asarray(expert.act_state(batch.state))[rows])
-        seen_episode.append(rows)
-        return policy.act(obs)[rows]
 
-    rollout(world, seeds, choose)
-    return np.concatenate(seen_obs), np.concatenate(seen_labels).astype(np.int64), np.concatenate(seen_episode)
+class RILPolicy(IntegratedPolicy):
+    """The RIL policy (RL and IL policies mixed by the gate) with save/load: one run directory holds all three."""
+
+    algo = "ril"
+    networks = 2
+
+    def __init__(self, rl: DQNPolicy, il: BCPolicy, gate: Gate, world: World, algo_config: dict, seed: int,
+                 metrics: dict | None = None) -> None:
+        super().__init__(rl, il, gate.eval(), float(algo_config["gate"]["temperature"]))
+        self.world, self.algo_config, self.seed, self.metrics = world, algo_config, seed, metrics or {}
+
+    @classmethod
+    def load(cls, run_dir: str | Path, device: str | torch.device = "cpu") -> RILPolicy:
+        return load_as(cls, run_dir, device)
+
+    @classmethod
+    def from_run(cls, meta: dict, world: World, tensors: dict, metrics: dict, where: Path,
+                 device: str | torch.device) -> RILPolicy:
+        config = meta["algo_config"]
+        temperature = (config.get("gate") or {}).get("temperature") if isinstance(config, dict) else None
+        if not isinstance(temperature, (int, float)) or isinstance(temperature, bool) or not temperature > 0:
+            raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.gate.temperature "
+                                       f"missing or not a positive number")
+        q_network, policy_network, gate = QNetwork(world), PolicyNetwork(world), Gate(2 * HIDDEN)
+        runs.load_state_dict_checked(q_network, tensors, "rl", where)
+        runs.load_state_dict_checked(policy_network, tensors, "il", where)
+        runs.load_state_dict_checked(gate, tensors, "gate", where)
+        seed = meta["seed"]
+        rl = DQNPolicy(q_network, world, config.get("dqn", {}), seed, device=device)
+        il = BCPolicy(policy_network, world, config.get("bc", {}), seed, device=device)
+        return cls(rl, il, gate.to(device), world, config, seed, metrics)
+
+    def save(self, run_dir: str | Path) -> Path:
+        tensors = {f"rl.{name}": t for name, t in self.rl.network.state_dict().items()}
+        tensors |= {f"il.{name}": t for name, t in self.il.network.state_dict().items()}
+        tensors |= {f"gate.{name}": t for name, t in self.gate.state_dict().items()}
+        return runs.save_run(run_dir, self.algo, self.world, self.algo_config, self.seed, tensors, self.metrics)
+
+
+ENTRY = Algorithm(name="ril", label="RIL", summary="RIL (paper Alg. 4): DQN + BC + the learned gate",
+                  config_type=RILConfig, train=train, policy_type=RILPolicy, budgets=("episodes", "iterations"),
+                  demonstrations=True, online=True, labels=True, options=("variant",), reuses=("rl", "il"),
+                  sweep_axes=("episodes", "iterations", "demos"), role=Role.RIL)

@@ -17,25 +17,28 @@ from __future__ import annotations
 
 import math
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
 import torch
 from torch import nn
 
-from rilnav.agents.policies import DQNPolicy
-from rilnav.agents.quality import check_beats_random
-from rilnav.agents.replay import demonstration_transitions
-from rilnav.agents.rl import (DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, start_run, td_targets,
-                             train_dqn, update_target)
+from rilnav.agents.base.entry import Algorithm, TrainRequest
+from rilnav.agents.base.policies import DQNPolicy
+from rilnav.agents.base.quality import check_beats_random
+from rilnav.agents.dqn.config import WithDQN, demonstration_replay_need, dqn_needs, replay_rows
+from rilnav.agents.dqn.dqn import (DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, start_run, td_targets,
+                                   train_dqn, update_target)
+from rilnav.agents.dqn.replay import demonstration_transitions
 from rilnav.checks import require_ints, require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.memory import Need
+from rilnav.worlds import World
 
 
 @dataclass(frozen=True)
-class DQfDConfig:
+class DQfDConfig(WithDQN):
     """DQfD's hyper-parameters (the paper's, except the pre-training length, sized to rilnav's budgets)."""
 
     dqn: DQNConfig = field(default_factory=DQNConfig)
@@ -67,12 +70,12 @@ class DQfDConfig:
         """The DQN config its run trains with (n-step returns of length `n_step`)."""
         return replace(self.dqn, n_step=self.n_step)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> DQfDConfig:
-        return cls(**(data | {"dqn": DQNConfig(**data["dqn"])} if "dqn" in data else data))
+    def needs(self, world: World, transitions: int) -> list[Need]:
+        """The DQN's run (with a 1-step copy of each next observation) plus the demonstrations' replay rows."""
+        rows = replay_rows(world, self.run_dqn)
+        return [*dqn_needs(world, self.run_dqn), Need("1-step next observations", rows * world.observation_bytes,
+                                                      "buffer_size"),
+                demonstration_replay_need(world, transitions, observations=3, columns=2)]
 
 
 def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, margin: float) -> torch.Tensor:
@@ -148,7 +151,7 @@ def denormals_flushed():
             torch.set_flush_denormal(False)
 
 
-def train_dqfd(request):
+def train(request: TrainRequest) -> DQfDPolicy:
     """The registry's train function: pre-train on the demonstrations, then learn from interaction with them."""
     with denormals_flushed():
         network, log, run, demos = _train(request)
@@ -185,17 +188,7 @@ class DQfDPolicy(DQNPolicy):
     algo = "dqfd"
 
 
-def matched(ril) -> DQfDConfig:
-    """DQfD in a comparison: RIL's DQN (same budgets and settings)."""
-    return DQfDConfig(dqn=ril.dqn)
-
-
-def memory(world, config: DQfDConfig, transitions: int) -> list[Need]:
-    """The DQN's run (with a 1-step copy of each next observation) plus the demonstrations' replay rows."""
-    from rilnav.agents import limits
-
-    needs = limits.dqn_needs(world, config.run_dqn)
-    rows = limits.replay_rows(world, config.run_dqn)
-    obs = world.observation_bytes
-    return [*needs, Need("1-step next observations", rows * obs, "buffer_size"),
-            Need("demonstration replay", transitions * (3 * obs + 2 * limits._ROW), "the demonstrations' size")]
+ENTRY = Algorithm(name="dqfd", label="DQfD", summary="DQfD (Hester et al. 2018): DQN with demonstrations kept in "
+                  "replay, n-step and large-margin losses, pre-training", config_type=DQfDConfig, train=train,
+                  policy_type=DQfDPolicy, budgets=("episodes", "iterations"), demonstrations=True, online=True,
+                  sweep_axes=("episodes", "iterations", "demos"))

@@ -19,24 +19,29 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
-from rilnav.agents.networks import PolicyNetwork
-from rilnav.agents.quality import FitFailed, check_beats_random
+from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
+from rilnav.agents.base.needs import (ACCURACY_ROWS, TRAINED_COPIES, TRANSITION_BYTES, networks_need,
+                                      observation_fields, row_bytes)
+from rilnav.agents.base.networks import PolicyNetwork
+from rilnav.agents.base.policies import BCPolicy
+from rilnav.agents.base.quality import FitFailed, check_beats_random
 from rilnav.checks import require_bools, require_ints, require_numbers
 from rilnav.demos import Demonstrations
-from rilnav.env.config import GridNavConfig
-from rilnav.worlds import World, as_world
+from rilnav.memory import Need
+from rilnav.worlds import World
 
 LOSSES = ("mse", "cross_entropy")
 
 
 @dataclass(frozen=True)
-class BCConfig:
+class BCConfig(LearnerConfig):
     """Behaviour-cloning hyper-parameters; invalid values raise `ValueError` naming the field."""
 
     loss: str = "mse"
@@ -79,8 +84,12 @@ class BCConfig:
             return float(self.learning_rate)
         return 0.1 if self.loss == "mse" else 1e-3
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    @classmethod
+    def matched(cls, ril: Any) -> BCConfig:
+        return ril.bc
+
+    def needs(self, world: World, transitions: int) -> list[Need]:
+        return bc_needs(world, self, transitions)
 
 
 @dataclass
@@ -130,15 +139,19 @@ def one_action(predicted: np.ndarray, share: float = 0.99) -> bool:
     return len(predicted) > 0 and np.bincount(predicted).max() >= share * len(predicted)
 
 
-def with_budget(config: BCConfig, episodes: int | None, iterations: int | None) -> BCConfig:
-    """BC's update budget is `train`'s `iterations` argument (`max_updates`), not a config field."""
-    return config
+def bc_needs(world: World, config: BCConfig, transitions: int) -> list[Need]:
+    """Behaviour cloning: network, the split and tensor copies of the demonstrations, batches."""
+    obs = world.observation_bytes
+    batches = config.batch_size * (2 * obs + row_bytes(world, training=True)) + ACCURACY_ROWS * row_bytes(world)
+    return [networks_need(world, TRAINED_COPIES),
+            Need("copies of the demonstrations", 2 * transitions * (obs + TRANSITION_BYTES),
+                 f"the demonstrations' size; {observation_fields(world)}"),
+            Need("training batches", batches, f"batch_size; {observation_fields(world)}")]
 
 
-def train_il(request):
-    """The registry's train function: a `BCPolicy` cloned from the demonstrations."""
-    from rilnav.agents.policies import BCPolicy
-
+def train(request: TrainRequest) -> BCPolicy:
+    """The registry's train function: a `BCPolicy` cloned from the demonstrations. Its update budget is the
+    request's `iterations` (`max_updates`), not a config field, so `with_budgets` leaves the config as it is."""
     demos, config = request.demos, request.algo_config
     network, log = train_bc(demos, config, seed=request.seed, device=request.device, max_updates=request.iterations)
     metrics = {"demonstrations": demos.n_episodes, "transitions": demos.n_transitions,
@@ -165,13 +178,13 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
     train, validation = demos.split(config.validation_fraction, seed=seed)
     network = PolicyNetwork(demos.world).to(torch.device(device))
     log = fit_bc(network, (train.observations, train.actions), (validation.observations, validation.actions),
-                 config, seed=seed, device=device, max_updates=max_updates, world=demos.config)
+                 config, seed=seed, device=device, max_updates=max_updates, world=demos.world)
     return network, log
 
 
 def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation: tuple[np.ndarray, np.ndarray],
            config: BCConfig, seed: int = 0, device: str | torch.device = "cpu",
-           max_updates: int | None = None, world: World | GridNavConfig | None = None,
+           max_updates: int | None = None, world: World | None = None,
            keep_start: bool = False) -> BCLog:
     """Train `network` in place on (observations, actions) pairs, early-stopping on the validation pairs.
 
@@ -188,9 +201,9 @@ def fit_bc(network: nn.Module, train: tuple[np.ndarray, np.ndarray], validation:
     optimizer = _optimizer(network, config.loss, learning_rate)
     obs_all = torch.tensor(train[0], device=device)  # a copy: the dataset is read-only
     actions_all = torch.tensor(train[1], device=device)
-    symmetries = as_world(world).symmetries() if config.augment else None
+    symmetries = world.symmetries() if config.augment else None
     if config.augment and symmetries is None:
-        raise ValueError(f"BC with augment=True needs a world with symmetries; {as_world(world).describe()} has none")
+        raise ValueError(f"BC with augment=True needs a world with symmetries; {world.describe()} has none")
     val_obs, val_actions = validation
     majority = majority_share(val_actions)
     log, stale, updates, best_accuracy, best_state = BCLog(), 0, 0, -1.0, None
@@ -265,3 +278,8 @@ def majority_share(actions: np.ndarray) -> float:
 def learned(accuracy: float, majority: float, min_gain: float) -> bool:
     """Whether `accuracy` closes `min_gain` of the gap from the majority share to 1 (always, if it is 1)."""
     return min_gain == 0 or majority >= 1.0 or (accuracy - majority) >= min_gain * (1.0 - majority)
+
+
+ENTRY = Algorithm(name="il", label="IL (BC)", summary="behaviour cloning (paper Alg. 2) from demonstrations",
+                  config_type=BCConfig, train=train, policy_type=BCPolicy, budgets=("iterations",),
+                  demonstrations=True, sweep_axes=("episodes", "demos"), role=Role.IL)

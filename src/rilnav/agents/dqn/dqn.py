@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
@@ -25,78 +25,16 @@ import numpy as np
 import torch
 from torch import nn
 
-from rilnav.agents.limits import check_dqn
-from rilnav.agents.networks import QNetwork
-from rilnav.agents.quality import check_beats_random
-from rilnav.agents.replay import NStepReturns, ReplayBuffer
-from rilnav.checks import require_bools, require_ints, require_numbers
-from rilnav.env.config import GridNavConfig
+from rilnav.agents.base.entry import Algorithm, Role, TrainRequest
+from rilnav.agents.base.networks import QNetwork
+from rilnav.agents.base.policies import DQNPolicy
+from rilnav.agents.base.quality import check_beats_random
+from rilnav.agents.dqn.config import DQNConfig
+from rilnav.agents.dqn.replay import NStepReturns, ReplayBuffer
+from rilnav.checks import require_ints, require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.policy import Policy
-from rilnav.worlds import World, as_world
-
-
-@dataclass(frozen=True)
-class DQNConfig:
-    """DQN hyper-parameters; invalid values raise `ValueError` naming the field."""
-
-    episodes: int | None = 1000
-    """Stop after this many finished training episodes (None: no episode limit)."""
-    iterations: int | None = None
-    """Stop after this many gradient updates (None: no update limit)."""
-    num_envs: int = 16
-    """Environments stepped together to collect experience."""
-    replay_ratio: float = 2.0
-    """Gradient updates per collected transition."""
-    batch_size: int = 128
-    """Transitions per gradient update."""
-    buffer_size: int = 50_000
-    """Replay capacity in transitions."""
-    learning_starts: int = 1_000
-    """Transitions collected before the first update."""
-    learning_rate: float = 1e-3
-    """Adam step size."""
-    gamma: float = 0.9
-    """Discount (0.9 measured best: longer horizons made the greedy policy stall more; docs/algorithms.md)."""
-    n_step: int = 1
-    """Steps of real reward in each target before bootstrapping (n-step returns)."""
-    target_update_interval: int = 100
-    """Gradient updates between hard copies of the online network into the target network."""
-    target_tau: float | None = None
-    """If set, a soft (Polyak) target update by this fraction after every gradient update instead."""
-    epsilon_start: float = 1.0
-    """Exploration at the start."""
-    epsilon_end: float = 0.05
-    """Exploration after the decay."""
-    epsilon_decay_steps: int = 2_500
-    """Env transitions over which epsilon decays linearly (a fixed count, not a share of the budget)."""
-    max_grad_norm: float = 10.0
-    """Gradient clipping."""
-    augment: bool = True
-    """Replay each sampled transition in a random mirrored frame of the map, in worlds that have symmetries
-    (GridNav's mirrors; measured: median success 0.886 -> 0.928 over 5 seeds, docs/algorithms.md)."""
-    check_learning: bool = True
-    """After training, the greedy policy must beat random actions on held-out validation maps, or training
-    raises `FitFailed` (`quality.check_beats_random`) instead of returning a policy that acts at chance."""
-
-    def __post_init__(self) -> None:
-        require_ints(self, ("episodes", "iterations"), optional=True)
-        if self.episodes is None and self.iterations is None:
-            raise ValueError("give a budget: episodes or iterations (or both)")
-        require_ints(self, ("num_envs", "batch_size", "buffer_size", "target_update_interval", "epsilon_decay_steps",
-                            "n_step"))
-        require_ints(self, ("learning_starts",), low=0)
-        require_bools(self, ("augment", "check_learning"))
-        if self.target_tau is not None and not (isinstance(self.target_tau, float) and 0 < self.target_tau <= 1):
-            raise ValueError(f"target_tau={self.target_tau!r} must be a float in (0, 1] or None")
-        require_numbers(self, ("replay_ratio",), 0, 1e3, low_open=True)
-        require_numbers(self, ("learning_rate",), 0, 1, low_open=True)
-        require_numbers(self, ("max_grad_norm",), 0, 1e6, low_open=True)
-        require_numbers(self, ("gamma", "epsilon_start", "epsilon_end"), 0, 1)
-        check_dqn(self)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from rilnav.worlds import World
 
 
 def epsilon_at(config: DQNConfig, transitions: int) -> float:
@@ -196,12 +134,11 @@ class DQNRun:
             self.episode_steps = np.zeros(len(self.resetting), dtype=np.int64)
 
 
-def start_run(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
+def start_run(world: World, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
               q_net: QNetwork | None = None, map_seeds: np.ndarray | None = None,
               prefill: tuple[np.ndarray, ...] | None = None, one_step: bool = False) -> DQNRun:
     """A fresh run: networks, optimiser, replay buffer (with `prefill` transitions) and envs on their first maps.
     `one_step`: the buffer keeps each transition's 1-step target beside its n-step one (DQfD)."""
-    world = as_world(world)
     device = torch.device(device)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -228,7 +165,7 @@ def start_run(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
                   np.zeros(config.num_envs, dtype=np.bool_), TrainingLog())
 
 
-def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
+def train_dqn(world: World, config: DQNConfig, seed: int = 0, device: str | torch.device = "cpu",
               callback: Callable[[TrainingLog], bool | None] | None = None, *, q_net: QNetwork | None = None,
               map_seeds: np.ndarray | None = None, guidance: Guidance | None = None,
               snapshots: Snapshots | None = None, run: DQNRun | None = None,
@@ -246,7 +183,6 @@ def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
     loss (default `dqn_update`: Double DQN on the replay buffer; DQfD and SQIL add demonstrations);
     `behaviour(run, actions)` may replace the epsilon-greedy actions in place (JSRL's guide).
     """
-    world = as_world(world)
     device = torch.device(device)
     guidance = guidance or Guidance()
     if run is None:
@@ -303,13 +239,6 @@ def train_dqn(world: World | GridNavConfig, config: DQNConfig, seed: int = 0, de
     return run.q_net, log
 
 
-def with_budget(dqn: DQNConfig, episodes: int | None, iterations: int | None) -> DQNConfig:
-    """`dqn` with these budgets (both None: `dqn` as it is)."""
-    if episodes is None and iterations is None:
-        return dqn
-    return DQNConfig(**{**dqn.to_dict(), "episodes": episodes, "iterations": iterations})
-
-
 def update_target(run: DQNRun, config: DQNConfig, updates: int) -> None:
     """After gradient update number `updates`: a soft (Polyak) step of the target network, or every
     `target_update_interval` updates a hard copy of the online network."""
@@ -321,16 +250,6 @@ def update_target(run: DQNRun, config: DQNConfig, updates: int) -> None:
         run.target_net.load_state_dict(run.q_net.state_dict())
 
 
-def with_dqn_budget(config: Any, episodes: int | None, iterations: int | None) -> Any:
-    """A learner's config that holds its DQN in a `dqn` field (DQfD, JSRL, SQIL), with these budgets on it."""
-    return replace(config, dqn=with_budget(config.dqn, episodes, iterations))
-
-
-def without_dqn_check(config: Any) -> Any:
-    """A config with a `dqn` field, with that DQN's learning check off."""
-    return replace(config, dqn=replace(config.dqn, check_learning=False))
-
-
 def dqn_metrics(log: TrainingLog) -> dict:
     """The training figures a DQN run directory's metrics.json holds."""
     return {"episodes": log.episodes, "transitions": log.transitions, "updates": log.updates,
@@ -338,10 +257,8 @@ def dqn_metrics(log: TrainingLog) -> dict:
             "seconds": log.seconds}
 
 
-def train_rl(request):
+def train(request: TrainRequest) -> DQNPolicy:
     """The registry's train function: a `DQNPolicy` trained from interaction."""
-    from rilnav.agents.policies import DQNPolicy
-
     network, log = train_dqn(request.world, request.algo_config, seed=request.seed, device=request.device,
                              callback=request.callback, run=request.run, on_step=request.on_step)
     policy = DQNPolicy(network, request.world, request.algo_config.to_dict(), request.seed, dqn_metrics(log),
@@ -409,3 +326,8 @@ def dqn_update(run: DQNRun, symmetries: Symmetries | None, *, config: DQNConfig,
     if symmetries is not None:
         batch = mirrored(batch, symmetries, run.rng)
     return gradient_step(run.q_net, run.optimizer, td_loss(run, batch, device), config.max_grad_norm)
+
+
+ENTRY = Algorithm(name="rl", label="RL (DQN)", summary="DQN (paper Alg. 1): Double-DQN from interaction",
+                  config_type=DQNConfig, train=train, policy_type=DQNPolicy, budgets=("episodes", "iterations"),
+                  online=True, sweep_axes=("episodes", "iterations"), role=Role.RL)

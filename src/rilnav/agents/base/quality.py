@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rilnav.agents.base.validation_maps import LEARNING_CHECK
 from rilnav.evaluate import run_episodes
 from rilnav.policy import Policy, RandomPolicy
 from rilnav.worlds import World
@@ -19,17 +20,14 @@ class FitFailed(ValueError):
 
 
 CHECK_MAPS = 200
-"""Validation maps the greedy policy and the random one both play."""
-CHECK_OFFSET = 400_000
-"""Where those maps start in a seed's block of validation seeds: after RIL's four purposes (`ril`), so no map
-that trains or selects anything is reused."""
+"""Validation maps (of the learning-check block) the greedy policy and the random one both play."""
 
 
 def check_beats_random(policy: Policy, world: World, seed: int, what: str, advice: str,
                        maps: int = CHECK_MAPS) -> None:
     """Raise `FitFailed` unless `policy`'s mean return on `maps` validation maps beats a uniform-random policy's
     on the same maps by two standard errors of the paired difference."""
-    seeds = world.seeds.validation(maps, seed * world.seeds.dataset_stride + CHECK_OFFSET)
+    seeds = LEARNING_CHECK.maps(world, seed, maps)
     learner = run_episodes(policy, world, seeds)
     chance = run_episodes(RandomPolicy(seed, world.n_actions), world, seeds)
     difference = learner.returns - chance.returns

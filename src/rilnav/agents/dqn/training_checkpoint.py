@@ -20,10 +20,10 @@ from safetensors import SafetensorError
 from safetensors.numpy import load as load_arrays
 from safetensors.numpy import save as save_arrays
 
-from rilnav.agents.checkpoint import CheckpointError, versions
-from rilnav.agents.networks import QNetwork
-from rilnav.agents.replay import NStepReturns, ReplayBuffer
-from rilnav.agents.rl import DQNConfig, DQNRun, TrainingLog
+from rilnav.agents.base.networks import QNetwork
+from rilnav.agents.base.run_dir import CheckpointError, versions
+from rilnav.agents.dqn.dqn import ENTRY, DQNConfig, DQNRun, TrainingLog
+from rilnav.agents.dqn.replay import NStepReturns, ReplayBuffer
 from rilnav.atomic import atomic_write
 from rilnav.worlds import World, from_dict
 
@@ -71,7 +71,7 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: World, config: DQNConf
         "optimizer_groups": optimizer["param_groups"], "optimizer_state_keys": sorted(optimizer["state"]),
         "replay": {"saved": replay, "size": buffer.size, "next": buffer._next, "one_step": buffer.one_step},
         "envs_saved": envs_saved, "extra": run.extra,
-        "versions": versions(), "sha256": _digest(arrays), "job": job or {"algo": "rl"},
+        "versions": versions(), "sha256": _digest(arrays), "job": job or {"algo": ENTRY.name},
     }
     arrays = {name: np.ascontiguousarray(value) for name, value in arrays.items()}
     data = save_arrays(arrays, metadata={"rilnav": json.dumps(header, allow_nan=True)})
@@ -221,12 +221,11 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
     return world, config, seed, run
 
 
-def checkpoint_job(path: str | Path) -> dict[str, Any]:
-    """The `job` a checkpoint was saved with (`{"algo": "rl"}` for a plain DQN run); checked like a load."""
+def checkpoint_job(path: str | Path, online: tuple[str, ...]) -> dict[str, Any]:
+    """The `job` a checkpoint was saved with (`{"algo": "rl"}` for a plain DQN run), checked like a load: its
+    algorithm must be one of `online` (the registry's online learners)."""
     job = read_checkpoint(path)[0].get("job")
-    from rilnav.agents.registry import online_algorithms
-
-    if not isinstance(job, dict) or job.get("algo") not in online_algorithms():
+    if not isinstance(job, dict) or job.get("algo") not in online:
         raise CheckpointError(f"{path} does not say which training it belongs to (job {job!r})")
     return job
 

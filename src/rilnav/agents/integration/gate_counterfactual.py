@@ -25,9 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from rilnav.agents.counterfactual import action_returns, return_difference
-from rilnav.agents.gate import IntegratedPolicy, mixture
-from rilnav.agents.gate_training import reused
+from rilnav.agents.integration.branching import action_returns, return_difference
+from rilnav.agents.integration.gate import IntegratedPolicy, mixture
+from rilnav.agents.integration.gate_config import GateConfig, GateLog
+from rilnav.agents.integration.gate_selection import reused
 from rilnav.evaluate import run_episodes
 from rilnav.rollout import EvalResult, copies, rollout
 from rilnav.worlds import World
@@ -221,9 +222,10 @@ def pooled(parts: list[Labels]) -> Labels:
 
 
 def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np.ndarray,
-                         selection_seeds: np.ndarray, config, log, seed: int = 0) -> dict[str, EvalResult]:
+                         selection_seeds: np.ndarray, config: GateConfig, log: GateLog, seed: int = 0
+                         ) -> dict[str, EvalResult]:
     """Fit `policy.gate` in place by counterfactual rounds (module docstring); fills `log` (a `GateLog`). Returns
-    the references already played on the selection maps (`gate_training.reused`)."""
+    the references already played on the selection maps (`gate_selection.reused`)."""
     rng = np.random.default_rng(seed)
     gate = policy.gate
     candidates: list[tuple[str, dict]] = []
@@ -262,7 +264,7 @@ def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np
 
 
 def _select(policy: IntegratedPolicy, world: World, seeds: np.ndarray, untrained: dict,
-            candidates: list[tuple[str, dict]], log) -> dict[str, EvalResult]:
+            candidates: list[tuple[str, dict]], log: GateLog) -> dict[str, EvalResult]:
     """Keep the round's gate with the best greedy return on the selection maps if it beats the untrained one;
     returns each gate's results there."""
     gate = policy.gate

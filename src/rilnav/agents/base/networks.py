@@ -17,8 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from rilnav.env.config import GridNavConfig
-from rilnav.worlds import World, as_world
+from rilnav.worlds import World
 
 HIDDEN = 256
 
@@ -110,9 +109,8 @@ def make_encoder(world: World) -> nn.Module:
 class EncoderWithHead(nn.Module):
     """The world's encoder and a linear head with one output per action; `features(obs)` is `h`."""
 
-    def __init__(self, world: World | GridNavConfig) -> None:
+    def __init__(self, world: World) -> None:
         super().__init__()
-        world = as_world(world)
         self.encoder = make_encoder(world)
         self.head = nn.Linear(self.encoder.out_features, world.n_actions)
 

@@ -12,26 +12,29 @@ only scores the policy (evaluation, the learning check).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
 import torch
 
-from rilnav.agents.policies import DQNPolicy
-from rilnav.agents.quality import check_beats_random
-from rilnav.agents.replay import demonstration_transitions
-from rilnav.agents.rl import DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, td_loss, train_dqn
+from rilnav.agents.base.entry import Algorithm, TrainRequest
+from rilnav.agents.base.policies import DQNPolicy
+from rilnav.agents.base.quality import check_beats_random
+from rilnav.agents.dqn.config import WithDQN, demonstration_replay_need, dqn_needs
+from rilnav.agents.dqn.dqn import DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, td_loss, train_dqn
+from rilnav.agents.dqn.replay import demonstration_transitions
 from rilnav.checks import require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.memory import Need
+from rilnav.worlds import World
 
 DEMO_REWARD = 1.0
 AGENT_REWARD = 0.0
 
 
 @dataclass(frozen=True)
-class SQILConfig:
+class SQILConfig(WithDQN):
     """SQIL's hyper-parameters: the DQN it runs, and the demonstrations' share of each batch (the paper's half)."""
 
     dqn: DQNConfig = field(default_factory=DQNConfig)
@@ -43,12 +46,8 @@ class SQILConfig:
             raise ValueError(f"dqn.gamma={self.dqn.gamma} must be below 1 for SQIL (its absorbing states are worth "
                              "1 / (1 - gamma))")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> SQILConfig:
-        return cls(**(data | {"dqn": DQNConfig(**data["dqn"])} if "dqn" in data else data))
+    def needs(self, world: World, transitions: int) -> list[Need]:
+        return [*dqn_needs(world, self.dqn), demonstration_replay_need(world, transitions, observations=2)]
 
 
 def sqil_demonstrations(demos, n_step: int, gamma: float) -> tuple[np.ndarray, ...]:
@@ -80,7 +79,7 @@ def sqil_update(run: DQNRun, symmetries: Symmetries | None, *, config: SQILConfi
     return gradient_step(run.q_net, run.optimizer, td_loss(run, batch, device), config.dqn.max_grad_norm)
 
 
-def train_sqil(request):
+def train(request: TrainRequest) -> SQILPolicy:
     """The registry's train function: a Q-network trained on SQIL's rewards."""
     config: SQILConfig = request.algo_config
     world, device, seed, dqn = request.world, request.device, request.seed, request.algo_config.dqn
@@ -101,14 +100,7 @@ class SQILPolicy(DQNPolicy):
     algo = "sqil"
 
 
-def matched(ril) -> SQILConfig:
-    """SQIL in a comparison: RIL's DQN (same budgets and settings)."""
-    return SQILConfig(dqn=ril.dqn)
-
-
-def memory(world, config: SQILConfig, transitions: int) -> list[Need]:
-    from rilnav.agents import limits
-
-    obs = world.observation_bytes
-    return [*limits.dqn_needs(world, config.dqn),
-            Need("demonstration replay", transitions * (2 * obs + limits._ROW), "the demonstrations' size")]
+ENTRY = Algorithm(name="sqil", label="SQIL", summary="SQIL (Reddy et al. 2020): DQN with reward 1 on "
+                  "demonstrations, 0 on its own transitions", config_type=SQILConfig, train=train,
+                  policy_type=SQILPolicy, budgets=("episodes", "iterations"), demonstrations=True, online=True,
+                  sweep_axes=("episodes", "iterations", "demos"))

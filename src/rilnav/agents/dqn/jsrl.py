@@ -11,28 +11,28 @@ the DQN alone (h = 0).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import torch
 
-from rilnav.agents.il import BCConfig, train_bc
-from rilnav.agents.policies import BCPolicy, DQNPolicy
-from rilnav.agents.quality import check_beats_random
-from rilnav.agents.rl import (DQNConfig, DQNRun, dqn_metrics, greedy_actions, start_run, train_dqn,
-                             without_dqn_check)
+from rilnav.agents.base.entry import Algorithm, TrainRequest
+from rilnav.agents.base.needs import heaviest, played_need
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy
+from rilnav.agents.base.quality import check_beats_random
+from rilnav.agents.base.validation_maps import JSRL_CURRICULUM
+from rilnav.agents.bc.bc import BCConfig, bc_needs, train_bc
+from rilnav.agents.dqn.config import WithDQN, dqn_needs
+from rilnav.agents.dqn.dqn import DQNConfig, DQNRun, dqn_metrics, greedy_actions, start_run, train_dqn
 from rilnav.checks import require_ints, require_numbers
 from rilnav.memory import Need
 from rilnav.rollout import rollout
 from rilnav.worlds import World
 
-EVAL_OFFSET = 500_000
-"""Where the curriculum's evaluation maps start in a seed's block of validation seeds: after RIL's purposes and
-the learning check's maps (`quality.CHECK_OFFSET`)."""
-
 
 @dataclass(frozen=True)
-class JSRLConfig:
+class JSRLConfig(WithDQN):
     """JSRL's hyper-parameters: the DQN it trains, the guide's behaviour cloning and the curriculum."""
 
     dqn: DQNConfig = field(default_factory=DQNConfig)
@@ -52,11 +52,20 @@ class JSRLConfig:
     def __post_init__(self) -> None:
         require_ints(self, ("horizon_start",), optional=True)
         require_ints(self, ("stages", "eval_every"))
-        require_ints(self, ("eval_maps",), high=100_000)
+        require_ints(self, ("eval_maps",), high=JSRL_CURRICULUM.size)
         require_numbers(self, ("tolerance",), 0, 1e3)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def unchecked(self) -> JSRLConfig:
+        return replace(self, dqn=self.dqn.unchecked(), bc=self.bc.unchecked())
+
+    @classmethod
+    def matched(cls, ril: Any) -> JSRLConfig:
+        """JSRL in a comparison: RIL's DQN and BC (its guide is the IL baseline of the same seed)."""
+        return cls(dqn=ril.dqn, bc=ril.bc)
+
+    def needs(self, world: World, transitions: int) -> list[Need]:
+        return heaviest(dqn_needs(world, self.dqn), bc_needs(world, self.bc, transitions)) + \
+            played_need(world, self.eval_maps, 2, "eval_maps")
 
     @classmethod
     def from_dict(cls, data: dict) -> JSRLConfig:
@@ -129,7 +138,7 @@ def guide_behaviour(guide: BCPolicy, curriculum: Curriculum):
     return behaviour
 
 
-def train_jsrl(request):
+def train(request: TrainRequest) -> JSRLPolicy:
     """The registry's train function: the guide (the reused IL policy, or behaviour cloning), then the DQN with
     the guide's jump start and the horizon curriculum."""
     config: JSRLConfig = request.algo_config
@@ -140,7 +149,7 @@ def train_jsrl(request):
         guide = BCPolicy(network, world, config.bc.to_dict(), seed, device=device)
     start = config.horizon_start or int(math.ceil(float(np.median(request.demos.episode_lengths))))
     curriculum = Curriculum(horizons(start, config.stages), config.eval_every, config.tolerance)
-    maps = world.seeds.validation(config.eval_maps, seed * world.seeds.dataset_stride + EVAL_OFFSET)
+    maps = JSRL_CURRICULUM.maps(world, seed, config.eval_maps)
 
     run = request.run if request.run is not None else start_run(world, config.dqn, seed, device)
     curriculum.start(run)
@@ -168,19 +177,7 @@ class JSRLPolicy(DQNPolicy):
     algo = "jsrl"
 
 
-def unchecked(config: JSRLConfig) -> JSRLConfig:
-    return replace(without_dqn_check(config), bc=replace(config.bc, check_learning=False))
-
-
-def matched(ril) -> JSRLConfig:
-    """JSRL in a comparison: RIL's DQN and BC (its guide is the IL baseline of the same seed)."""
-    return JSRLConfig(dqn=ril.dqn, bc=ril.bc)
-
-
-def memory(world, config: JSRLConfig, transitions: int) -> list[Need]:
-    from rilnav.agents import limits
-
-    dqn = limits.dqn_needs(world, config.dqn)
-    bc = limits.bc_needs(world, config.bc, transitions)
-    return max((dqn, bc), key=lambda needs: sum(need.bytes for need in needs)) + \
-        limits.played_need(world, config.eval_maps, 2, "eval_maps")
+ENTRY = Algorithm(name="jsrl", label="JSRL", summary="JSRL (Uchendu et al. 2022): a BC guide plays the first h "
+                  "steps, h falling by a curriculum", config_type=JSRLConfig, train=train, policy_type=JSRLPolicy,
+                  budgets=("episodes", "iterations"), demonstrations=True, online=True, reuses=("il",),
+                  sweep_axes=("episodes", "iterations", "demos"))
