@@ -152,7 +152,7 @@ class SweepConfig:
         ril = (self.ril if self.ril is not None else sweep_ril_config(self.quick)).unchecked()
         if ril.variant != "paper":
             raise ValueError(f"the sweeps run RIL's paper variant (its RL part is the cell's RL), not {ril.variant!r}")
-        object.__setattr__(self, "ril", ril)
+        vars(self).update(ril=ril)  # (a frozen dataclass normalising its own field)
         object.__setattr__(self, "algos", sweep_algorithms(self.sweep, self.algos))
 
     @classmethod
