@@ -97,21 +97,21 @@ def test_dqfd_batches_keep_demonstrations_observations_with_their_actions(demos)
     columns = demonstration_transitions(demos, config.n_step, config.dqn.gamma, one_step=True)
     run = start_run(SMALL, config.run_dqn, 0, one_step=True)
     seen = []
-    original = dqfd.dqfd_loss
+    original = dqfd.dqfd_losses
 
-    def spy(run_, batch, demo_rows, config_, device):
+    def spy(group, batch, demo_rows, config_):
         seen.append((batch, demo_rows))
-        return original(run_, batch, demo_rows, config_, device)
+        return original(group, batch, demo_rows, config_)
 
-    dqfd.dqfd_loss = spy
+    dqfd.dqfd_losses = spy
     try:
-        dqfd.dqfd_update(run, None, config=config, demos=columns, device=torch.device("cpu"), demo_share=1.0)
+        dqfd.dqfd_update(run.group, np.ones(1, bool), None, config=config, demos=[columns], demo_share=1.0)
     finally:
-        dqfd.dqfd_loss = original
+        dqfd.dqfd_losses = original
     batch, demo_rows = seen[0]
     assert demo_rows == 32
     known = pairs_of(demos)
-    assert all((o.tobytes(), int(a)) in known for o, a in zip(batch[0], batch[1], strict=True))
+    assert all((o.numpy().tobytes(), int(a)) in known for o, a in zip(batch[0][0], batch[1][0], strict=True))
 
 
 def test_dqfd_pretraining_alone_clones_the_demonstrator(demos):
@@ -120,7 +120,7 @@ def test_dqfd_pretraining_alone_clones_the_demonstrator(demos):
     columns = demonstration_transitions(demos, config.n_step, config.dqn.gamma, one_step=True)
     run = start_run(world, config.run_dqn, 0, one_step=True)
     before = (run.q_net(torch.tensor(demos.observations)).argmax(1).numpy() == demos.actions).mean()
-    dqfd.pretrain(run, config, columns, world.symmetries(), torch.device("cpu"))
+    dqfd.pretrain(run.group, config, [columns], world.symmetries())
     after = (run.q_net(torch.tensor(demos.observations)).argmax(1).numpy() == demos.actions).mean()
     assert run.extra["pretrain_updates"] == dqfd.pretrain_updates(config, len(columns[1])) > 0
     assert after > 0.8 > before + 0.3

@@ -268,8 +268,8 @@ def test_a_sweep_of_200_tiny_cells_through_the_process_backend_has_every_row(tmp
 
     world = as_world(GridNavConfig(height=5, width=5, n_obstacles=2, n_agents=1, obs_mode="egocentric", max_steps=20))
     ril = RILConfig(fine_tune_episodes=0, dagger_rounds=0,
-                    gate=GateConfig(generations=1, population=2, elites=1, train_maps=4, rounds=1, states=40, rollouts=2,
-                                    selection_maps=4))
+                    gate=GateConfig(generations=1, population=2, elites=1, train_maps=4, rounds=1, states=40,
+                                    rollouts=2, selection_maps=4))
     config = SweepConfig("demos", xs=tuple(range(2, 52, 2)), seeds=4, test_maps=10, ril=ril, episodes=5)
     assert run_sweep(world, config, tmp_path / "r.db", workers=2) == 200 + 1 + 4
     rows = ResultsStore(tmp_path / "r.db").rows("demos")

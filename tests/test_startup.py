@@ -60,7 +60,8 @@ def _package(tmp_path, helper_value: int = 1):
     (package / "expert").mkdir(exist_ok=True)
     (package / "__init__.py").write_text("")
     (package / "env" / "__init__.py").write_text("")
-    (package / "env" / "helper.py").write_text(f"from numba import njit\n\n@njit\ndef value():\n    return {helper_value}\n")
+    helper = f"from numba import njit\n\n@njit\ndef value():\n    return {helper_value}\n"
+    (package / "env" / "helper.py").write_text(helper)
     (package / "env" / "kernel.py").write_text("from numba import njit\nfrom pkg.env.helper import value\n\n"
                                                "@njit(cache=True)\ndef kernel(x):\n    return x + value()\n")
     return package
@@ -81,7 +82,8 @@ def test_the_cache_folder_is_keyed_on_every_kernel_source_and_numba(clean_numba_
 def _run_kernel(tmp_path, cache: str) -> str:
     """Import the package's kernel in a fresh process, with rilnav's keyed cache folder (`keyed`) or Numba's own
     cache next to the sources (`numba`), and print kernel(1)."""
-    setup = ("import importlib.util; "  # rilnav's module alone: importing rilnav would key the folder on its own sources
+    # rilnav's module alone: importing rilnav would key the folder on its own sources
+    setup = ("import importlib.util; "
              f"spec = importlib.util.spec_from_file_location('numba_cache', {numba_cache.__file__!r}); "
              "module = importlib.util.module_from_spec(spec); spec.loader.exec_module(module); "
              f"module.ensure_cache_dir({str(tmp_path / 'pkg')!r}, {str(tmp_path / 'cache')!r}); "
@@ -131,7 +133,8 @@ def test_a_folder_others_can_write_is_not_used(clean_numba_env, tmp_path):
     planted.mkdir()
     planted.chmod(0o777)
     path = numba_cache.ensure_cache_dir(_package(tmp_path), str(_unwritable(tmp_path)))
-    assert path is not None and not path.startswith(str(planted)) and not os.lstat(os.path.dirname(path)).st_mode & 0o077
+    assert path is not None and os.path.dirname(path) != str(planted)
+    assert not os.lstat(os.path.dirname(path)).st_mode & 0o077
 
 
 def test_numba_user_cache_dir_is_numbas():

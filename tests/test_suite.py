@@ -260,11 +260,11 @@ def test_a_task_trains_only_the_missing_learners_of_each_demonstrator(tmp_path, 
 
     calls, real = [], suite.train_learners
 
-    def recording(world, config, seed, given=None):
-        fresh = tuple(name for name in config.trained if name not in (given or {}))
+    def recording(world, config, seeds, given=None):
+        fresh = tuple(name for name in config.trained if any(name not in (given or {}).get(seed, {}) for seed in seeds))
         if fresh:  # what this call really trains
             calls.append((getattr(world, "demonstrator", None), fresh))
-        return real(world, config, seed, given)
+        return real(world, config, seeds, given)
 
     monkeypatch.setattr(suite, "train_learners", recording)
     db = tmp_path / "s.db"
@@ -275,16 +275,15 @@ def test_a_task_trains_only_the_missing_learners_of_each_demonstrator(tmp_path, 
     assert calls == [("expert", ("rl",))]  # once, for both demonstrators
 
 
-def test_the_plan_runs_the_dearest_training_tasks_first(tmp_path):
+def test_the_plan_runs_the_dearest_training_tasks_first_with_their_seeds_together(tmp_path):
     from rilnav.experiments.suite import load_worlds, plan, run_training_task
 
     pytest.importorskip("minigrid")
     config = SuiteConfig(worlds=("crowded", "default", "blind-demos", "minigrid-8x8"), **{**TINY, "seeds": 2})
     tasks = [arguments for function, arguments in plan(config, load_worlds(config), ResultsStore(tmp_path / "p.db"))
              if function is run_training_task]
-    order = [([named.name for named in group], seed) for group, _, seed, _ in tasks]
-    assert order == [(["minigrid-8x8"], 0), (["minigrid-8x8"], 1), (["default", "blind-demos"], 0),
-                     (["default", "blind-demos"], 1), (["crowded"], 0), (["crowded"], 1)]
+    order = [([named.name for named in group], seeds) for group, _, seeds, _ in tasks]
+    assert order == [(["minigrid-8x8"], (0, 1)), (["default", "blind-demos"], (0, 1)), (["crowded"], (0, 1))]
 
 
 def test_a_suite_database_made_with_another_configuration_is_refused(tiny_db, tmp_path):
@@ -324,7 +323,8 @@ def test_the_update_cap_stops_every_dqn_learner_at_the_same_compute():
     config = SuiteConfig(worlds=("default",), episodes=1000, updates=120, num_demos=20, test_maps=5,
                          algos=("rl", "sqil"))
     named = catalog.get("default")
-    policies, _ = train_learners(named.world, config.compare_config(named, ("rl", "sqil")), seed=0)
+    policies, _ = train_learners(named.world, config.compare_config(named, ("rl", "sqil")), (0,))
+    policies = policies[0]
     assert policies["rl"].metrics["updates"] == 120 and policies["rl"].metrics["episodes"] < 1000
     assert policies["sqil"].metrics["updates"] == 120
     assert "updates" not in SuiteConfig(updates=None).identity(named)

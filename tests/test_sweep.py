@@ -271,11 +271,12 @@ def test_an_algorithm_is_refused_on_a_sweep_its_entry_does_not_list():
 
 def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
     """The hashes of the paper's sweeps (and --quick's), which naming the paper's algorithms must not change: a
-    database of a default sweep must stay resumable. (They changed once, with RIL's default gate fit: the
-    counterfactual gate makes other RIL rows, so a CEM-era database is rightly refused.)"""
+    database of a default sweep must stay resumable. (They change where the rows do: with RIL's default gate fit,
+    and with the networks' width as a config field and seeds trained together, so an older database is rightly
+    refused.)"""
     world = GridNavConfig()
-    before = {"episodes": ("7dbdfe7edee0b7f2", "150d686ebeec8361"),
-              "iterations": ("c545a43a043ef1ad", "624664aa3751a0f9"), "demos": ("0f6d26d093f27304", "b553ff5e627ffcbe")}
+    before = {"episodes": ("513a5b866bf65fcb", "b4f354ad19dee4cb"),
+              "iterations": ("ba503e38b8ddc0af", "8cd9b26ceec57db5"), "demos": ("f6802b7717af9fc0", "e6c458791ae071c1")}
     for sweep, (paper, quick) in before.items():
         assert "algos" not in SweepConfig(sweep).identity(world)
         assert SweepConfig(sweep).config_hash(world) == paper

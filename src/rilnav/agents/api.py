@@ -13,14 +13,14 @@ import torch
 from rilnav.agents import registry
 from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.entry import DEFAULT_NUM_DEMOS, TrainRequest
-from rilnav.agents.base.needs import check_training
+from rilnav.agents.base.needs import check_group_training, check_training
 from rilnav.agents.dqn.dqn import DQNRun, TrainingLog
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
 from rilnav.expert.collect import collect
 from rilnav.worlds import World, WorldError, as_world
 
-__all__ = ["DEFAULT_NUM_DEMOS", "load", "resolve_device", "train"]
+__all__ = ["DEFAULT_NUM_DEMOS", "load", "resolve_device", "train", "train_group"]
 
 
 def resolve_device(device: str) -> torch.device:
@@ -75,6 +75,44 @@ def train(algo: str, world: World | GridNavConfig | str, *, episodes: int | None
     return entry.train(TrainRequest(world, settings, seed, torch_device, iterations=iterations, demos=demos,
                                     callback=callback, on_step=on_step, run=run, on_phase=on_phase,
                                     parts=dict(parts or {})))
+
+
+def train_group(algo: str, world: World | GridNavConfig | str, seeds: list[int], *, episodes: int | None = None,
+                iterations: int | None = None, demos: list[Demonstrations] | None = None,
+                num_demos: int | None = None, device: str = "cpu", algo_config: Any = None,
+                parts: list[dict[str, Any]] | None = None) -> list[Any]:
+    """`train` for several seeds of one algorithm, with the same arguments (`demos` and `parts`: one per seed):
+    trained together where the algorithm can (its entry's `train_group`: the DQN family, each seed as it would be
+    alone), else one after the other. Returns their policies in the order of `seeds`."""
+    entry = registry.get(algo) if isinstance(algo, str) else registry.get(repr(algo))
+    seeds = list(seeds)
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds={seeds!r} must be distinct seeds, at least one")
+    for name, given in (("demos", demos), ("parts", parts)):
+        if given is not None and len(given) != len(seeds):
+            raise ValueError(f"{name} has {len(given)} entries for {len(seeds)} seeds")
+    demos = demos or [None] * len(seeds)
+    parts = parts or [None] * len(seeds)
+    if entry.train_group is None:
+        return [train(algo, world, episodes=episodes, iterations=iterations, demos=d, num_demos=num_demos, seed=s,
+                      device=device, algo_config=algo_config, parts=p) for s, d, p in zip(seeds, demos, parts,
+                                                                                          strict=True)]
+    world = _world(world)
+    settings = (algo_config if algo_config is not None else entry.config_type()).with_budgets(episodes, iterations)
+    settings.check_world(world)
+    for seed, given in zip(seeds, demos, strict=True):
+        _check_values(entry, episodes, iterations, given, num_demos, seed, algo_config)
+        registry.check_applicable(algo, {"episodes": episodes is not None, "iterations": iterations is not None,
+                                         "demos": given is not None, "num_demos": num_demos is not None})
+    check_group_training(entry, world, settings, demos, num_demos)
+    torch_device = resolve_device(device)
+    requests = []
+    for seed, given, reused in zip(seeds, demos, parts, strict=True):
+        if entry.demonstrations:
+            given = demonstrations(world, given, DEFAULT_NUM_DEMOS if num_demos is None else num_demos, seed)
+        requests.append(TrainRequest(world, settings, seed, torch_device, iterations=iterations, demos=given,
+                                     parts=dict(reused or {})))
+    return entry.train_group(requests)
 
 
 def _world(world: object) -> World:

@@ -13,7 +13,7 @@ from rilnav.agents.registry import RIL
 from rilnav.agents.ril.ril import VARIANTS
 from rilnav.atomic import check_writable, make_folder
 from rilnav.cli.main import help_line
-from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.cli.world import add_world_options, hyper_parameters, load_learning_world
 from rilnav.experiments.compare import CompareConfig, check_memory, run_compare, write_outputs
 from rilnav.experiments.compare_report import format_table, paired_lines
 
@@ -40,6 +40,10 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
                          help="keep a DQN or BC that learned nothing as a row (by default an error, exit 2)")
     compare.add_argument("--algos", nargs="+", metavar="ALGO",
                          help=f"the learners to train (default: all of the registry: {' '.join(registry.learners())})")
+    compare.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                         help="a hyper-parameter of every learner that has that part (dqn.hidden=[64,64], "
+                              "bc.hidden=[64,64]) or of one learner (ril.dagger_rounds=1); repeatable; over a world "
+                              "file's [algorithm] (docs/cli.md, \"Hyper-parameters\")")
     compare.add_argument("--workers", type=int, default=0, help="processes for the seeds (default: one per core)")
     compare.add_argument("--out", default="out/compare", metavar="DIR", help="output folder (default out/compare)")
     compare.add_argument("--json", metavar="FILE", help="also write the JSON results here")
@@ -55,7 +59,7 @@ def run_compare_command(args: argparse.Namespace) -> int:
     extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers,
              "small_validation": args.small_validation, "check_learning": not args.no_learning_check,
              "gate_study": args.gate_study,
-             "algos": tuple(args.algos or ()), **given}
+             "algos": tuple(args.algos or ()), "hyper_parameters": hyper_parameters(args, None).tables, **given}
     config = CompareConfig.for_quick(**extra) if args.quick else CompareConfig(**extra)
     world = load_learning_world(args)
     check_memory(world, config)

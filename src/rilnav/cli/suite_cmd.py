@@ -66,7 +66,8 @@ def run_suite_command(args: argparse.Namespace) -> int:
     check_backend(args.backend, args.address)
     worlds = load_worlds(config)
     for named in worlds:  # a world too large for this machine is refused before anything is written
-        check_memory(named.world, config.compare_config(named, config.trained))
+        check_memory(named.world, config.compare_config(named, config.trained), group=config.seeds,
+                     processes=args.workers or None)
     db = Path(args.db)
     make_folder(db.parent, "--db's folder")
     check_writable(db)

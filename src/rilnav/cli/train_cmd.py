@@ -20,7 +20,7 @@ from rilnav.agents.dqn.training_checkpoint import CHECKPOINT_FILE, Checkpointer,
 from rilnav.agents.ril.ril import DQN_PHASE, VARIANTS
 from rilnav.atomic import atomic_write, check_writable, make_folder
 from rilnav.cli.main import help_line
-from rilnav.cli.world import add_world_options, load_learning_world
+from rilnav.cli.world import add_world_options, hyper_parameters, load_learning_world
 from rilnav.demos import load as load_demos
 from rilnav.evaluate import evaluate
 from rilnav.expert.collect import collect
@@ -52,6 +52,9 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--variant", choices=VARIANTS,
                        help=f"{_listed(registry.applies_to('variant'))} only: RL and IL trained apart (paper) or IL "
                             "guiding RL (guided); default: the better measured")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="a hyper-parameter of the algorithm's config (FIELD, or SECTION.FIELD for a part: "
+                            "dqn.gamma=0.99, bc.hidden=[64,64]); repeatable; docs/cli.md, \"Hyper-parameters\"")
     train.add_argument("--seed", type=int, default=0, help="training seed (also picks the training maps)")
     train.add_argument("--device", default="cpu", choices=("auto", "cpu", "cuda"))
     train.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard scalars here (needs tensorboard)")
@@ -104,7 +107,7 @@ def _check_counts(args: argparse.Namespace) -> None:
             raise ValueError("--resume writes into its own RUN_DIR: drop --out")
         given = [f"--{name.replace('_', '-')}" for name in ("config", "layout", "env", "episodes", "iterations",
                                                             "tensorboard", "demos", "num_demos", "variant")
-                 if getattr(args, name) is not None] + ["--seed"] * (args.seed != 0)
+                 if getattr(args, name) is not None] + ["--seed"] * (args.seed != 0) + ["--set"] * bool(args.set)
         if given:
             raise ValueError(f"--resume takes the world, budgets and seed from the checkpoint: drop {', '.join(given)}")
 
@@ -142,6 +145,7 @@ def run_train(args: argparse.Namespace) -> int:
     if registry.get(args.algo).online:
         return _run_checkpointed(args)
     world = load_learning_world(args)  # offline learners: seconds, no progress bar, no checkpoints
+    config = hyper_parameters(args, args.algo).apply(args.algo, registry.get(args.algo).config_type())
     out = _checked_run_dir(Path(args.out))
     torch.set_num_threads(1)
     resolve_device(args.device)
@@ -149,7 +153,7 @@ def run_train(args: argparse.Namespace) -> int:
     _check_demos_world(args, demos, world)
     policy = train(args.algo, world, episodes=args.episodes, iterations=args.iterations, demos=demos,
                    num_demos=args.num_demos, seed=args.seed, device=args.device,
-                   algo_config=_learning_check(registry.get(args.algo).config_type(), args))
+                   algo_config=_learning_check(config, args))
     policy.save(out)
     _print_trained(args.algo, policy, out)
     return 0
@@ -227,10 +231,10 @@ def _demos_again(job: dict, world, seed: int):
 
 
 def _run_checkpointed(args: argparse.Namespace) -> int:
-    """Online learners (the registry's `online` entries) with checkpoints of their DQN training: every --checkpoint-every
-    episodes, and on Ctrl-C (then exit 130); --resume goes on. What comes before the DQN's first step (DQfD's
-    pre-training, JSRL's guide) or after its last (RIL's later phases) is redone on resume, from the same
-    demonstrations."""
+    """Online learners (the registry's `online` entries) with checkpoints of their DQN training: every
+    --checkpoint-every episodes, and on Ctrl-C (then exit 130); --resume goes on. What comes before the DQN's first
+    step (DQfD's pre-training, JSRL's guide) or after its last (RIL's later phases) is redone on resume, from the
+    same demonstrations."""
     torch.set_num_threads(1)
     device = resolve_device(args.device)
     entry = registry.get(args.algo)
@@ -256,6 +260,7 @@ def _run_checkpointed(args: argparse.Namespace) -> int:
         _checked_run_dir(out)
         job = {"algo": args.algo}
         config = entry.config_type(**({"variant": args.variant} if args.variant else {}))
+        config = hyper_parameters(args, args.algo).apply(args.algo, config)
         config = _learning_check(config.with_budgets(args.episodes, args.iterations), args)
         if entry.demonstrations:
             if not args.demos:  # an estimate before collecting, the exact need once the demonstrations exist

@@ -12,6 +12,8 @@ import argparse
 import tomllib
 from pathlib import Path
 
+from rilnav.agents import registry
+from rilnav.agents.base.overrides import Overrides
 from rilnav.env import core
 from rilnav.env.config import GridNavConfig
 from rilnav.expert.collect import file_demonstrations
@@ -81,6 +83,21 @@ def _named_world(args: argparse.Namespace) -> World:
     if world.demonstrations is not None:
         file_demonstrations(world)  # a changed, malformed or foreign file is refused before any output exists
     return world
+
+
+def hyper_parameters(args: argparse.Namespace, algo: str | None) -> Overrides:
+    """The learners' hyper-parameters the command line and the world give: a named world's `[algorithm]` table,
+    then `--set` over it, each checked against the registry's configs (`--set` with a bare FIELD against `algo`'s)
+    before any output exists."""
+    every = {name: registry.get(name).config_type for name in registry.names()}
+    given = Overrides(source="--set")
+    if getattr(args, "world", None) is not None:
+        named = catalog.get(args.world)
+        given = Overrides.from_table(named.algorithm, f"world {named.name} [algorithm]")
+        given.check(every)
+    settings = Overrides.from_settings(getattr(args, "set", None) or (), algo)
+    settings.check(every if algo is None else {algo: every[algo]})
+    return given.merged(settings) if settings else given
 
 
 def _sets_obs_mode(path: str | None) -> bool:

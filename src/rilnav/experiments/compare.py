@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,8 +20,9 @@ import torch
 
 from rilnav._version import __version__
 from rilnav.agents import registry
-from rilnav.agents.api import load, train
+from rilnav.agents.api import load, train_group
 from rilnav.agents.base import needs
+from rilnav.agents.base.overrides import Overrides
 from rilnav.agents.bc.bc import BCConfig
 from rilnav.agents.dqn.dqn import DQNConfig
 from rilnav.agents.integration.gate import IntegratedPolicy
@@ -109,6 +110,9 @@ class CompareConfig:
     the parts with a gate fitted by the other method (`experiments.gate_study`)."""
     algos: tuple[str, ...] = ()
     """The learners to train (`--algos`); empty: every learner of the registry."""
+    hyper_parameters: dict[str, dict] = field(default_factory=dict)
+    """The learners' hyper-parameters by section (a world file's `[algorithm]`, `--set`:
+    `rilnav.agents.base.overrides`), applied to every learner's config."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("episodes",))
@@ -124,6 +128,8 @@ class CompareConfig:
             raise ValueError(f"algos={self.algos!r} must be a list of algorithm names")
         object.__setattr__(self, "algos", tuple(dict.fromkeys(self.algos)))
         algorithms(self.algos)
+        Overrides(dict(self.hyper_parameters)).check({name: registry.get(name).config_type
+                                                      for name in registry.names()})
 
     @property
     def trained(self) -> tuple[str, ...]:
@@ -151,55 +157,89 @@ def ril_config(config: CompareConfig):
         ril = replace(ril, fine_tune_episodes=30, dagger_rounds=1, dagger_maps=200,
                       gate=GateConfig(generations=3, population=8, elites=2, train_maps=300, selection_maps=200,
                                       rounds=3, states=1000, rollouts=4))
-    return ril
+    return Overrides(dict(config.hyper_parameters)).apply(RIL, ril)
 
 
-def check_memory(world: World, config: CompareConfig) -> None:
-    """Refuse, in one line, a comparison whose largest learner and the test maps would not fit in memory with
-    its seeds run `workers` at a time (checked before anything is written)."""
+def check_memory(world: World, config: CompareConfig, group: int | None = None, processes: int | None = None
+                 ) -> None:
+    """Refuse, in one line, a comparison whose largest learner (its seeds trained together: `group`, by default
+    the largest of `seed_groups`) and the test maps would not fit in memory with `processes` such groups at a time
+    (default: its workers); checked before anything is written."""
     ril = ril_config(config)
-    runs = [needs.training_needs(registry.get(name), world, matched_config(name, ril), num_demos=config.num_demos)
-            for name in config.trained]
+    workers = processes or min(config.seeds, config.workers or cores())
+    group = group or len(seed_groups(config.seeds, workers)[0])
+    runs = []
+    for name in config.trained:
+        settings = matched_config(name, ril, config.hyper_parameters)
+        one = needs.training_needs(registry.get(name), world, settings, num_demos=config.num_demos)
+        runs.append(needs.together(one, group) if registry.get(name).train_group is not None else one)
     peak = needs.heaviest(*runs)
     require_memory([*peak, *needs.played_need(world, config.test_maps, 2, "--test-maps")],
-                   f"compare over {config.seeds} seed(s)", processes=min(config.seeds, config.workers or cores()))
+                   f"compare over {config.seeds} seed(s)", processes=workers)
 
 
-def matched_config(name: str, ril) -> object:
-    """The config of `name` in a comparison whose RIL config is `ril`: the same DQN and BC, so equal budgets."""
-    return registry.get(name).config_type.matched(ril)
+def matched_config(name: str, ril, hyper_parameters: dict[str, dict] | None = None) -> object:
+    """The config of `name` in a comparison whose RIL config is `ril`: the same DQN and BC, so equal budgets; then
+    the comparison's hyper-parameters for it (its own section's, and its parts')."""
+    return Overrides(dict(hyper_parameters or {})).apply(name, registry.get(name).config_type.matched(ril))
 
 
-def train_learners(world: World, config: CompareConfig, seed: int, given: dict[str, object] | None = None
-                   ) -> tuple[dict[str, object], dict[str, float]]:
-    """Every learner of `config.trained` not in `given`, trained with one seed on the same demonstrations, and
-    each one's training seconds (the suite calls this too). `given`: policies already trained with this seed in the
-    same environment (the suite's demonstration-free learners, shared by worlds that differ in their demonstrator),
-    which the others reuse as if trained here; they are returned with the rest, without seconds."""
+def seed_groups(seeds: int, workers: int) -> list[tuple[int, ...]]:
+    """The seeds 0 .. seeds - 1 in `workers` contiguous groups as equal as can be (the larger first): a worker
+    trains one group, the seeds of a DQN learner together (`rilnav.agents.api.train_group`)."""
+    workers = max(1, min(workers, seeds))
+    size, extra = divmod(seeds, workers)
+    bounds = np.cumsum([0] + [size + (k < extra) for k in range(workers)])
+    return [tuple(range(int(a), int(b))) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+
+def train_learners(world: World, config: CompareConfig, seeds: tuple[int, ...],
+                   given: dict[int, dict[str, object]] | None = None
+                   ) -> tuple[dict[int, dict[str, object]], dict[int, dict[str, float]]]:
+    """Every learner of `config.trained` not in `given`, trained for each of `seeds` on that seed's demonstrations,
+    the seeds of a learner together where it can be (each as it would be alone); per seed, the policies and each
+    one's training seconds (its share of a group's). The suite calls this too. `given`: per seed, policies already
+    trained in the same environment (the suite's demonstration-free learners, shared by worlds that differ in
+    their demonstrator), which the others reuse as if trained here; they are returned with the rest, without
+    seconds."""
     torch.set_num_threads(1)
-    seconds: dict[str, float] = {}
     ril = ril_config(config)
-    policies: dict[str, object] = dict(given or {})
-    to_train = [name for name in config.trained if name not in policies]
+    policies = {seed: dict((given or {}).get(seed, {})) for seed in seeds}
+    seconds: dict[int, dict[str, float]] = {seed: {} for seed in seeds}
+    to_train = [name for name in config.trained if any(name not in policies[seed] for seed in seeds)]
     needs_demos = any(registry.get(name).demonstrations for name in to_train)
-    demos = collect(world, config.num_demos, seed=seed) if needs_demos else None
+    demos = {seed: collect(world, config.num_demos, seed=seed) if needs_demos else None for seed in seeds}
     # An algorithm that reuses others (RIL: the seed's IL and, in the paper variant, RL; JSRL: IL as its guide;
     # DAgger: IL, and RIL's label counts) starts from them: its extra cost is its own work, which the report lists.
     for name in to_train:
         entry = registry.get(name)
+        missing = tuple(seed for seed in seeds if name not in policies[seed])
         clock = time.perf_counter()
-        policies[name] = train(name, world, seed=seed, algo_config=matched_config(name, ril),
-                               demos=demos if entry.demonstrations else None,
-                               parts={part: policies[part] for part in entry.reuses if part in policies})
-        seconds[name] = time.perf_counter() - clock
+        settings = matched_config(name, ril, config.hyper_parameters)
+        trained = train_group(name, world, list(missing), algo_config=settings,
+                              demos=[demos[seed] for seed in missing] if entry.demonstrations else None,
+                              parts=[{part: policies[seed][part] for part in entry.reuses if part in policies[seed]}
+                                     for seed in missing])
+        share = (time.perf_counter() - clock) / len(missing)
+        for seed, policy in zip(missing, trained, strict=True):
+            policies[seed][name] = policy
+            seconds[seed][name] = share
     return policies, seconds
 
 
-def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | None) -> dict:
-    """Train every learner of the registry with one seed and evaluate them on the test maps (runs in a worker
-    process)."""
+def run_seeds(world: World, config: CompareConfig, seeds: tuple[int, ...], runs_dir: str | None) -> list[dict]:
+    """Train every learner of the registry for a group of seeds and evaluate them on the test maps (runs in a
+    worker process); one row per seed."""
     start = time.perf_counter()
-    policies, seconds = train_learners(world, config, seed)
+    trained, seconds = train_learners(world, config, seeds)
+    return [_seed_row(world, config, seed, trained[seed], seconds[seed], runs_dir,
+                      (time.perf_counter() - start) / len(seeds)) for seed in seeds]
+
+
+def _seed_row(world: World, config: CompareConfig, seed: int, policies: dict[str, object], seconds: dict[str, float],
+              runs_dir: str | None, training: float) -> dict:
+    """One seed's evaluation on the test maps, its ablations and gate study, and its run directories."""
+    start = time.perf_counter()
     maps = world.seeds.test(config.test_maps)
     extra, ril = {}, policies.get(RIL)
     if ril is not None:  # where RIL's gain comes from: its fine-tuned parts alone, and its mixture at w = 0.5
@@ -219,7 +259,7 @@ def run_seed(world: World, config: CompareConfig, seed: int, runs_dir: str | Non
         (Path(runs_dir) / f"seed{seed}").mkdir(parents=True, exist_ok=True)
         for name, policy in policies.items():
             policy.save(Path(runs_dir) / f"seed{seed}" / name)
-    seconds["total"] = time.perf_counter() - start
+    seconds["total"] = training + time.perf_counter() - start
     row = {"seed": seed, "metrics": metrics, "ablations": ablations, "seconds": seconds,
            "outcomes": {name: outcomes.to_dict() for name, outcomes in episodes.items()}}
     if ril is not None:
@@ -253,15 +293,16 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
     runs_dir.mkdir(parents=True, exist_ok=True)
     workers = min(config.seeds, config.workers or cores())
     per_seed: list[dict] = []
-    tasks = [(world, config, seed, str(runs_dir)) for seed in range(config.seeds)]
+    tasks = [(world, config, group, str(runs_dir)) for group in seed_groups(config.seeds, workers)]
 
-    def collect(row: dict) -> None:
-        per_seed.append(row)
-        if progress is not None:
-            progress(row)
+    def gather(rows: list[dict]) -> None:
+        for row in rows:
+            per_seed.append(row)
+            if progress is not None:
+                progress(row)
 
     warm_up(world)
-    run_tasks(run_seed, tasks, collect, "process", workers)
+    run_tasks(run_seeds, tasks, gather, "process", workers)
     per_seed.sort(key=lambda row: row["seed"])
 
     maps = world.seeds.test(config.test_maps)

@@ -199,8 +199,8 @@ def write_markdown(
     if ablations:
         parts += ["## Where RIL's gain comes from",
                   "RIL's parts on the same test maps: its RL and IL policies alone after their validation-map "
-                  "fine-tuning, its mixture with the gate replaced by w = 0.5, and (with `--gate-study`) the two with a gate "
-                  "fitted by the other method and with the oracle gate.", markdown_table(ablations)]
+                  "fine-tuning, its mixture with the gate replaced by w = 0.5, and (with `--gate-study`) the two "
+                  "with a gate fitted by the other method and with the oracle gate.", markdown_table(ablations)]
     if notes:
         parts += ["## Notes", "\n".join(f"- {note}" for note in notes)]
     if chart is not None:

@@ -6,10 +6,11 @@ Rows: sweep `suite:WORLD`, x = 0, one per (algorithm, seed), each with its per-m
 paired comparisons need them). The world's identity (its train and test worlds) and the budgets are the sweep's
 recorded configuration: resuming with another one is refused. The algorithms and seeds may grow on a resume.
 
-A task is one (training environment, seed): it trains every learner still missing there (and what they reuse, which
-is trained again: training is deterministic per seed) and tests each one in every named world that trains in that
-environment. So `default` and `transfer` share their training, and the learners without demonstrations (RL) are
-trained once for all the worlds that differ only in their demonstrator (`default`, `blind-demos`, `noisy-demos`).
+A task is one training environment and a group of seeds (those that miss the same cells): it trains every learner
+still missing there, a learner's seeds together (and what they reuse, which is trained again: training is
+deterministic per seed), and tests each one in every named world that trains in that environment. So `default`
+and `transfer` share their training, and the learners without demonstrations (RL) are trained once for all the
+worlds that differ only in their demonstrator (`default`, `blind-demos`, `noisy-demos`).
 The references are one task per world.
 """
 
@@ -104,7 +105,7 @@ class SuiteConfig:
         small = self.updates is not None or not isinstance(named.world, GridNavWorld)
         return CompareConfig(seeds=self.seeds, episodes=self.episodes, updates=self.updates, num_demos=self.num_demos,
                              test_maps=self.test_maps, quick=self.quick, check_learning=False, algos=tuple(algos),
-                             small_validation=small)
+                             small_validation=small, hyper_parameters=named.algorithm)
 
     def identity(self, named: NamedWorld) -> dict:
         """What a world's rows depend on (not the algorithms or seeds, which a resume may add to)."""
@@ -160,42 +161,48 @@ def _demonstration_free(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(name for name in names if not registry.get(name).demonstrations)
 
 
-def run_training_task(group: list[NamedWorld], config: SuiteConfig, seed: int, missing: dict[str, tuple[str, ...]]
-                      ) -> list[dict]:
-    """Train the learners missing in any world of `group` (which all train in the same environment) with one seed,
-    and test each in every world of the group that misses it. The learners without demonstrations are trained once
-    for the group; the others once per demonstrator. Rows without `config_hash` (the coordinator adds it)."""
+def run_training_task(group: list[NamedWorld], config: SuiteConfig, seeds: tuple[int, ...],
+                      missing: dict[str, tuple[str, ...]]) -> list[dict]:
+    """Train the learners missing in any world of `group` (which all train in the same environment) for each of
+    `seeds` (a learner's seeds together where it can: `compare.train_learners`), and test each in every world of
+    the group that misses it. The learners without demonstrations are trained once for the group; the others once
+    per demonstrator. Rows without `config_hash` (the coordinator adds it)."""
     started = _now()
     wanted = _closure(sorted({name for names in missing.values() for name in names}))
     shared = _demonstration_free(wanted)
     # (an empty `algos` would mean every learner to compare: only what is wanted is trained)
-    policies, seconds = train_learners(group[0].world, config.compare_config(group[0], shared), seed) if shared \
-        else ({}, {})
+    policies, seconds = train_learners(group[0].world, config.compare_config(group[0], shared), seeds) if shared \
+        else ({seed: {} for seed in seeds}, {seed: {} for seed in seeds})
     trained = {}
     for named in group:
         key = json.dumps(named.world.to_dict(), sort_keys=True)
         algos = _closure([name for other in group if json.dumps(other.world.to_dict(), sort_keys=True) == key
                           for name in missing.get(other.name, ())])
         if algos and key not in trained:
-            trained[key] = train_learners(named.world, config.compare_config(named, algos), seed,
-                                          given={name: policies[name] for name in shared if name in algos})
+            trained[key] = train_learners(named.world, config.compare_config(named, algos), seeds,
+                                          given={seed: {name: policies[seed][name] for name in shared if name in algos}
+                                                 for seed in seeds})
     sharing = len(trained) > 1  # several demonstrators: the shared learners' rows say so
     rows = []
     for named in group:
         own, own_seconds = trained[json.dumps(named.world.to_dict(), sort_keys=True)]
         maps = named.test_world.seeds.test(config.test_maps)
-        for name in missing.get(named.name, ()):
-            clock = time.perf_counter()
-            outcomes = run_episodes(own[name], named.test_world, maps)
-            metrics = outcomes.summary().to_dict()
-            train_seconds = seconds[name] if name in shared else own_seconds[name]
-            details = {"train_seconds": round(train_seconds, 3)}
-            if sharing and name in shared:
-                details["shared"] = True
-            rows.append({"sweep": PREFIX + named.name, "algo": name, "x": 0, "seed": seed, **metrics,
-                         "outcomes": outcomes.to_dict(), "version": __version__,
-                         "duration_seconds": train_seconds + time.perf_counter() - clock, "started_at": started,
-                         "finished_at": _now(), "details": details})
+        for seed in seeds:
+            for name in missing.get(named.name, ()):
+                clock = time.perf_counter()
+                outcomes = run_episodes(own[seed][name], named.test_world, maps)
+                metrics = outcomes.summary().to_dict()
+                train_seconds = seconds[seed][name] if name in shared else own_seconds[seed][name]
+                details = {"train_seconds": round(train_seconds, 3)}
+                if sharing and name in shared:
+                    details["shared"] = True
+                if named.reference is not None:  # the same policy on the reference env (MiniGrid's own)
+                    details["reference"] = run_episodes(own[seed][name], named.reference,
+                                                        named.reference.seeds.test(config.test_maps)).summary().to_dict()
+                rows.append({"sweep": PREFIX + named.name, "algo": name, "x": 0, "seed": seed, **metrics,
+                             "outcomes": outcomes.to_dict(), "version": __version__,
+                             "duration_seconds": train_seconds + time.perf_counter() - clock, "started_at": started,
+                             "finished_at": _now(), "details": details})
     return rows
 
 
@@ -225,8 +232,9 @@ def _references(named: NamedWorld, seeds: int) -> list[tuple[str, int]]:
 
 
 def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> list[tuple[Callable, tuple]]:
-    """The tasks still to run: (function, arguments), references first, then (training world, seed) groups, the
-    dearest first (so that two workers do not end with one long task on one of them)."""
+    """The tasks still to run: (function, arguments), references first, then one task per training world and
+    group of seeds that miss the same cells (trained together), the dearest first (so that two workers do not end
+    with one long task on one of them)."""
     done = {named.name: store.done(PREFIX + named.name) for named in worlds}
     tasks: list[tuple[Callable, tuple]] = []
     for named in worlds:
@@ -238,12 +246,15 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
     for named in worlds:
         groups.setdefault(environment_key(named.world), []).append(named)
     for group in sorted(groups.values(), key=_expected_cost, reverse=True):
+        by_missing: dict[str, tuple[dict, list[int]]] = {}  # seeds that miss the same cells train together
         for seed in range(config.seeds):
             missing = {named.name: tuple(name for name in config.trained if (name, 0, seed) not in done[named.name])
                        for named in group}
             missing = {name: algos for name, algos in missing.items() if algos}
             if missing:
-                tasks.append((run_training_task, (group, config, seed, missing)))
+                by_missing.setdefault(json.dumps(missing, sort_keys=True), (missing, []))[1].append(seed)
+        for missing, seeds in by_missing.values():
+            tasks.append((run_training_task, (group, config, tuple(seeds), missing)))
     return tasks
 
 

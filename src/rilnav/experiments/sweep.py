@@ -12,9 +12,9 @@ How cells are trained (the report quotes `method`):
   fits its gate with the smaller budgets of `sweep_ril_config`.
 - Any other registered learner whose entry lists the axis in `sweep_axes` (`SweepConfig.algos`: DQfD, JSRL, SQIL,
   DAgger) is trained from scratch per cell with `rilnav.agents.api.train`, its config matched to RIL's (the same
-  DQN and BC, its config's `matched`) with the learning checks off (its config's `unchecked`), the cell's budget (`_budget`) and demonstrations
-  (`_demos_at`), and the parts it reuses from the same cell (JSRL's guide: the cell's IL; DAgger: the cell's IL,
-  and RIL's label counts where RIL is in the sweep).
+  DQN and BC, its config's `matched`) with the learning checks off (its config's `unchecked`), the cell's budget
+  (`_budget`) and demonstrations (`_demos_at`), and the parts it reuses from the same cell (JSRL's guide: the
+  cell's IL; DAgger: the cell's IL, and RIL's label counts where RIL is in the sweep).
 A task is one (sweep, seed) with the cells still missing; it returns rows, and only the coordinator writes them.
 """
 

@@ -13,12 +13,19 @@ A world file holds a one-line `description`, its expert's measured success (`exp
 With `[world]` or `env`, `demonstrations = "FILE"` (a path relative to the world file) makes a demonstrations
 file the world's demonstrator: every learner's demonstrations come from it, and only DAgger's labels and RIL's
 DAgger rounds still ask the world's expert.
+
+Optional, with any of them:
+- `[algorithm]`: the learners' hyper-parameters in this world, by section (`[algorithm.dqn]`, `[algorithm.ril]`:
+  docs/cli.md, "Hyper-parameters"; checked against the learners' configs by `rilnav.agents.base.overrides`);
+- `reference_env = "ID"` beside `env`: another env of the same rules (MiniGrid's own, where `env` is rilnav's
+  native Dynamic-Obstacles), on which the suite also evaluates every learner once, as the record that the two
+  agree.
 """
 
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -27,7 +34,8 @@ from rilnav import worlds
 from rilnav.env.config import GridNavConfig
 from rilnav.worlds.base import DEMONSTRATOR_FIELDS, DemonstrationsFile, World, WorldError
 
-_KEYS = {"description", "expert_success", "order", "world", "env", "env_kwargs", "train", "test", "demonstrations"}
+_KEYS = {"description", "expert_success", "order", "world", "env", "env_kwargs", "train", "test", "demonstrations",
+         "algorithm", "reference_env"}
 
 
 @dataclass(frozen=True)
@@ -41,6 +49,10 @@ class NamedWorld:
     test_world: World
     expert_success: float | None = None
     """The expert's success on 1,000 test maps of `test_world`, as measured when the file was written."""
+    algorithm: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """The learners' hyper-parameters in this world (`[algorithm]`, by section), as written."""
+    reference: World | None = None
+    """Another env of the same rules (`reference_env`, e.g. MiniGrid's own), where the suite also evaluates."""
 
     @property
     def is_transfer(self) -> bool:
@@ -52,7 +64,10 @@ class NamedWorld:
         def described(world: World) -> dict[str, Any]:
             return {key: value for key, value in world.to_dict().items() if key != "demonstrations"}
 
-        return {"name": self.name, "train": described(self.world), "test": described(self.test_world)}
+        identity = {"name": self.name, "train": described(self.world), "test": described(self.test_world)}
+        if self.algorithm:
+            identity["algorithm"] = self.algorithm
+        return identity
 
 
 def _named_folder():
@@ -108,6 +123,11 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...], folder: 
         raise WorldError(f"{label}: env_kwargs belongs beside env = \"ID\"")
     if "train" in data and "demonstrations" in data:
         raise WorldError(f"{label}: demonstrations = FILE belongs in the world that train = names")
+    if "reference_env" in data and "env" not in data:
+        raise WorldError(f"{label}: reference_env belongs beside env = \"ID\"")
+    algorithm = data.get("algorithm", {})
+    if not isinstance(algorithm, dict) or not all(isinstance(table, dict) for table in algorithm.values()):
+        raise WorldError(f"{label}: [algorithm] must hold tables by section, e.g. [algorithm.dqn] gamma = 0.99")
     if "train" in data:
         parts = []
         for key in ("train", "test"):
@@ -117,12 +137,14 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...], folder: 
             parts.append(_shipped(other, (*resolving, other)))
         if any(part.is_transfer for part in parts):
             raise WorldError(f"{label}: train and test must name worlds that are not transfer worlds themselves")
-        return NamedWorld(name, description, parts[0].world, parts[1].world, expert)
+        return NamedWorld(name, description, parts[0].world, parts[1].world, expert, algorithm)
     world = _env_world(label, data["env"], data.get("env_kwargs", {})) if "env" in data else \
         _grid_world(label, data["world"])
     if "demonstrations" in data:
         world = _with_file(label, world, data["demonstrations"], _named_folder() if folder is None else folder)
-    return NamedWorld(name, description, world, world, expert)
+    reference = _env_world(label, data["reference_env"], data.get("env_kwargs", {})) if "reference_env" in data \
+        else None
+    return NamedWorld(name, description, world, world, expert, algorithm, reference)
 
 
 def _with_file(label: str, world: World, path: Any, folder: Any) -> World:

@@ -114,6 +114,9 @@ class Algorithm:
     """The `algo_config` dataclass (a `LearnerConfig`)."""
     train: Callable[[TrainRequest], Any]
     """train(request) -> the trained policy."""
+    train_group: Callable[[list[TrainRequest]], list[Any]] | None = None
+    """train_group(requests) -> their policies: the requests' seeds (one world, one config) trained together, each
+    as it would be alone (docs/algorithms.md, "Seeds trained together"); None: one after the other."""
     policy_type: type
     """Has `algo == name`, and `from_run(meta, world, tensors, metrics, where, device)` to load a run."""
     budgets: tuple[str, ...] = ()

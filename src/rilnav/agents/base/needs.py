@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from rilnav.agents.base.entry import DEFAULT_NUM_DEMOS
-from rilnav.agents.base.networks import QNetwork
+from rilnav.agents.base.networks import DEFAULT_HIDDEN, QNetwork
 from rilnav.env.config import GridNavConfig
 from rilnav.memory import Need, require_memory
 from rilnav.rollout import batch_need
@@ -37,7 +37,7 @@ ACCURACY_ROWS = 4096
 
 
 @lru_cache(maxsize=32)
-def network_size(world: World) -> tuple[int, int, int]:
+def network_size(world: World, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> tuple[int, int, int]:
     """(parameters, floats per row a training pass keeps, floats per row an inference pass peaks at) of the
     world's network (Q and policy networks share the architecture), measured on the meta device. Training keeps
     every layer's input and output for the backward pass; inference about one layer's at a time."""
@@ -47,7 +47,7 @@ def network_size(world: World) -> tuple[int, int, int]:
         layers.append(sum(x.numel() for x in inputs if isinstance(x, torch.Tensor)) + output.numel())
 
     with torch.device("meta"):
-        network = QNetwork(world)
+        network = QNetwork(world, hidden)
         for module in network.modules():
             if not any(module.children()):
                 module.register_forward_hook(count)
@@ -66,27 +66,35 @@ def observation_fields(world: World) -> str:
     return "the env's observation size"
 
 
-def networks_need(world: World, copies: float, what: str = "networks") -> Need:
-    """`copies` float copies of the world's network's parameters."""
-    return Need(what, int(copies * FLOAT * network_size(world)[0]), observation_fields(world))
+def networks_need(world: World, copies: float, what: str = "networks", hidden: tuple[int, ...] = DEFAULT_HIDDEN
+                  ) -> Need:
+    """`copies` float copies of the parameters of the world's network with these widths."""
+    return Need(what, int(copies * FLOAT * network_size(world, tuple(hidden))[0]), observation_fields(world))
 
 
-def row_bytes(world: World, training: bool = False) -> int:
+def row_bytes(world: World, training: bool = False, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> int:
     """Activation bytes of one observation in a forward pass of the world's network (kept for backward when
     `training`)."""
-    _, kept, peak = network_size(world)
+    _, kept, peak = network_size(world, tuple(hidden))
     return FLOAT * (kept if training else peak)
 
 
-def forward_need(world: World, rows: int, networks: int, what: str, fields: str) -> Need:
+def forward_need(world: World, rows: int, networks: int, what: str, fields: str,
+                 hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> Need:
     """The activations of `networks` inference passes on `rows` observations at once."""
-    return Need(what, rows * networks * row_bytes(world), fields)
+    return Need(what, rows * networks * row_bytes(world, hidden=hidden), fields)
 
 
-def played_need(world: World, episodes: int, networks: int, fields: str) -> list[Need]:
+def played_need(world: World, episodes: int, networks: int, fields: str, hidden: tuple[int, ...] = DEFAULT_HIDDEN
+                ) -> list[Need]:
     """A batch of `episodes` episodes played at once by a policy of `networks` networks."""
     return [batch_need(world, episodes, fields),
-            forward_need(world, episodes, networks, f"forward passes on {episodes} observations", fields)]
+            forward_need(world, episodes, networks, f"forward passes on {episodes} observations", fields, hidden)]
+
+
+def widest(*hidden: tuple[int, ...]) -> tuple[int, ...]:
+    """Of several networks' widths, those of the largest (an estimate for a policy of networks of both)."""
+    return max(hidden, key=sum)
 
 
 def heaviest(*phases: list[Need]) -> list[Need]:
@@ -139,6 +147,22 @@ def check_training(entry: Algorithm, world: World, settings: Any, demos: Demonst
     require_memory(training_needs(entry, world, settings, demos, num_demos), f"training {entry.name}")
 
 
+def together(needs: list[Need], seeds: int) -> list[Need]:
+    """`needs` of one seed's run, for `seeds` seeds trained together in one process (`rilnav.agents.api.train_group`):
+    each part held once per seed."""
+    if seeds == 1:
+        return needs
+    return [Need(f"{need.what} x {seeds} seeds", need.bytes * seeds, f"{need.fields}; seeds trained together")
+            for need in needs]
+
+
+def check_group_training(entry: Algorithm, world: World, settings: Any, demos: list, num_demos: int | None) -> None:
+    """Refuse, in one line, seeds trained together whose runs would not fit in memory side by side."""
+    needs = [need for given in demos for need in training_needs(entry, world, settings, given, num_demos)]
+    require_memory(needs if len(demos) > 1 else training_needs(entry, world, settings, demos[0], num_demos),
+                   f"training {entry.name} for {len(demos)} seed(s) together")
+
+
 def network_count(policy: object) -> int:
     """The networks a forward pass of `policy` runs: its `networks` if it says, else the torch modules among its
     attributes and those of its parts (an RL and an IL policy, say)."""
@@ -153,5 +177,8 @@ def network_count(policy: object) -> int:
 
 
 def evaluation_needs(policy: object, world: World, maps: int, fields: str = "n_maps") -> list[Need]:
-    """Evaluating `policy` on `maps` maps at once: the batch, and its networks' forward pass on every map."""
-    return played_need(world, maps, network_count(policy), fields)
+    """Evaluating `policy` on `maps` maps at once: the batch, and its networks' forward pass on every map (the
+    widest of its networks' widths)."""
+    network = getattr(policy, "network", None) or getattr(getattr(policy, "rl", None), "network", None)
+    hidden = getattr(network, "hidden", DEFAULT_HIDDEN)
+    return played_need(world, maps, network_count(policy), fields, hidden)

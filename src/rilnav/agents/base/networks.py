@@ -3,12 +3,14 @@ one output per action of the world's `Discrete(n)`.
 
 - a flat `Box` (GridNav's `egocentric` observations, MiniGrid's flattened image): `MLPEncoder`;
 - an image-like `Box` (C, H, W) or (H, W, C): `ImageEncoder`, a small CNN;
-- GridNav's `grid` observations (the world's encoder hint "recentred-planes"): `GridEncoder` re-centres the four planes on the agent (a (2H-1) x (2W-1) window,
-  outside the grid reading as obstacle, so the agent is always in the middle and the goal plane says where
-  the goal lies relative to it), then a small CNN. The re-centring is what lets one network generalise over
-  random maps: the policy becomes translation-invariant.
+- GridNav's `grid` observations (the world's encoder hint "recentred-planes"): `GridEncoder` re-centres the four
+  planes on the agent (a (2H-1) x (2W-1) window, outside the grid reading as obstacle, so the agent is always in
+  the middle and the goal plane says where the goal lies relative to it), then a small CNN. The re-centring is
+  what lets one network generalise over random maps: the policy becomes translation-invariant.
 
-The gate of the RIL module reads `h` from both the RL and the IL network.
+The widths are the config's `hidden` (DQN's and BC's): one ReLU layer per entry for the MLP; the CNNs' one linear
+layer after their convolutions has the last width. The gate of the RIL module reads `h` (the last width) from
+both the RL and the IL network.
 """
 
 from __future__ import annotations
@@ -20,10 +22,23 @@ from torch import nn
 from rilnav.worlds import World
 
 HIDDEN = 256
+"""The widths' default (`DEFAULT_HIDDEN`: two layers of it)."""
+DEFAULT_HIDDEN = (HIDDEN, HIDDEN)
+
+
+def check_hidden(owner: object, name: str = "hidden") -> tuple[int, ...]:
+    """`owner.<name>` as a tuple of widths, or a `ValueError` naming the field: a non-empty list of integers in
+    1..65536."""
+    value = getattr(owner, name)
+    widths = tuple(value) if isinstance(value, (list, tuple)) else None
+    if not widths or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in widths):
+        raise ValueError(f"{name}={value!r} must be a non-empty list of layer widths, integers in 1..65536")
+    object.__setattr__(owner, name, widths)
+    return widths
 
 
 class GridEncoder(nn.Module):
-    """(B, 4, H, W) uint8 planes -> (B, HIDDEN) features."""
+    """(B, 4, H, W) uint8 planes -> (B, hidden) features."""
 
     def __init__(self, height: int, width: int, channels: int = 32, hidden: int = HIDDEN) -> None:
         super().__init__()
@@ -56,19 +71,23 @@ class GridEncoder(nn.Module):
 
 
 class MLPEncoder(nn.Module):
-    """(B, D) -> (B, HIDDEN) features: two ReLU layers."""
+    """(B, D) -> (B, hidden[-1]) features: one ReLU layer per width."""
 
-    def __init__(self, in_features: int, hidden: int = HIDDEN) -> None:
+    def __init__(self, in_features: int, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
-        self.out_features = hidden
+        layers: list[nn.Module] = []
+        for width in hidden:
+            layers += [nn.Linear(in_features, width), nn.ReLU()]
+            in_features = width
+        self.net = nn.Sequential(*layers)
+        self.out_features = hidden[-1]
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs.float())
 
 
 class ImageEncoder(nn.Module):
-    """(B, C, H, W) or (B, H, W, C) images (uint8 scaled by 1/255) -> (B, HIDDEN): two convolutions, a layer."""
+    """(B, C, H, W) or (B, H, W, C) images (uint8 scaled by 1/255) -> (B, hidden): two convolutions, a layer."""
 
     def __init__(self, shape: tuple[int, int, int], channels_last: bool, scale: float, hidden: int = HIDDEN) -> None:
         super().__init__()
@@ -90,18 +109,18 @@ class ImageEncoder(nn.Module):
         return self.fc(self.conv(self._planes(obs)))
 
 
-def make_encoder(world: World) -> nn.Module:
+def make_encoder(world: World, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> nn.Module:
     """The encoder for the world's observations (see the module docstring)."""
     if world.encoder == "recentred-planes":
         config = world.config
-        return GridEncoder(config.height, config.width)
+        return GridEncoder(config.height, config.width, hidden=hidden[-1])
     shape = world.observation_shape
     if len(shape) == 1:
-        return MLPEncoder(shape[0])
+        return MLPEncoder(shape[0], hidden)
     if len(shape) == 3:
         channels_last = shape[-1] < shape[0]
         scale = 1 / 255 if world.observation_dtype == np.uint8 else 1.0
-        return ImageEncoder(shape, channels_last, scale)
+        return ImageEncoder(shape, channels_last, scale, hidden=hidden[-1])
     raise ValueError(f"observations of shape {shape} are neither flat nor images: rilnav's networks take a flat "
                      "Box or an image-like (C, H, W) / (H, W, C) Box")
 
@@ -109,9 +128,10 @@ def make_encoder(world: World) -> nn.Module:
 class EncoderWithHead(nn.Module):
     """The world's encoder and a linear head with one output per action; `features(obs)` is `h`."""
 
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: World, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> None:
         super().__init__()
-        self.encoder = make_encoder(world)
+        self.hidden = tuple(hidden)
+        self.encoder = make_encoder(world, self.hidden)
         self.head = nn.Linear(self.encoder.out_features, world.n_actions)
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:

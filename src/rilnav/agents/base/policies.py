@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from rilnav.agents.base import run_dir as runs
-from rilnav.agents.base.networks import EncoderWithHead, PolicyNetwork, QNetwork
+from rilnav.agents.base.networks import DEFAULT_HIDDEN, EncoderWithHead, PolicyNetwork, QNetwork
 from rilnav.worlds import World
 
 
@@ -67,7 +67,7 @@ class NetworkPolicy:
     @classmethod
     def from_run(cls, meta: dict, world: World, tensors: dict, metrics: dict, where: Path,
                  device: str | torch.device) -> NetworkPolicy:
-        network = cls.network_type(world)
+        network = cls.network_type(world, hidden_of(meta["algo_config"], where))
         runs.load_state_dict_checked(network, tensors, "network", where)
         return cls(network, world, meta["algo_config"], meta["seed"], metrics, device=device)
 
@@ -87,6 +87,16 @@ class BCPolicy(NetworkPolicy):
 
     def probabilities(self, observations: np.ndarray) -> torch.Tensor:
         return torch.softmax(self.scores(observations), dim=1)
+
+
+def hidden_of(config: object, where: Path) -> tuple[int, ...]:
+    """The layer widths a run's config records (`hidden`; runs made before it was a field: the default)."""
+    hidden = config.get("hidden", DEFAULT_HIDDEN) if isinstance(config, dict) else DEFAULT_HIDDEN
+    if not isinstance(hidden, (list, tuple)) or not hidden or any(
+            isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in hidden):
+        raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config hidden={hidden!r} is not a list "
+                                   "of positive layer widths")
+    return tuple(hidden)
 
 
 def load_as(cls: type, run_dir: str | Path, device: str | torch.device = "cpu"):

@@ -29,7 +29,7 @@ from torch import nn
 from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
 from rilnav.agents.base.needs import (ACCURACY_ROWS, TRAINED_COPIES, TRANSITION_BYTES, networks_need,
                                       observation_fields, row_bytes)
-from rilnav.agents.base.networks import PolicyNetwork
+from rilnav.agents.base.networks import DEFAULT_HIDDEN, PolicyNetwork, check_hidden
 from rilnav.agents.base.policies import BCPolicy
 from rilnav.agents.base.quality import FitFailed, check_beats_random
 from rilnav.checks import require_bools, require_ints, require_numbers
@@ -44,8 +44,12 @@ LOSSES = ("mse", "cross_entropy")
 class BCConfig(LearnerConfig):
     """Behaviour-cloning hyper-parameters; invalid values raise `ValueError` naming the field."""
 
+    section = "bc"  # (not a field: the kind of part `--set bc.FIELD` and `[algorithm.bc]` set)
+
     loss: str = "mse"
     """"mse" (paper Eq. 3, with SGD) or "cross_entropy" (with Adam)."""
+    hidden: tuple[int, ...] = DEFAULT_HIDDEN
+    """The policy network's layer widths (docs/algorithms.md, "Network width")."""
     learning_rate: float | None = None
     """Step size; None picks the loss's default (SGD 0.1 with momentum 0.9 for mse, Adam 1e-3). The paper's 0.5
     left the grid CNN at chance on seed 3; 0.1 learned on all 10 seeds measured (docs/algorithms.md)."""
@@ -67,6 +71,7 @@ class BCConfig(LearnerConfig):
     a trained policy no better than random actions on validation maps (`quality.check_beats_random`)."""
 
     def __post_init__(self) -> None:
+        check_hidden(self)
         if self.loss not in LOSSES:
             raise ValueError(f"loss={self.loss!r} is unknown: allowed {' or '.join(map(repr, LOSSES))}")
         if self.learning_rate is not None and not (isinstance(self.learning_rate, (int, float))
@@ -141,9 +146,10 @@ def one_action(predicted: np.ndarray, share: float = 0.99) -> bool:
 
 def bc_needs(world: World, config: BCConfig, transitions: int) -> list[Need]:
     """Behaviour cloning: network, the split and tensor copies of the demonstrations, batches."""
-    obs = world.observation_bytes
-    batches = config.batch_size * (2 * obs + row_bytes(world, training=True)) + ACCURACY_ROWS * row_bytes(world)
-    return [networks_need(world, TRAINED_COPIES),
+    obs, hidden = world.observation_bytes, config.hidden
+    batches = config.batch_size * (2 * obs + row_bytes(world, True, hidden)) + ACCURACY_ROWS * row_bytes(world,
+                                                                                                        hidden=hidden)
+    return [networks_need(world, TRAINED_COPIES, hidden=hidden),
             Need("copies of the demonstrations", 2 * transitions * (obs + TRANSITION_BYTES),
                  f"the demonstrations' size; {observation_fields(world)}"),
             Need("training batches", batches, f"batch_size; {observation_fields(world)}")]
@@ -176,7 +182,7 @@ def train_bc(demos: Demonstrations, config: BCConfig, seed: int = 0, device: str
     """
     torch.manual_seed(seed)
     train, validation = demos.split(config.validation_fraction, seed=seed)
-    network = PolicyNetwork(demos.world).to(torch.device(device))
+    network = PolicyNetwork(demos.world, config.hidden).to(torch.device(device))
     log = fit_bc(network, (train.observations, train.actions), (validation.observations, validation.actions),
                  config, seed=seed, device=device, max_updates=max_updates, world=demos.world)
     return network, log

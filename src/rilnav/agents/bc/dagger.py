@@ -68,7 +68,8 @@ class DAggerConfig(LearnerConfig):
     def needs(self, world: World, transitions: int) -> list[Need]:
         rounds = len(self.labels) if self.labels is not None else self.rounds
         labelled = sum(self.labels) if self.labels is not None else rounds * self.maps * typical_steps(world)
-        return [*bc_needs(world, self.bc, transitions + labelled), *played_need(world, self.maps, 1, "maps")]
+        return [*bc_needs(world, self.bc, transitions + labelled),
+                *played_need(world, self.maps, 1, "maps", self.bc.hidden)]
 
     @classmethod
     def from_dict(cls, data: dict) -> DAggerConfig:
@@ -97,7 +98,7 @@ def visited_states(policy: Any, expert: StatePolicy, world: World, seeds: np.nda
 
 def copied_network(network: torch.nn.Module, world: World, device: torch.device) -> torch.nn.Module:
     """A new network of the same kind with `network`'s weights (the original is left as it is)."""
-    copy = type(network)(world).to(device)
+    copy = type(network)(world, network.hidden).to(device)
     copy.load_state_dict(network.state_dict())
     return copy
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rilnav.agents.base.entry import LearnerConfig
+from rilnav.agents.base.networks import DEFAULT_HIDDEN, check_hidden
 from rilnav.agents.base.needs import TRAINED_COPIES, TRANSITION_BYTES, networks_need, observation_fields, row_bytes
 from rilnav.checks import require_bools, require_ints, require_numbers
 from rilnav.memory import Need
@@ -19,8 +20,12 @@ from rilnav.worlds import World
 class DQNConfig(LearnerConfig):
     """DQN hyper-parameters; invalid values raise `ValueError` naming the field."""
 
+    section = "dqn"  # (not a field: the kind of part `--set dqn.FIELD` and `[algorithm.dqn]` set)
+
     episodes: int | None = 1000
     """Stop after this many finished training episodes (None: no episode limit)."""
+    hidden: tuple[int, ...] = DEFAULT_HIDDEN
+    """The Q-network's layer widths (docs/algorithms.md, "Network width")."""
     iterations: int | None = None
     """Stop after this many gradient updates (None: no update limit)."""
     num_envs: int = 16
@@ -59,6 +64,7 @@ class DQNConfig(LearnerConfig):
     raises `FitFailed` (`quality.check_beats_random`) instead of returning a policy that acts at chance."""
 
     def __post_init__(self) -> None:
+        check_hidden(self)
         require_ints(self, ("episodes", "iterations"), optional=True)
         if self.episodes is None and self.iterations is None:
             raise ValueError("give a budget: episodes or iterations (or both)")
@@ -140,11 +146,12 @@ def replay_rows(world: World, config: DQNConfig, prefill: int = 0) -> int:
 def dqn_needs(world: World, config: DQNConfig, transitions: int = 0, prefill: int = 0) -> list[Need]:
     """A DQN run: networks, replay buffer (with `prefill` demonstration transitions), update batches, envs."""
     obs, pending = world.observation_bytes, min(config.n_step, world.max_steps) * world.observation_bytes
-    update = 4 * obs + row_bytes(world, training=True) + 2 * row_bytes(world)  # sampled rows, 1 + 2 passes
-    acting = world.episode_bytes + 3 * obs + row_bytes(world) + pending
+    hidden = config.hidden
+    update = 4 * obs + row_bytes(world, True, hidden) + 2 * row_bytes(world, hidden=hidden)  # rows, 1 + 2 passes
+    acting = world.episode_bytes + 3 * obs + row_bytes(world, hidden=hidden) + pending
     rows, size = replay_rows(world, config, prefill), observation_fields(world)
     held = "buffer_size" if rows == config.buffer_size else "the training budget"
-    return [networks_need(world, TRAINED_COPIES),
+    return [networks_need(world, TRAINED_COPIES, hidden=hidden),
             Need("replay buffer", rows * (2 * obs + TRANSITION_BYTES), f"{held}; {size}"),
             Need("update batches", config.batch_size * update, f"batch_size; {size}"),
             Need("training envs", config.num_envs * acting, f"num_envs; {size}")]

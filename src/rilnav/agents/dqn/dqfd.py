@@ -27,9 +27,10 @@ from torch import nn
 from rilnav.agents.base.entry import Algorithm, TrainRequest
 from rilnav.agents.base.policies import DQNPolicy
 from rilnav.agents.base.quality import check_beats_random
-from rilnav.agents.dqn.config import WithDQN, demonstration_replay_need, dqn_needs, replay_rows
-from rilnav.agents.dqn.dqn import (DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, start_run, td_targets,
-                                   train_dqn, update_target)
+from rilnav.agents.dqn.config import DQNConfig, WithDQN, demonstration_replay_need, dqn_needs, replay_rows
+from rilnav.agents.dqn.dqn import (DQNGroup, DQNRun, Member, dqn_metrics, stacked, start_group, td_targets,
+                                   train_dqn_group, update_target)
+from rilnav.agents.dqn.learner import l2_penalty
 from rilnav.agents.dqn.replay import demonstration_transitions
 from rilnav.checks import require_ints, require_numbers
 from rilnav.env.symmetry import Symmetries
@@ -80,47 +81,57 @@ class DQfDConfig(WithDQN):
 
 def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, margin: float) -> torch.Tensor:
     """Per row, max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E): zero exactly when the demonstrated action's value beats
-    every other action's by at least `margin`."""
+    every other action's by at least `margin` (any leading axes; actions along the last)."""
     penalty = torch.full_like(q_values, margin)
-    penalty.scatter_(1, actions[:, None], 0.0)
-    return (q_values + penalty).max(dim=1).values - q_values.gather(1, actions[:, None]).squeeze(1)
+    penalty.scatter_(-1, actions[..., None], 0.0)
+    return (q_values + penalty).max(dim=-1).values - q_values.gather(-1, actions[..., None]).squeeze(-1)
 
 
-def dqfd_loss(run: DQNRun, batch: tuple[np.ndarray, ...], demo_rows: int, config: DQfDConfig,
-              device: torch.device) -> torch.Tensor:
-    """J of a batch whose first `demo_rows` rows are demonstrations (columns of a `one_step` replay buffer)."""
-    obs, actions, returns, next_obs, discounts, one_reward, one_next, one_discount = (
-        torch.as_tensor(x, device=device) for x in batch)
-    q_all = run.q_net(obs)
-    q = q_all.gather(1, actions[:, None]).squeeze(1)
+def dqfd_losses(group: DQNGroup, batch: tuple[torch.Tensor, ...], demo_rows: int, config: DQfDConfig
+                ) -> torch.Tensor:
+    """Each seed's J on its batch (columns of a `one_step` replay buffer, (S, B, ...)), whose first `demo_rows`
+    rows are demonstrations: an (S,) tensor."""
+    obs, actions, returns, next_obs, discounts, one_reward, one_next, one_discount = batch
+    learner = group.learner
+    q_all = learner.online(obs)
+    q = q_all.gather(2, actions[..., None]).squeeze(2)
     # Both targets in one pass of each network over the n-step and the 1-step next observations.
-    targets = td_targets(run.q_net, run.target_net, torch.cat([returns, one_reward]),
-                         torch.cat([next_obs, one_next]), torch.cat([discounts, one_discount]))
-    n_target, one_target = targets[:len(q)], targets[len(q):]
-    one_step = nn.functional.smooth_l1_loss(q, one_target)
-    n_step = nn.functional.smooth_l1_loss(q, n_target)
+    targets = td_targets(learner, torch.cat([returns, one_reward], dim=1), torch.cat([next_obs, one_next], dim=1),
+                         torch.cat([discounts, one_discount], dim=1))
+    rows = q.shape[1]
+    n_target, one_target = targets[:, :rows], targets[:, rows:]
+    one_step = nn.functional.smooth_l1_loss(q, one_target, reduction="none").mean(dim=1)
+    n_step = nn.functional.smooth_l1_loss(q, n_target, reduction="none").mean(dim=1)
     loss = one_step + config.n_step_weight * n_step
     if demo_rows:
-        loss = loss + config.margin_weight * margin_loss(q_all[:demo_rows], actions[:demo_rows], config.margin).mean()
+        loss = loss + config.margin_weight * margin_loss(q_all[:, :demo_rows], actions[:, :demo_rows],
+                                                         config.margin).mean(dim=1)
     if config.l2:
-        loss = loss + config.l2 * sum((p ** 2).sum() for name, p in run.q_net.named_parameters() if "weight" in name)
+        loss = loss + config.l2 * l2_penalty(learner.weight_tensors(), group.size)
     return loss
 
 
-def dqfd_update(run: DQNRun, symmetries: Symmetries | None, *, config: DQfDConfig, demos: tuple[np.ndarray, ...],
-                device: torch.device, demo_share: float) -> float:
-    """One DQfD gradient step: round(share x batch) demonstration rows, the rest from the agent's replay."""
-    size = config.dqn.batch_size
-    demo_rows = int(round(demo_share * size))
+def dqfd_batch(run: DQNRun, demos: tuple[np.ndarray, ...], size: int, demo_rows: int) -> tuple[np.ndarray, ...]:
+    """One seed's batch: `demo_rows` rows of its demonstrations, the rest from its replay buffer, from its own
+    generator."""
     rows = run.rng.integers(0, len(demos[1]), size=demo_rows)
     parts = [tuple(column[rows] for column in demos)]
     if demo_rows < size:
         parts.append(run.buffer.sample(size - demo_rows, run.rng))
-    batch = tuple(np.concatenate(columns) for columns in zip(*parts, strict=True))
-    if symmetries is not None:
-        batch = mirrored(batch, symmetries, run.rng, observation_columns=(3, 6))
-    return gradient_step(run.q_net, run.optimizer, dqfd_loss(run, batch, demo_rows, config, device),
-                         config.dqn.max_grad_norm)
+    return tuple(np.concatenate(columns) for columns in zip(*parts, strict=True))
+
+
+def dqfd_update(group: DQNGroup, active: np.ndarray, symmetries: Symmetries | None, *, config: DQfDConfig,
+                demos: list[tuple[np.ndarray, ...]], demo_share: float) -> np.ndarray:
+    """One DQfD gradient step of each active seed: round(share x batch) rows of its demonstrations (`demos[i]`:
+    run i's), the rest from its own replay."""
+    size = config.dqn.batch_size
+    demo_rows = int(round(demo_share * size))
+    batch = stacked(group, active, lambda run: dqfd_batch(run, demos[run.index], size, demo_rows), symmetries,
+                    observation_columns=(3, 6))
+    losses = dqfd_losses(group, batch, demo_rows, config)
+    group.learner.step(losses, active, config.dqn.max_grad_norm)
+    return losses.detach().cpu().numpy()
 
 
 def pretrain_updates(config: DQfDConfig, transitions: int) -> int:
@@ -128,16 +139,19 @@ def pretrain_updates(config: DQfDConfig, transitions: int) -> int:
     return math.ceil(config.pretrain_epochs * transitions / config.dqn.batch_size)
 
 
-def pretrain(run: DQNRun, config: DQfDConfig, demos: tuple[np.ndarray, ...], symmetries: Symmetries | None,
-             device: torch.device) -> float:
-    """The pre-training steps on demonstrations alone (target network copied as in training); the last loss."""
-    loss, updates = float("nan"), pretrain_updates(config, len(demos[1]))
-    for step in range(1, updates + 1):
-        loss = dqfd_update(run, symmetries, config=config, demos=demos, device=device, demo_share=1.0)
-        update_target(run, config.dqn, step)
-    run.extra["pretrain_loss"] = loss
-    run.extra["pretrain_updates"] = updates
-    return loss
+def pretrain(group: DQNGroup, config: DQfDConfig, demos: list[tuple[np.ndarray, ...]], symmetries: Symmetries | None
+             ) -> None:
+    """Each seed's pre-training steps on its demonstrations alone (target network copied as in training): as many
+    as its demonstrations call for, the seeds with fewer standing still once theirs are done."""
+    counts = np.array([pretrain_updates(config, len(columns[1])) for columns in demos])
+    losses = np.full(group.size, float("nan"))
+    for step in range(1, int(counts.max(initial=0)) + 1):
+        active = counts >= step
+        losses = np.where(active, dqfd_update(group, active, symmetries, config=config, demos=demos, demo_share=1.0),
+                          losses)
+        update_target(group, config.dqn, np.full(group.size, step), active)
+    for run, count, loss in zip(group.runs, counts, losses, strict=True):
+        run.extra["pretrain_loss"], run.extra["pretrain_updates"] = float(loss), int(count)
 
 
 @contextmanager
@@ -152,36 +166,39 @@ def denormals_flushed():
 
 
 def train(request: TrainRequest) -> DQfDPolicy:
-    """The registry's train function: pre-train on the demonstrations, then learn from interaction with them."""
-    with denormals_flushed():
-        network, log, run, demos = _train(request)
-    config: DQfDConfig = request.algo_config
-    world, device, seed, dqn = request.world, request.device, request.seed, config.run_dqn
-    metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes,
-               "demonstration_transitions": int(len(demos[1])), "pretrain_updates": run.extra.get("pretrain_updates"),
-               "pretrain_loss": run.extra.get("pretrain_loss")}
-    policy = DQfDPolicy(network, world, config.to_dict(), seed, metrics, device=device)
-    if dqn.check_learning:
-        check_beats_random(policy, world, seed, f"DQfD ({log.episodes} episodes, {log.updates} updates)",
-                           "train longer (episodes, iterations) or give more demonstrations")
-    return policy
+    """The registry's train function: pre-train on the demonstrations, then learn from interaction with them (a
+    group of one: `train_group`)."""
+    return train_group([request])[0]
 
 
-def _train(request):
-    """Pre-training (unless the run is resumed) and interaction: (network, log, run, demonstration columns)."""
-    config: DQfDConfig = request.algo_config
-    world, device, seed = request.world, request.device, request.seed
-    dqn = config.run_dqn
-    demos = demonstration_transitions(request.demos, dqn.n_step, dqn.gamma, one_step=True)
+def train_group(requests: list[TrainRequest]) -> list[DQfDPolicy]:
+    """The requests' seeds trained together, each on its own demonstrations."""
+    first = requests[0]
+    config: DQfDConfig = first.algo_config
+    dqn, world, device = config.run_dqn, first.world, first.device
+    demos = [demonstration_transitions(r.demos, dqn.n_step, dqn.gamma, one_step=True) for r in requests]
     symmetries = world.symmetries() if dqn.augment else None
-    run = request.run
-    if run is None:
-        run = start_run(world, dqn, seed, device, one_step=True)
-        pretrain(run, config, demos, symmetries, device)
-    update = partial(dqfd_update, config=config, demos=demos, device=device, demo_share=config.demo_share)
-    network, log = train_dqn(world, dqn, seed=seed, device=device, callback=request.callback, run=run,
-                             on_step=request.on_step, update=update)
-    return network, log, run, demos
+    members = [Member(r.seed, callback=r.callback, on_step=r.on_step) for r in requests]
+    with denormals_flushed():
+        if first.run is not None:  # resumed (one seed): its pre-training is done
+            group = first.run.group
+        else:
+            group = start_group(world, dqn, [r.seed for r in requests], device, one_step=True)
+            pretrain(group, config, demos, symmetries)
+        update = partial(dqfd_update, config=config, demos=demos, demo_share=config.demo_share)
+        trained = train_dqn_group(world, dqn, members, device, group=group, update=update)
+    policies = []
+    for request, run, columns, (network, log) in zip(requests, group.runs, demos, trained, strict=True):
+        metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes,
+                   "demonstration_transitions": int(len(columns[1])),
+                   "pretrain_updates": run.extra.get("pretrain_updates"),
+                   "pretrain_loss": run.extra.get("pretrain_loss")}
+        policy = DQfDPolicy(network, world, config.to_dict(), request.seed, metrics, device=device)
+        if dqn.check_learning:
+            check_beats_random(policy, world, request.seed, f"DQfD ({log.episodes} episodes, {log.updates} updates)",
+                               "train longer (episodes, iterations) or give more demonstrations")
+        policies.append(policy)
+    return policies
 
 
 class DQfDPolicy(DQNPolicy):
@@ -190,5 +207,5 @@ class DQfDPolicy(DQNPolicy):
 
 ENTRY = Algorithm(name="dqfd", label="DQfD", summary="DQfD (Hester et al. 2018): DQN with demonstrations kept in "
                   "replay, n-step and large-margin losses, pre-training", config_type=DQfDConfig, train=train,
-                  policy_type=DQfDPolicy, budgets=("episodes", "iterations"), demonstrations=True, online=True,
-                  sweep_axes=("episodes", "iterations", "demos"))
+                  train_group=train_group, policy_type=DQfDPolicy, budgets=("episodes", "iterations"),
+                  demonstrations=True, online=True, sweep_axes=("episodes", "iterations", "demos"))

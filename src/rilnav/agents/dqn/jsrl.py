@@ -11,6 +11,7 @@ the DQN alone (h = 0).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -18,13 +19,13 @@ import numpy as np
 import torch
 
 from rilnav.agents.base.entry import Algorithm, TrainRequest
-from rilnav.agents.base.needs import heaviest, played_need
+from rilnav.agents.base.needs import heaviest, played_need, widest
 from rilnav.agents.base.policies import BCPolicy, DQNPolicy
 from rilnav.agents.base.quality import check_beats_random
 from rilnav.agents.base.validation_maps import JSRL_CURRICULUM
 from rilnav.agents.bc.bc import BCConfig, bc_needs, train_bc
-from rilnav.agents.dqn.config import WithDQN, dqn_needs
-from rilnav.agents.dqn.dqn import DQNConfig, DQNRun, dqn_metrics, greedy_actions, start_run, train_dqn
+from rilnav.agents.dqn.config import DQNConfig, WithDQN, dqn_needs
+from rilnav.agents.dqn.dqn import DQNRun, Member, dqn_metrics, greedy_actions, start_group, train_dqn_group
 from rilnav.checks import require_ints, require_numbers
 from rilnav.memory import Need
 from rilnav.rollout import rollout
@@ -65,7 +66,7 @@ class JSRLConfig(WithDQN):
 
     def needs(self, world: World, transitions: int) -> list[Need]:
         return heaviest(dqn_needs(world, self.dqn), bc_needs(world, self.bc, transitions)) + \
-            played_need(world, self.eval_maps, 2, "eval_maps")
+            played_need(world, self.eval_maps, 2, "eval_maps", widest(self.dqn.hidden, self.bc.hidden))
 
     @classmethod
     def from_dict(cls, data: dict) -> JSRLConfig:
@@ -140,37 +141,56 @@ def guide_behaviour(guide: BCPolicy, curriculum: Curriculum):
 
 def train(request: TrainRequest) -> JSRLPolicy:
     """The registry's train function: the guide (the reused IL policy, or behaviour cloning), then the DQN with
-    the guide's jump start and the horizon curriculum."""
-    config: JSRLConfig = request.algo_config
-    world, device, seed = request.world, request.device, request.seed
-    guide = request.parts.get("il")
-    if guide is None:
-        network, _ = train_bc(request.demos, config.bc, seed=seed, device=device)
-        guide = BCPolicy(network, world, config.bc.to_dict(), seed, device=device)
-    start = config.horizon_start or int(math.ceil(float(np.median(request.demos.episode_lengths))))
-    curriculum = Curriculum(horizons(start, config.stages), config.eval_every, config.tolerance)
-    maps = JSRL_CURRICULUM.maps(world, seed, config.eval_maps)
+    the guide's jump start and the horizon curriculum (a group of one: `train_group`)."""
+    return train_group([request])[0]
 
-    run = request.run if request.run is not None else start_run(world, config.dqn, seed, device)
-    curriculum.start(run)
 
+def train_group(requests: list[TrainRequest]) -> list[JSRLPolicy]:
+    """The requests' seeds trained together, each with its own guide, curriculum and evaluation maps."""
+    first = requests[0]
+    config: JSRLConfig = first.algo_config
+    world, device = first.world, first.device
+    guides, curricula, members = [], [], []
+    for request in requests:
+        guide = request.parts.get("il")
+        if guide is None:
+            network, _ = train_bc(request.demos, config.bc, seed=request.seed, device=device)
+            guide = BCPolicy(network, world, config.bc.to_dict(), request.seed, device=device)
+        start = config.horizon_start or int(math.ceil(float(np.median(request.demos.episode_lengths))))
+        curriculum = Curriculum(horizons(start, config.stages), config.eval_every, config.tolerance)
+        maps = JSRL_CURRICULUM.maps(world, request.seed, config.eval_maps)
+        guides.append(guide)
+        curricula.append(curriculum)
+        members.append(Member(request.seed, callback=request.callback, behaviour=guide_behaviour(guide, curriculum),
+                              on_step=_evaluating(guide, curriculum, world, maps, device, request.on_step)))
+    group = first.run.group if first.run is not None else start_group(world, config.dqn, [r.seed for r in requests],
+                                                                      device)
+    for run, curriculum in zip(group.runs, curricula, strict=True):
+        curriculum.start(run)
+    trained = train_dqn_group(world, config.dqn, members, device, group=group)
+    policies = []
+    for request, run, curriculum, (network, log) in zip(requests, group.runs, curricula, trained, strict=True):
+        metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes, "horizons": curriculum.schedule,
+                   "final_horizon": curriculum.horizon(run), "evaluations": run.extra["jsrl"]["history"]}
+        policy = JSRLPolicy(network, world, config.to_dict(), request.seed, metrics, device=device)
+        if config.dqn.check_learning:
+            check_beats_random(policy, world, request.seed, f"JSRL's DQN ({log.episodes} episodes, final horizon "
+                               f"{curriculum.horizon(run)})", "train longer (episodes, iterations)")
+        policies.append(policy)
+    return policies
+
+
+def _evaluating(guide: BCPolicy, curriculum: Curriculum, world: World, maps: np.ndarray, device: torch.device,
+                then: Callable[[DQNRun], None] | None) -> Callable[[DQNRun], None]:
+    """The `on_step` hook: the curriculum's evaluation when one is due, then `then` (a checkpointer)."""
     def on_step(run: DQNRun) -> None:
         if curriculum.due(run):
             returns = combined_returns(guide, run.q_net, world, maps, curriculum.horizon(run), device)
             curriculum.record(run, float(returns.mean()))
-        if request.on_step is not None:
-            request.on_step(run)
+        if then is not None:
+            then(run)
 
-    network, log = train_dqn(world, config.dqn, seed=seed, device=device, callback=request.callback, run=run,
-                             on_step=on_step, behaviour=guide_behaviour(guide, curriculum))
-    state = run.extra["jsrl"]
-    metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes, "horizons": curriculum.schedule,
-               "final_horizon": curriculum.horizon(run), "evaluations": state["history"]}
-    policy = JSRLPolicy(network, world, config.to_dict(), seed, metrics, device=device)
-    if config.dqn.check_learning:
-        check_beats_random(policy, world, seed, f"JSRL's DQN ({log.episodes} episodes, final horizon "
-                           f"{curriculum.horizon(run)})", "train longer (episodes, iterations)")
-    return policy
+    return on_step
 
 
 class JSRLPolicy(DQNPolicy):
@@ -178,6 +198,6 @@ class JSRLPolicy(DQNPolicy):
 
 
 ENTRY = Algorithm(name="jsrl", label="JSRL", summary="JSRL (Uchendu et al. 2022): a BC guide plays the first h "
-                  "steps, h falling by a curriculum", config_type=JSRLConfig, train=train, policy_type=JSRLPolicy,
-                  budgets=("episodes", "iterations"), demonstrations=True, online=True, reuses=("il",),
-                  sweep_axes=("episodes", "iterations", "demos"))
+                  "steps, h falling by a curriculum", config_type=JSRLConfig, train=train, train_group=train_group,
+                  policy_type=JSRLPolicy, budgets=("episodes", "iterations"), demonstrations=True, online=True,
+                  reuses=("il",), sweep_axes=("episodes", "iterations", "demos"))

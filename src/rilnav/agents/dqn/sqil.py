@@ -16,13 +16,13 @@ from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
-import torch
 
 from rilnav.agents.base.entry import Algorithm, TrainRequest
 from rilnav.agents.base.policies import DQNPolicy
 from rilnav.agents.base.quality import check_beats_random
-from rilnav.agents.dqn.config import WithDQN, demonstration_replay_need, dqn_needs
-from rilnav.agents.dqn.dqn import DQNConfig, DQNRun, dqn_metrics, gradient_step, mirrored, td_loss, train_dqn
+from rilnav.agents.dqn.config import DQNConfig, WithDQN, demonstration_replay_need, dqn_needs
+from rilnav.agents.dqn.dqn import (DQNGroup, DQNRun, Member, dqn_metrics, stacked, td_losses,
+                                   train_dqn_group)
 from rilnav.agents.dqn.replay import demonstration_transitions
 from rilnav.checks import require_numbers
 from rilnav.env.symmetry import Symmetries
@@ -71,29 +71,42 @@ def sqil_batch(run: DQNRun, demos: tuple[np.ndarray, ...], batch_size: int, demo
     return tuple(np.concatenate(pair) for pair in zip(demo, agent, strict=True))
 
 
-def sqil_update(run: DQNRun, symmetries: Symmetries | None, *, config: SQILConfig, demos: tuple[np.ndarray, ...],
-                device: torch.device) -> float:
-    batch = sqil_batch(run, demos, config.dqn.batch_size, config.demo_share)
-    if symmetries is not None:
-        batch = mirrored(batch, symmetries, run.rng)
-    return gradient_step(run.q_net, run.optimizer, td_loss(run, batch, device), config.dqn.max_grad_norm)
+def sqil_update(group: DQNGroup, active: np.ndarray, symmetries: Symmetries | None, *, config: SQILConfig,
+                demos: list[tuple[np.ndarray, ...]]) -> np.ndarray:
+    """One gradient step of each active seed on its SQIL batch (`demos[i]`: run i's demonstrations)."""
+    def sample(run: DQNRun) -> tuple[np.ndarray, ...]:
+        return sqil_batch(run, demos[run.index], config.dqn.batch_size, config.demo_share)
+
+    losses = td_losses(group.learner, stacked(group, active, sample, symmetries))
+    group.learner.step(losses, active, config.dqn.max_grad_norm)
+    return losses.detach().cpu().numpy()
 
 
 def train(request: TrainRequest) -> SQILPolicy:
-    """The registry's train function: a Q-network trained on SQIL's rewards."""
-    config: SQILConfig = request.algo_config
-    world, device, seed, dqn = request.world, request.device, request.seed, request.algo_config.dqn
-    demos = sqil_demonstrations(request.demos, dqn.n_step, dqn.gamma)
-    update = partial(sqil_update, config=config, demos=demos, device=device)
-    network, log = train_dqn(world, dqn, seed=seed, device=device, callback=request.callback, run=request.run,
-                             on_step=request.on_step, update=update)
-    metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes,
-               "demonstration_transitions": int(len(demos[1]))}
-    policy = SQILPolicy(network, world, config.to_dict(), seed, metrics, device=device)
-    if dqn.check_learning:
-        check_beats_random(policy, world, seed, f"SQIL ({log.episodes} episodes, {log.updates} updates)",
-                           "train longer (episodes, iterations) or give more demonstrations")
-    return policy
+    """The registry's train function: a Q-network trained on SQIL's rewards (a group of one: `train_group`)."""
+    return train_group([request])[0]
+
+
+def train_group(requests: list[TrainRequest]) -> list[SQILPolicy]:
+    """The requests' seeds trained together, each on its own demonstrations."""
+    first = requests[0]
+    config: SQILConfig = first.algo_config
+    world, device, dqn = first.world, first.device, config.dqn
+    demos = [sqil_demonstrations(r.demos, dqn.n_step, dqn.gamma) for r in requests]
+    update = partial(sqil_update, config=config, demos=demos)
+    members = [Member(r.seed, callback=r.callback, on_step=r.on_step) for r in requests]
+    group = first.run.group if first.run is not None else None
+    trained = train_dqn_group(world, dqn, members, device, group=group, update=update)
+    policies = []
+    for request, columns, (network, log) in zip(requests, demos, trained, strict=True):
+        metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes,
+                   "demonstration_transitions": int(len(columns[1]))}
+        policy = SQILPolicy(network, world, config.to_dict(), request.seed, metrics, device=device)
+        if dqn.check_learning:
+            check_beats_random(policy, world, request.seed, f"SQIL ({log.episodes} episodes, {log.updates} updates)",
+                               "train longer (episodes, iterations) or give more demonstrations")
+        policies.append(policy)
+    return policies
 
 
 class SQILPolicy(DQNPolicy):
@@ -102,5 +115,5 @@ class SQILPolicy(DQNPolicy):
 
 ENTRY = Algorithm(name="sqil", label="SQIL", summary="SQIL (Reddy et al. 2020): DQN with reward 1 on "
                   "demonstrations, 0 on its own transitions", config_type=SQILConfig, train=train,
-                  policy_type=SQILPolicy, budgets=("episodes", "iterations"), demonstrations=True, online=True,
-                  sweep_axes=("episodes", "iterations", "demos"))
+                  train_group=train_group, policy_type=SQILPolicy, budgets=("episodes", "iterations"),
+                  demonstrations=True, online=True, sweep_axes=("episodes", "iterations", "demos"))

@@ -22,7 +22,8 @@ from safetensors.numpy import save as save_arrays
 
 from rilnav.agents.base.networks import QNetwork
 from rilnav.agents.base.run_dir import CheckpointError, versions
-from rilnav.agents.dqn.dqn import ENTRY, DQNConfig, DQNRun, TrainingLog
+from rilnav.agents.dqn.dqn import ENTRY, DQNConfig, DQNGroup, DQNRun, TrainingLog
+from rilnav.agents.dqn.learner import make_learner
 from rilnav.agents.dqn.replay import NStepReturns, ReplayBuffer
 from rilnav.atomic import atomic_write
 from rilnav.worlds import World, from_dict
@@ -50,7 +51,7 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: World, config: DQNConf
     arrays: dict[str, np.ndarray] = {}
     for prefix, module in (("q_net", run.q_net), ("target_net", run.target_net)):
         arrays.update({f"{prefix}.{k}": v.detach().cpu().numpy() for k, v in module.state_dict().items()})
-    optimizer = run.optimizer.state_dict()
+    optimizer = {"state": run.group.learner.optimizer_state(run.index)}
     for index, state in optimizer["state"].items():
         arrays.update({f"optimizer.{index}.{k}": v.detach().cpu().numpy().reshape(-1) for k, v in state.items()})
     envs_saved = callable(getattr(run.envs, "snapshot", None))
@@ -68,7 +69,7 @@ def save_checkpoint(path: str | Path, run: DQNRun, world: World, config: DQNConf
         "format": FORMAT_NAME, "version": FORMAT_VERSION, "world": world.to_dict(), "dqn": config.to_dict(),
         "seed": seed, "log": asdict(run.log), "update_credit": run.update_credit,
         "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state().numpy().tolist(),
-        "optimizer_groups": optimizer["param_groups"], "optimizer_state_keys": sorted(optimizer["state"]),
+        "optimizer_state_keys": sorted(optimizer["state"]),
         "replay": {"saved": replay, "size": buffer.size, "next": buffer._next, "one_step": buffer.one_step},
         "envs_saved": envs_saved, "extra": run.extra,
         "versions": versions(), "sha256": _digest(arrays), "job": job or {"algo": ENTRY.name},
@@ -135,7 +136,7 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
         raise ValueError(f"seed {seed!r} is not a non-negative integer")
     networks = []
     for prefix in ("q_net", "target_net"):
-        network = QNetwork(world).to(device)
+        network = QNetwork(world, config.hidden).to(device)
         wanted = network.state_dict()
         given = {k: torch.from_numpy(arrays[f"{prefix}.{k}"].copy()) for k in wanted}
         for name, tensor in given.items():
@@ -145,7 +146,6 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
         network.load_state_dict(given)
         networks.append(network)
     q_net, target_net = networks
-    optimizer = torch.optim.Adam(q_net.parameters(), lr=config.learning_rate)
     template = {index: torch.zeros_like(param) for index, param in enumerate(q_net.parameters())}
     state = {}
     for index in header["optimizer_state_keys"]:
@@ -154,7 +154,8 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
             entry[key] = torch.from_numpy(arrays[f"optimizer.{index}.{key}"].copy()).reshape(template[index].shape)
         entry["step"] = torch.from_numpy(arrays[f"optimizer.{index}.step"].copy()).reshape(())
         state[index] = entry
-    optimizer.load_state_dict({"state": state, "param_groups": header["optimizer_groups"]})
+    if state and sorted(state) != sorted(template):  # (empty: no update yet)
+        raise ValueError(f"the optimiser state covers parameters {sorted(state)}, the network has {sorted(template)}")
 
     replay = header["replay"]
     one_step = replay.get("one_step", False)
@@ -216,8 +217,11 @@ def _restore(header: dict, arrays: dict[str, np.ndarray], device: torch.device
     extra = header.get("extra", {})
     if not isinstance(extra, dict):
         raise ValueError(f"extra {extra!r} is not an object")
-    run = DQNRun(q_net, target_net, optimizer, buffer, n_step, rng, envs, obs.copy(), resetting.astype(np.bool_),
-                 log, float(header["update_credit"]), episode_steps.astype(np.int64), extra)
+    run = DQNRun(buffer, n_step, rng, envs, obs.copy(), resetting.astype(np.bool_), log, float(header["update_credit"]),
+                 episode_steps.astype(np.int64), extra, seed=seed)
+    learner = make_learner([q_net], config.learning_rate, device)
+    learner.load(0, q_net, target_net, state)
+    DQNGroup(world, config, learner, [run], device)  # (sets the run's group)
     return world, config, seed, run
 
 

@@ -24,7 +24,7 @@ import torch
 
 from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.networks import PolicyNetwork, QNetwork
-from rilnav.agents.base.policies import BCPolicy, DQNPolicy, load_as
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy, hidden_of, load_as
 from rilnav.agents.integration.gate import mixture
 from rilnav.rollout import copies, rollout
 from rilnav.worlds import World
@@ -87,10 +87,11 @@ class ThresholdPolicy:
                 or not float(threshold[0]) >= 0):
             raise runs.CheckpointError(f"{where}: threshold missing or not a 1-element float64 tensor >= 0 "
                                              "(+inf allowed)")
-        q_network, policy_network = QNetwork(world), PolicyNetwork(world)
+        seed, ril = meta["seed"], config["ril"]
+        q_network = QNetwork(world, hidden_of(ril.get("dqn", {}), where))
+        policy_network = PolicyNetwork(world, hidden_of(ril.get("bc", {}), where))
         runs.load_state_dict_checked(q_network, tensors, "rl", where)
         runs.load_state_dict_checked(policy_network, tensors, "il", where)
-        seed, ril = meta["seed"], config["ril"]
         rl = DQNPolicy(q_network, world, ril.get("dqn", {}), seed, device=device)
         il = BCPolicy(policy_network, world, ril.get("bc", {}), seed, device=device)
         return cls(rl, il, float(threshold[0]), world, config, seed, metrics)

@@ -10,7 +10,7 @@ The gate's input is standardised by fixed feature statistics, which is Eq. 6 wit
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -69,6 +69,11 @@ class Gate(nn.Module):
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         """(B, features) -> (B,) weights on the RL policy, in (0, 1)."""
         return torch.sigmoid(self.linear((h - self.mean) / self.scale)).squeeze(1)
+
+
+def gate_for(rl: Any, il: Any) -> Gate:
+    """An untrained gate (w = 0.5) on [h_rl; h_il] of these two network policies (their encoders' widths)."""
+    return Gate(rl.network.encoder.out_features + il.network.encoder.out_features)
 
 
 def mixture(w: torch.Tensor, q_values: torch.Tensor, il_logits: torch.Tensor, temperature: float) -> torch.Tensor:

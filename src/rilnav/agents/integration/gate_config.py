@@ -17,6 +17,8 @@ GATE_METHODS = ("counterfactual", "cem")
 class GateConfig:
     """Gate-fitting hyper-parameters; invalid values raise `ValueError` naming the field."""
 
+    section = "gate"  # (not a field: the kind of part `--set gate.FIELD` and `[algorithm.gate]` set)
+
     temperature: float = 0.05
     """tau of softmax(Q / tau): Q-values of neighbouring actions differ by a few hundredths here."""
     method: str = "counterfactual"

@@ -23,15 +23,15 @@ import torch
 
 from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
-from rilnav.agents.base.needs import TRANSITION_BYTES, heaviest, networks_need, played_need, typical_steps
-from rilnav.agents.base.networks import HIDDEN, PolicyNetwork, QNetwork
-from rilnav.agents.base.policies import BCPolicy, DQNPolicy, load_as
+from rilnav.agents.base.needs import TRANSITION_BYTES, heaviest, networks_need, played_need, typical_steps, widest
+from rilnav.agents.base.networks import PolicyNetwork, QNetwork
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy, hidden_of, load_as
 from rilnav.agents.base.validation_maps import DAGGER, FINE_TUNE, GATE_FIT, SELECTION
 from rilnav.agents.bc.bc import BCConfig, bc_needs, train_bc
 from rilnav.agents.bc.dagger import aggregate, copied_network, visited_states
 from rilnav.agents.dqn.config import dqn_needs
 from rilnav.agents.dqn.dqn import DQNConfig, DQNRun, Guidance, TrainingLog, train_dqn
-from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy, gate_for
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.integration.gate_fit import train_gate
 from rilnav.checks import require_ints, require_numbers
@@ -106,17 +106,18 @@ class RILConfig(LearnerConfig):
         """The networks it keeps, plus its largest phase (RL training, fine-tuning, BC, DAgger, the gate's fit,
         the selection maps)."""
         obs, steps, gate = world.observation_bytes, typical_steps(world), self.gate
+        hidden = widest(self.dqn.hidden, self.bc.hidden)
         dagger_rows = transitions + self.dagger_rounds * self.dagger_maps * steps
         phases = [dqn_needs(world, self.dqn, prefill=transitions if self.variant == "guided" else 0),
                   bc_needs(world, self.bc, transitions),
-                  [*played_need(world, self.dagger_maps, 2, "dagger_maps"),
+                  [*played_need(world, self.dagger_maps, 2, "dagger_maps", hidden),
                    Need("DAgger's labelled states", 3 * dagger_rows * (obs + TRANSITION_BYTES),
                         "dagger_rounds, dagger_maps")],
-                  gate.needs(world, steps, 2 * HIDDEN),
-                  played_need(world, gate.selection_maps, 2, "gate.selection_maps")]
+                  gate.needs(world, steps, self.dqn.hidden[-1] + self.bc.hidden[-1]),
+                  played_need(world, gate.selection_maps, 2, "gate.selection_maps", hidden)]
         if self.fine_tune_episodes:  # (its replay buffer holds what the fine-tuning episodes collect)
             phases.append(dqn_needs(world, fine_tuning(self)))
-        return [networks_need(world, 2, "the trained parts' networks"), *heaviest(*phases)]
+        return [networks_need(world, 2, "the trained parts' networks", hidden), *heaviest(*phases)]
 
     @classmethod
     def from_dict(cls, data: dict) -> RILConfig:
@@ -217,7 +218,7 @@ def train_ril(world: World, config: RILConfig, demos: Demonstrations, seed: int,
 
     clock = time.perf_counter()
     phase("il_dagger")
-    gate = Gate(2 * HIDDEN).to(device)
+    gate = gate_for(rl, il).to(device)
     il = _dagger(world, config, demos, seed, rl, il, gate, make_il, device, log)
     log.seconds["il_dagger"] = time.perf_counter() - clock
 
@@ -308,7 +309,9 @@ class RILPolicy(IntegratedPolicy):
         if not isinstance(temperature, (int, float)) or isinstance(temperature, bool) or not temperature > 0:
             raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.gate.temperature "
                                        f"missing or not a positive number")
-        q_network, policy_network, gate = QNetwork(world), PolicyNetwork(world), Gate(2 * HIDDEN)
+        q_network = QNetwork(world, hidden_of(config.get("dqn", {}), where))
+        policy_network = PolicyNetwork(world, hidden_of(config.get("bc", {}), where))
+        gate = Gate(q_network.encoder.out_features + policy_network.encoder.out_features)
         runs.load_state_dict_checked(q_network, tensors, "rl", where)
         runs.load_state_dict_checked(policy_network, tensors, "il", where)
         runs.load_state_dict_checked(gate, tensors, "gate", where)

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 
 from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
-from rilnav.agents.base.needs import heaviest, networks_need, played_need
+from rilnav.agents.base.needs import heaviest, networks_need, played_need, widest
 from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
 from rilnav.agents.integration.arbitration import ThresholdPolicy, fit_threshold
 from rilnav.agents.ril.ril import RILConfig, train_ril_policy
@@ -53,8 +53,9 @@ class ThresholdConfig(LearnerConfig):
     def needs(self, world: World, transitions: int) -> list[Need]:
         """The larger of RIL's run (counted even where one is given: the estimate comes before the parts) and the
         fit's batch of every candidate on every training map."""
-        fit = [networks_need(world, 2, "the RL and IL parts' networks"),
-               *played_need(world, (self.candidates + 2) * self.train_maps, 2, "candidates x train_maps")]
+        hidden = widest(self.ril.dqn.hidden, self.ril.bc.hidden)
+        fit = [networks_need(world, 2, "the RL and IL parts' networks", hidden),
+               *played_need(world, (self.candidates + 2) * self.train_maps, 2, "candidates x train_maps", hidden)]
         return heaviest(self.ril.needs(world, transitions), fit)
 
     @classmethod
