@@ -106,7 +106,7 @@ def test_a_tiny_sweep_writes_one_row_per_cell_and_the_references(episodes_db):
 def test_cells_computed_alone_equal_the_same_cells_of_a_whole_task(episodes_db):
     db, _ = episodes_db
     whole = [r for r in ResultsStore(db, create=False).rows("episodes") if r["seed"] == 1 and r["x"] == 40]
-    alone, _ = run_cells(SMALL, tiny("episodes"), 1, [("ril", 40), ("il", 40), ("rl", 40)])
+    alone, _ = run_cells(SMALL, tiny("episodes"), (1,), [[("ril", 40), ("il", 40), ("rl", 40)]])
     assert comparable(sorted(alone, key=lambda r: r["algo"])) == comparable(whole)
 
 
@@ -237,7 +237,7 @@ def run_sweeps_again(db, configs):
 def test_an_added_algorithms_cell_computed_alone_equals_the_same_cell_of_a_whole_task(added_db):
     db, configs, _ = added_db
     whole = [r for r in ResultsStore(db, create=False).rows("demos") if r["x"] == 20 and r["algo"] != "il"]
-    alone, _ = run_cells(SMALL, configs[1], 0, [("dagger", 20), ("ril", 20)])
+    alone, _ = run_cells(SMALL, configs[1], (0,), [[("dagger", 20), ("ril", 20)]])
     assert comparable(sorted(alone, key=lambda r: r["algo"])) == comparable(sorted(whole, key=lambda r: r["algo"]))
 
 

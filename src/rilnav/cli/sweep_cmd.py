@@ -142,7 +142,9 @@ def _run(args: argparse.Namespace, configs: list, db: Path, world: GridNavConfig
         bar = bars[0]
         bar.n = update.cells_done
         if update.sweep is not None:
-            bar.set_postfix_str(f"{update.sweep} seed {update.seed} done", refresh=False)
+            shown = ", ".join(map(str, update.seeds))
+            bar.set_postfix_str(f"{update.sweep} seed{'s' if len(update.seeds) > 1 else ''} {shown} done",
+                                refresh=False)
         bar.refresh()
 
     try:

@@ -134,3 +134,16 @@ def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], on_result: Ca
             for ref in pending:
                 ray.cancel(ref, force=True)
             raise
+
+
+def seed_groups(seeds: int, workers: int) -> list[tuple[int, ...]]:
+    """The seeds 0 .. seeds - 1 in `workers` contiguous groups as equal as can be (the larger first): a worker
+    trains one group, the seeds of a DQN learner together (`rilnav.agents.api.train_group`)."""
+    workers = max(1, min(workers, seeds))
+    size, extra = divmod(seeds, workers)
+    groups, start = [], 0
+    for k in range(workers):
+        end = start + size + (k < extra)
+        groups.append(tuple(range(start, end)))
+        start = end
+    return groups

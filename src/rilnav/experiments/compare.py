@@ -35,7 +35,7 @@ from rilnav.checks import require_bools, require_ints
 from rilnav.env.render import save_gif
 from rilnav.evaluate import evaluate, run_episodes
 from rilnav.experiments import compare_report, gate_study
-from rilnav.experiments.backends import cores, run_tasks
+from rilnav.experiments.backends import cores, run_tasks, seed_groups
 from rilnav.experiments.gate_analysis import gate_map_figure
 from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import metric_bounds, summarise
@@ -182,15 +182,6 @@ def matched_config(name: str, ril, hyper_parameters: dict[str, dict] | None = No
     """The config of `name` in a comparison whose RIL config is `ril`: the same DQN and BC, so equal budgets; then
     the comparison's hyper-parameters for it (its own section's, and its parts')."""
     return Overrides(dict(hyper_parameters or {})).apply(name, registry.get(name).config_type.matched(ril))
-
-
-def seed_groups(seeds: int, workers: int) -> list[tuple[int, ...]]:
-    """The seeds 0 .. seeds - 1 in `workers` contiguous groups as equal as can be (the larger first): a worker
-    trains one group, the seeds of a DQN learner together (`rilnav.agents.api.train_group`)."""
-    workers = max(1, min(workers, seeds))
-    size, extra = divmod(seeds, workers)
-    bounds = np.cumsum([0] + [size + (k < extra) for k in range(workers)])
-    return [tuple(range(int(a), int(b))) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
 def train_learners(world: World, config: CompareConfig, seeds: tuple[int, ...],

@@ -37,13 +37,13 @@ from rilnav.agents.api import train
 from rilnav.agents.base import needs
 from rilnav.agents.base.networks import QNetwork
 from rilnav.agents.base.policies import DQNPolicy
-from rilnav.agents.dqn.dqn import Snapshots, dqn_metrics, train_dqn
+from rilnav.agents.dqn.dqn import Member, Snapshots, dqn_metrics, train_dqn, train_dqn_group
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.registry import IL, RIL, RL
 from rilnav.agents.ril.ril import RILConfig, train_ril_policy
 from rilnav.checks import require_bools, require_ints
 from rilnav.evaluate import evaluate, run_episodes
-from rilnav.experiments.backends import backend_session, check_backend, run_tasks
+from rilnav.experiments.backends import backend_session, check_backend, cores, run_tasks, seed_groups
 from rilnav.experiments.crowding import weight_by_crowding
 from rilnav.experiments.store import REFERENCE, GateWeight, ResultsStore
 from rilnav.expert.collect import collect
@@ -307,22 +307,41 @@ class _Cells:
                           "finished_at": _now(), "details": details, "outcomes": outcomes.to_dict()})
 
 
-def run_cells(world: World, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
+def run_cells(world: World, config: SweepConfig, seeds: Sequence[int], cells: Sequence[Sequence[tuple[str, int]]]
               ) -> tuple[list[dict], list[GateWeight]]:
-    """Train and evaluate one seed's cells of a sweep (runs in a worker); returns rows and gate weights."""
+    """Train and evaluate a group of seeds' cells of a sweep (runs in a worker; `cells[i]` are `seeds[i]`'s);
+    returns rows and gate weights. The seeds' RL learning curves are one DQN group (`_curves`)."""
     torch.set_num_threads(1)
-    work = _Cells(world, config, seed, test_seeds(config.test_maps), config.config_hash(world))
-    for x in sorted({x for _, x in cells}):
-        wanted = {algo for algo, at in cells if at == x}
-        for algo in config.trained:  # registry order: rl, il, ril, then the algorithms that may reuse them
-            if algo in wanted:
-                started, clock = _now(), time.perf_counter()
-                policy, seconds, details = _part(work, algo, x)
-                work.record(algo, x, policy, started, seconds if seconds is not None else
-                            time.perf_counter() - clock, details)
-                if algo == RIL:
-                    work.gates += _crowding(work, x, policy)
-    return work.rows, work.gates
+    works = [_Cells(world, config, seed, test_seeds(config.test_maps), config.config_hash(world)) for seed in seeds]
+    _curves([work for work, own in zip(works, cells, strict=True) if any(algo in (RL, RIL) for algo, _ in own)])
+    rows, gates = [], []
+    for work, own in zip(works, cells, strict=True):
+        for x in sorted({x for _, x in own}):
+            wanted = {algo for algo, at in own if at == x}
+            for algo in config.trained:  # registry order: rl, il, ril, then the algorithms that may reuse them
+                if algo in wanted:
+                    started, clock = _now(), time.perf_counter()
+                    policy, seconds, details = _part(work, algo, x)
+                    work.record(algo, x, policy, started, seconds if seconds is not None else
+                                time.perf_counter() - clock, details)
+                    if algo == RIL:
+                        work.gates += _crowding(work, x, policy)
+        rows += work.rows
+        gates += work.gates
+    return rows, gates
+
+
+def _curves(works: list[_Cells]) -> None:
+    """The RL learning curves of these seeds' cells, trained together (each seed's as alone), into their caches."""
+    if not works:
+        return
+    config = works[0].config
+    budget, axis, at = _rl_budget(config)
+    dqn = replace(config.ril.dqn, **budget)
+    members = [Member(work.seed, snapshots=Snapshots(axis, tuple(at))) for work in works]
+    train_dqn_group(works[0].world, dqn, members)
+    for work, member in zip(works, members, strict=True):
+        work.once("rl_curve", lambda member=member: member.snapshots)
 
 
 def _crowding(work: _Cells, x: int, policy: Any) -> list[GateWeight]:
@@ -403,13 +422,15 @@ def _rl_budget(config: SweepConfig) -> tuple[dict, str, tuple[int, ...]]:
 
 
 def check_memory(world: World, configs: Sequence[SweepConfig], processes: int) -> None:
-    """Refuse, in one line, sweeps whose largest task (a seed's DQN run, its BC on the most demonstrations,
-    RIL, the test maps) would not fit in memory with `processes` tasks at a time (before the database is made)."""
+    """Refuse, in one line, sweeps whose largest task (its seeds' DQN runs trained together, a seed's BC on the most
+    demonstrations, RIL, the test maps) would not fit in memory with `processes` tasks at a time (before the
+    database is made)."""
     runs = []
     for config in configs:
         dqn = replace(config.ril.dqn, **_rl_budget(config)[0])
         demos = max(config.xs) if config.sweep in ("episodes", "demos") else config.num_demos
-        runs += [needs.training_needs(registry.get(RL), world, dqn),
+        group = len(seed_groups(config.seeds, processes)[0])
+        runs += [needs.together(needs.training_needs(registry.get(RL), world, dqn), group),
                  needs.training_needs(registry.get(IL), world, config.ril.bc, num_demos=demos),
                  needs.training_needs(registry.get(RIL), world, replace(config.ril, dqn=dqn), num_demos=demos)]
         for name in config.added:  # at the largest x: the most episodes, updates and demonstrations
@@ -438,7 +459,7 @@ def _rl_at(work: _Cells, x: int):
 
     snapshots = work.once("rl_curve", curve)
     state, log = snapshots.taken[x if config.sweep != "demos" else config.episodes]
-    network = QNetwork(work.world)
+    network = QNetwork(work.world, dqn.hidden)
     network.load_state_dict(state)
     policy = DQNPolicy(network, work.world, dqn.to_dict(), work.seed, dqn_metrics(log))
     return policy, log.seconds, log
@@ -471,7 +492,8 @@ class SweepProgress:
 
     sweep: str | None
     """The sweep of the task just finished (None before the first)."""
-    seed: int | None
+    seeds: tuple[int, ...] | None
+    """Its seeds."""
     cells_done: int
     cells_total: int
     seconds: float
@@ -513,25 +535,28 @@ def run_sweeps(world: World, configs: Sequence[SweepConfig], db: str | Path, bac
             store.register_sweep(config.sweep, config.describe(world), config.config_hash(world), _now())
         written = record_references(store, world, configs[0].test_maps, max(config.seeds for config in configs))
         tasks, total = [], 0
+        groups = workers or cores()
         for config in configs:
             total += len(config.xs) * len(config.trained) * config.seeds
             missing = missing_cells(config, store.done(config.sweep))
-            tasks += [(world, config, seed, cells) for seed, cells in missing]
-        # Seed by seed, so every sweep's first seeds are done early; within a seed the longest task first, so the
+            for chunk in seed_groups(len(missing), groups) if missing else ():  # a worker's seeds train together
+                tasks.append((world, config, tuple(missing[i][0] for i in chunk),
+                              tuple(missing[i][1] for i in chunk)))
+        # The first seeds first, so every sweep's first seeds are done early; then the longest sweep first, so the
         # pool's last task, which may run alone, is a short one.
-        tasks.sort(key=lambda task: (task[2], _LONGEST_FIRST.index(task[1].sweep)))
-        done = total - sum(len(task[3]) for task in tasks)
+        tasks.sort(key=lambda task: (task[2][0], _LONGEST_FIRST.index(task[1].sweep)))
+        done = total - sum(len(cells) for task in tasks for cells in task[3])
         if progress is not None:
             progress(SweepProgress(None, None, done, total, time.perf_counter() - start))
         counts = {"written": written, "done": done}
 
-        def store_rows(result: tuple[str, int, list[dict], list[GateWeight]]) -> None:
-            sweep, seed, rows, gates = result
+        def store_rows(result: tuple[str, tuple[int, ...], list[dict], list[GateWeight]]) -> None:
+            sweep, seeds, rows, gates = result
             store.add(rows, gates)
             counts["written"] += len(rows)
             counts["done"] += len(rows)
             if progress is not None:
-                progress(SweepProgress(sweep, seed, counts["done"], total, time.perf_counter() - start))
+                progress(SweepProgress(sweep, seeds, counts["done"], total, time.perf_counter() - start))
 
         run_tasks(_task, tasks, store_rows, backend, workers, address)
     return counts["written"]
@@ -544,7 +569,7 @@ def run_sweep(world: World, config: SweepConfig, db: str | Path, backend: str = 
     return run_sweeps(world, [config], db, backend, workers, address, progress)
 
 
-def _task(world: World, config: SweepConfig, seed: int, cells: Sequence[tuple[str, int]]
-          ) -> tuple[str, int, list[dict], list[GateWeight]]:
-    rows, gates = run_cells(world, config, seed, cells)
-    return config.sweep, seed, rows, gates
+def _task(world: World, config: SweepConfig, seeds: tuple[int, ...], cells: tuple[tuple[tuple[str, int], ...], ...]
+          ) -> tuple[str, tuple[int, ...], list[dict], list[GateWeight]]:
+    rows, gates = run_cells(world, config, seeds, cells)
+    return config.sweep, seeds, rows, gates
