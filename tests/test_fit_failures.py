@@ -145,3 +145,27 @@ def test_fine_tuning_that_collapses_restarts_from_its_best_weights_and_never_end
     assert log.collapses >= 1
     assert min(log.validation_accuracy) < majority_share(validation.actions) + 0.02  # it did collapse
     assert accuracy(network, validation.observations, validation.actions, cpu) >= start
+
+
+def test_a_policy_that_stands_clear_but_reaches_nothing_fails_the_check():
+    """In MiniGrid a DQN can learn to turn on the spot: no collision, a better return than random actions (which
+    walk into balls), and no goal ever. Where success is what learning is for, that is not learning."""
+    import numpy as np
+
+    from rilnav.agents.base.quality import FitFailed, beats, check_beats_random
+    from rilnav.evaluate import run_episodes
+    from rilnav.policy import RandomPolicy
+    from rilnav.worlds import as_world
+
+    class TurnOnTheSpot:
+        def act(self, observations):
+            return np.zeros(len(observations), dtype=np.int64)  # MiniGrid's "left"
+
+    world = as_world("rilnav/DynamicObstacles-8x8-v0")
+    maps = world.seeds.validation(200, 400_000)
+    still, chance = run_episodes(TurnOnTheSpot(), world, maps), run_episodes(RandomPolicy(0, 3), world, maps)
+    assert beats(still.returns, chance.returns) and still.success.sum() == 0  # what the old check passed
+    with pytest.raises(FitFailed, match="success on 200 validation maps is 0.000 .* within chance's"):
+        check_beats_random(TurnOnTheSpot(), world, 0, "a spinning policy", "train longer")
+    world.success_meaningful = False  # where success says nothing, the return alone decides, as before
+    check_beats_random(TurnOnTheSpot(), world, 0, "a spinning policy", "train longer")

@@ -146,3 +146,28 @@ def test_a_seed_without_updates_keeps_its_optimiser_untouched():
     assert all(torch.equal(a, b) for key in before[1] for a, b in zip(before[1][key].values(),
                                                                        learner.optimizer_state(1)[key].values()))
     assert not same_weights(learner.network(0, SMALL), networks[0])
+
+
+def test_a_worker_reports_its_learner_episodes_and_time_left():
+    """The live progress line of a worker: its seeds, learner, episodes and the time left (a log that is not a
+    terminal gets a new line when the learner changes)."""
+    import io
+    import time as clock
+
+    from rilnav.experiments.progress import Board, format_line
+
+    assert format_line("seeds 0-2", {"learner": "DQfD", "episodes": 340, "budget": 1000, "elapsed": 41.0,
+                                     "left": 80.0}) == "  seeds 0-2: DQfD, episode 340/1000, 0:41 so far, about 1:20 left"
+    assert format_line("seed 4", {"learner": "IL (BC)", "episodes": 0, "budget": None, "elapsed": 3.0,
+                                  "left": None}) == "  seed 4: IL (BC), 0:03 so far"
+    stream = io.StringIO()
+    with Board(stream) as board:
+        reporter = board.reporter("seed 0")
+        reporter.learner("RL (DQN)", 100)
+        clock.sleep(1.5)
+        reporter.learner("IL (BC)", None)
+        clock.sleep(1.5)
+        board.say("  seed 0 done")
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("  seed 0: RL (DQN), episode 0/100, ") and lines[1].startswith("  seed 0: IL (BC), 0:0")
+    assert lines[-1] == "  seed 0 done"

@@ -283,7 +283,9 @@ def test_the_plan_runs_the_dearest_training_tasks_first_with_their_seeds_togethe
     tasks = [arguments for function, arguments in plan(config, load_worlds(config), ResultsStore(tmp_path / "p.db"))
              if function is run_training_task]
     order = [([named.name for named in group], seeds) for group, _, seeds, _ in tasks]
-    assert order == [(["minigrid-8x8"], (0, 1)), (["default", "blind-demos"], (0, 1)), (["crowded"], (0, 1))]
+    # (MiniGrid's worlds run on rilnav's native core now, as fast as GridNav's: the group that trains for two worlds
+    # is the dearest; a world stepped in Python would come first)
+    assert order == [(["default", "blind-demos"], (0, 1)), (["crowded"], (0, 1)), (["minigrid-8x8"], (0, 1))]
 
 
 def test_a_suite_database_made_with_another_configuration_is_refused(tiny_db, tmp_path):

@@ -80,23 +80,26 @@ def train(algo: str, world: World | GridNavConfig | str, *, episodes: int | None
 def train_group(algo: str, world: World | GridNavConfig | str, seeds: list[int], *, episodes: int | None = None,
                 iterations: int | None = None, demos: list[Demonstrations] | None = None,
                 num_demos: int | None = None, device: str = "cpu", algo_config: Any = None,
-                parts: list[dict[str, Any]] | None = None) -> list[Any]:
+                parts: list[dict[str, Any]] | None = None,
+                callbacks: list[Callable[[TrainingLog], bool | None]] | None = None) -> list[Any]:
     """`train` for several seeds of one algorithm, with the same arguments (`demos` and `parts`: one per seed):
     trained together where the algorithm can (its entry's `train_group`: the DQN family, each seed as it would be
-    alone), else one after the other. Returns their policies in the order of `seeds`."""
+    alone), else one after the other. `callbacks`: one per seed, as `train`'s `callback` (online learners).
+    Returns their policies in the order of `seeds`."""
     entry = registry.get(algo) if isinstance(algo, str) else registry.get(repr(algo))
     seeds = list(seeds)
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds={seeds!r} must be distinct seeds, at least one")
-    for name, given in (("demos", demos), ("parts", parts)):
+    for name, given in (("demos", demos), ("parts", parts), ("callbacks", callbacks)):
         if given is not None and len(given) != len(seeds):
             raise ValueError(f"{name} has {len(given)} entries for {len(seeds)} seeds")
     demos = demos or [None] * len(seeds)
     parts = parts or [None] * len(seeds)
+    callbacks = callbacks or [None] * len(seeds)
     if entry.train_group is None:
         return [train(algo, world, episodes=episodes, iterations=iterations, demos=d, num_demos=num_demos, seed=s,
-                      device=device, algo_config=algo_config, parts=p) for s, d, p in zip(seeds, demos, parts,
-                                                                                          strict=True)]
+                      device=device, algo_config=algo_config, parts=p, callback=c)
+                for s, d, p, c in zip(seeds, demos, parts, callbacks, strict=True)]
     world = _world(world)
     settings = (algo_config if algo_config is not None else entry.config_type()).with_budgets(episodes, iterations)
     settings.check_world(world)
@@ -107,11 +110,11 @@ def train_group(algo: str, world: World | GridNavConfig | str, seeds: list[int],
     check_group_training(entry, world, settings, demos, num_demos)
     torch_device = resolve_device(device)
     requests = []
-    for seed, given, reused in zip(seeds, demos, parts, strict=True):
+    for seed, given, reused, callback in zip(seeds, demos, parts, callbacks, strict=True):
         if entry.demonstrations:
             given = demonstrations(world, given, DEFAULT_NUM_DEMOS if num_demos is None else num_demos, seed)
         requests.append(TrainRequest(world, settings, seed, torch_device, iterations=iterations, demos=given,
-                                     parts=dict(reused or {})))
+                                     parts=dict(reused or {}), callback=callback))
     return entry.train_group(requests)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 
 import torch
@@ -16,6 +17,7 @@ from rilnav.cli.main import help_line
 from rilnav.cli.world import add_world_options, hyper_parameters, load_learning_world
 from rilnav.experiments.compare import CompareConfig, check_memory, run_compare, write_outputs
 from rilnav.experiments.compare_report import format_table, paired_lines
+from rilnav.experiments.progress import Board
 
 
 def add_parsers(subparsers: argparse._SubParsersAction) -> None:
@@ -47,6 +49,9 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--workers", type=int, default=0, help="processes for the seeds (default: one per core)")
     compare.add_argument("--out", default="out/compare", metavar="DIR", help="output folder (default out/compare)")
     compare.add_argument("--json", metavar="FILE", help="also write the JSON results here")
+    compare.add_argument("--no-progress", action="store_true",
+                         help="no live progress lines (by default one per worker: its seeds, learner, episodes and "
+                              "time left)")
     compare.set_defaults(run=run_compare_command)
 
 
@@ -73,11 +78,13 @@ def run_compare_command(args: argparse.Namespace) -> int:
     print(f"rilnav compare: {config.seeds} seed(s), RL {config.episodes} episodes, IL {config.num_demos} "
           f"demonstrations, {config.test_maps} test maps", file=sys.stderr)
 
-    def progress(row: dict) -> None:
-        shown = ", ".join(f"{name} {metrics['success_rate']:.3f}" for name, metrics in row["metrics"].items())
-        print(f"  seed {row['seed']} done in {row['seconds']['total']:.0f} s: success {shown}", file=sys.stderr)
+    with Board(sys.stderr) if not args.no_progress else nullcontext() as board:
+        def progress(row: dict) -> None:
+            shown = ", ".join(f"{name} {metrics['success_rate']:.3f}" for name, metrics in row["metrics"].items())
+            line = f"  seed {row['seed']} done in {row['seconds']['total']:.0f} s: success {shown}"
+            board.say(line) if board is not None else print(line, file=sys.stderr)
 
-    document = run_compare(world, config, out, progress=progress)
+        document = run_compare(world, config, out, progress=progress, board=board)
     paths = write_outputs(document, out, args.json)
     print(format_table(document["results"]))
     print("\n".join(paired_lines([pair for pair in document["paired"] if pair["subject"] == RIL])))

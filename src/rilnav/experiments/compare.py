@@ -38,6 +38,7 @@ from rilnav.experiments import compare_report, gate_study
 from rilnav.experiments.backends import cores, run_tasks, seed_groups
 from rilnav.experiments.gate_analysis import gate_map_figure
 from rilnav.experiments.paired import compare_pair
+from rilnav.experiments.progress import Board, Reporter
 from rilnav.experiments.stats import metric_bounds, summarise
 from rilnav.expert.collect import collect
 from rilnav.memory import require_memory
@@ -185,14 +186,14 @@ def matched_config(name: str, ril, hyper_parameters: dict[str, dict] | None = No
 
 
 def train_learners(world: World, config: CompareConfig, seeds: tuple[int, ...],
-                   given: dict[int, dict[str, object]] | None = None
+                   given: dict[int, dict[str, object]] | None = None, reporter: Reporter | None = None
                    ) -> tuple[dict[int, dict[str, object]], dict[int, dict[str, float]]]:
     """Every learner of `config.trained` not in `given`, trained for each of `seeds` on that seed's demonstrations,
     the seeds of a learner together where it can be (each as it would be alone); per seed, the policies and each
     one's training seconds (its share of a group's). The suite calls this too. `given`: per seed, policies already
     trained in the same environment (the suite's demonstration-free learners, shared by worlds that differ in
     their demonstrator), which the others reuse as if trained here; they are returned with the rest, without
-    seconds."""
+    seconds. `reporter`: told each learner as it starts, and its episodes as they go (`experiments.progress`)."""
     torch.set_num_threads(1)
     ril = ril_config(config)
     policies = {seed: dict((given or {}).get(seed, {})) for seed in seeds}
@@ -207,10 +208,14 @@ def train_learners(world: World, config: CompareConfig, seeds: tuple[int, ...],
         missing = tuple(seed for seed in seeds if name not in policies[seed])
         clock = time.perf_counter()
         settings = matched_config(name, ril, config.hyper_parameters)
+        budget = settings.run_dqn.episodes if entry.online else None
+        if reporter is not None:
+            reporter.learner(entry.label, budget)
         trained = train_group(name, world, list(missing), algo_config=settings,
                               demos=[demos[seed] for seed in missing] if entry.demonstrations else None,
                               parts=[{part: policies[seed][part] for part in entry.reuses if part in policies[seed]}
-                                     for seed in missing])
+                                     for seed in missing],
+                              callbacks=_reporting(reporter, missing) if entry.online else None)
         share = (time.perf_counter() - clock) / len(missing)
         for seed, policy in zip(missing, trained, strict=True):
             policies[seed][name] = policy
@@ -218,11 +223,29 @@ def train_learners(world: World, config: CompareConfig, seeds: tuple[int, ...],
     return policies, seconds
 
 
-def run_seeds(world: World, config: CompareConfig, seeds: tuple[int, ...], runs_dir: str | None) -> list[dict]:
+def _reporting(reporter: Reporter | None, seeds: tuple[int, ...]) -> list | None:
+    """Training callbacks that tell `reporter` the episodes of the group's slowest seed."""
+    if reporter is None:
+        return None
+    done = dict.fromkeys(seeds, 0)
+
+    def make(seed: int):
+        def callback(log) -> None:
+            done[seed] = log.episodes
+            reporter.episodes(min(done.values()))
+        return callback
+
+    return [make(seed) for seed in seeds]
+
+
+def run_seeds(world: World, config: CompareConfig, seeds: tuple[int, ...], runs_dir: str | None,
+              reporter: Reporter | None = None) -> list[dict]:
     """Train every learner of the registry for a group of seeds and evaluate them on the test maps (runs in a
     worker process); one row per seed."""
     start = time.perf_counter()
-    trained, seconds = train_learners(world, config, seeds)
+    trained, seconds = train_learners(world, config, seeds, reporter=reporter)
+    if reporter is not None:
+        reporter.learner("evaluating on the test maps", None)
     return [_seed_row(world, config, seed, trained[seed], seconds[seed], runs_dir,
                       (time.perf_counter() - start) / len(seeds)) for seed in seeds]
 
@@ -276,15 +299,17 @@ def warm_up(world: World) -> None:
 
 
 def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
-                progress: Callable[[dict], None] | None = None) -> dict:
-    """Run the comparison; writes the run directories under `out_dir/runs` and returns the JSON document."""
+                progress: Callable[[dict], None] | None = None, board: Board | None = None) -> dict:
+    """Run the comparison; writes the run directories under `out_dir/runs` and returns the JSON document.
+    `board`: where the workers' live progress lines go (`experiments.progress`)."""
     start = time.perf_counter()
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     workers = min(config.seeds, config.workers or cores())
     per_seed: list[dict] = []
-    tasks = [(world, config, group, str(runs_dir)) for group in seed_groups(config.seeds, workers)]
+    tasks = [(world, config, group, str(runs_dir), None if board is None else board.reporter(_seeds_label(group)))
+             for group in seed_groups(config.seeds, workers)]
 
     def gather(rows: list[dict]) -> None:
         for row in rows:
@@ -311,6 +336,10 @@ def run_compare(world: World, config: CompareConfig, out_dir: str | Path,
         "per_seed": per_seed,
         "seconds": time.perf_counter() - start,
     }
+
+
+def _seeds_label(seeds: tuple[int, ...]) -> str:
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
 
 
 def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:

@@ -37,7 +37,7 @@ from rilnav.policy import RandomPolicy
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
 from rilnav.worlds import World, catalog
 from rilnav.worlds.catalog import NamedWorld
-from rilnav.worlds.gridnav import GridNavWorld
+from rilnav.worlds.gym_adapter import GymWorld
 
 PREFIX = "suite:"
 REFERENCES = ("expert", "demonstrator", "random")
@@ -102,7 +102,7 @@ class SuiteConfig:
         validation budgets (`CompareConfig.small_validation`) under the update cap, so that RIL's work beyond the
         DQN it shares with the others (fine-tuning, DAgger rounds, the gate fit) stays small too; without the cap,
         only where the world is a Python Gymnasium env (slow to play)."""
-        small = self.updates is not None or not isinstance(named.world, GridNavWorld)
+        small = self.updates is not None or isinstance(named.world, GymWorld)
         return CompareConfig(seeds=self.seeds, episodes=self.episodes, updates=self.updates, num_demos=self.num_demos,
                              test_maps=self.test_maps, quick=self.quick, check_learning=False, algos=tuple(algos),
                              small_validation=small, hyper_parameters=named.algorithm)
@@ -261,7 +261,7 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
 def _expected_cost(group: list[NamedWorld]) -> tuple[bool, int]:
     """A group's rank by cost: worlds stepped in Python (a Gymnasium env's, about 100 times GridNav's cost a step)
     first, then groups training more learners (more worlds)."""
-    return not isinstance(group[0].world, GridNavWorld), len(group)
+    return isinstance(group[0].world, GymWorld), len(group)
 
 
 def _call(function: Callable, arguments: tuple) -> list[dict]:

@@ -134,6 +134,10 @@ class World(ABC):
     seeds: SeedRanges = SeedRanges()
     collision_ends_episode: bool = True
     """Whether a collision ends the episode (GridNav: its config says; other worlds: their reading)."""
+    success_meaningful: bool = True
+    """Whether reaching success is what learning is for here (GridNav, MiniGrid, a Gymnasium env with a reading),
+    so that a learner no more successful than random actions did not learn, whatever its return
+    (`rilnav.agents.base.quality`)."""
     encoder: str = "auto"
     """A hint for the networks: "auto" (from the observation space) or a world's own ("recentred-planes")."""
     demonstrations: DemonstrationsFile | None = None

@@ -195,6 +195,8 @@ class GymWorld(World):
         self._package = entry.split(":")[0].split(".")[0] if isinstance(entry, str) else None
         """The package whose import registers the id (a worker process that unpickles the world imports it)."""
         self.reading = reading or default_reading(env_id)
+        # success says what learning is for where the reading was given or is known; an id's default rule may not
+        self.success_meaningful = reading is not None or env_id.split("/")[-1].rsplit("-v", 1)[0] in KNOWN_READINGS
         self.wrappers = wrappers
         self.name = name or env_id
         try:
