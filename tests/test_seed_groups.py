@@ -171,3 +171,19 @@ def test_a_worker_reports_its_learner_episodes_and_time_left():
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("  seed 0: RL (DQN), episode 0/100, ") and lines[1].startswith("  seed 0: IL (BC), 0:0")
     assert lines[-1] == "  seed 0 done"
+
+
+def test_flat_observations_reach_the_networks_scaled_from_their_bounds():
+    """A Box feature whose bounds reach beyond [-1, 1] is scaled into it; GridNav's and MiniGrid's observations,
+    already in [0, 1] or [-1, 1], are left as they are; the stacked learner scales as the network does."""
+    from rilnav.agents.base.networks import QNetwork
+
+    cartpole = as_world("CartPole-v1")
+    network = QNetwork(cartpole, (8,))
+    assert network.encoder.scaled and network.encoder.input_scale.tolist() == pytest.approx([1 / 4.8, 1, 1, 1])
+    assert "encoder.input_scale" not in network.state_dict()  # (it comes from the world, not from the weights)
+    for world in (SMALL, as_world("rilnav/DynamicObstacles-8x8-v0")):
+        assert not QNetwork(world).encoder.scaled
+    learner = make_learner([network], 1e-3, torch.device("cpu"))
+    obs = torch.tensor([[[4.0, 0.5, 0.1, -2.0]]])
+    assert torch.allclose(learner.online(obs)[0], network(obs[0]), atol=1e-6)

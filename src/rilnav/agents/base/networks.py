@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from gymnasium import spaces as gym_spaces
 from torch import nn
 
 from rilnav.worlds import World
@@ -70,11 +71,26 @@ class GridEncoder(nn.Module):
         return self.fc(self.conv(self.recentre(obs)))
 
 
-class MLPEncoder(nn.Module):
-    """(B, D) -> (B, hidden[-1]) features: one ReLU layer per width."""
+def input_scale(space: gym_spaces.Box) -> np.ndarray:
+    """Per feature of a flat Box, the factor that brings it within [-1, 1]: 1 / the largest magnitude of its
+    bounds where that is finite and above 1 (a position in metres, a count), else 1 (GridNav's and MiniGrid's
+    observations are in [-1, 1] already; an unbounded feature is left as it is)."""
+    low, high = (np.abs(np.asarray(bound, dtype=np.float64)).reshape(-1) for bound in (space.low, space.high))
+    bound = np.maximum(low, high)
+    return np.where(np.isfinite(bound) & (bound > 1), 1.0 / np.where(np.isfinite(bound), bound, 1.0), 1.0
+                    ).astype(np.float32)
 
-    def __init__(self, in_features: int, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> None:
+
+class MLPEncoder(nn.Module):
+    """(B, D) -> (B, hidden[-1]) features: each input feature scaled into [-1, 1] from its space's bounds
+    (`input_scale`), then one ReLU layer per width."""
+
+    def __init__(self, in_features: int, hidden: tuple[int, ...] = DEFAULT_HIDDEN,
+                 scale: np.ndarray | None = None) -> None:
         super().__init__()
+        scale = np.ones(in_features, dtype=np.float32) if scale is None else np.asarray(scale, dtype=np.float32)
+        self.scaled = bool((scale != 1).any())
+        self.register_buffer("input_scale", torch.as_tensor(scale), persistent=False)  # (from the world: not saved)
         layers: list[nn.Module] = []
         for width in hidden:
             layers += [nn.Linear(in_features, width), nn.ReLU()]
@@ -83,7 +99,8 @@ class MLPEncoder(nn.Module):
         self.out_features = hidden[-1]
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs.float())
+        obs = obs.float()
+        return self.net(obs * self.input_scale if self.scaled else obs)
 
 
 class ImageEncoder(nn.Module):
@@ -116,7 +133,7 @@ def make_encoder(world: World, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> nn.M
         return GridEncoder(config.height, config.width, hidden=hidden[-1])
     shape = world.observation_shape
     if len(shape) == 1:
-        return MLPEncoder(shape[0], hidden)
+        return MLPEncoder(shape[0], hidden, input_scale(world.observation_space))
     if len(shape) == 3:
         channels_last = shape[-1] < shape[0]
         scale = 1 / 255 if world.observation_dtype == np.uint8 else 1.0

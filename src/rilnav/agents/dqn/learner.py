@@ -42,6 +42,8 @@ class StackedLearner:
     def __init__(self, networks: list[QNetwork], learning_rate: float, device: torch.device) -> None:
         self.world_hidden = networks[0].hidden
         self.seeds, self.learning_rate, self.device = len(networks), learning_rate, device
+        encoder = networks[0].encoder
+        self.input_scale = encoder.input_scale.to(device) if encoder.scaled else None
         layers = [_linears(network) for network in networks]
         shapes = [(layer.in_features, layer.out_features) for layer in layers[0]]
         chunks = [((inputs, outputs), (1, outputs)) for inputs, outputs in shapes]
@@ -85,13 +87,17 @@ class StackedLearner:
                 x = torch.relu(x)
         return x
 
+    def _inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        obs = obs.float()
+        return obs * self.input_scale if self.input_scale is not None else obs
+
     def online(self, obs: torch.Tensor) -> torch.Tensor:
         """(S, N, D) observations -> (S, N, actions) Q-values of the online networks."""
-        return self._forward(self.weights, self.biases, obs.float())
+        return self._forward(self.weights, self.biases, self._inputs(obs))
 
     def target(self, obs: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            return self._forward(self.target_weights, self.target_biases, obs.float())
+            return self._forward(self.target_weights, self.target_biases, self._inputs(obs))
 
     def weight_tensors(self) -> list[torch.Tensor]:
         """The online weights (not the biases), for an L2 penalty per seed (`l2_penalty`)."""
