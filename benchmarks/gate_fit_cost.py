@@ -22,10 +22,9 @@ from dataclasses import replace
 import torch
 
 from rilnav.agents.api import train
-from rilnav.agents.base.networks import HIDDEN
 from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
 from rilnav.agents.dqn.dqn import DQNConfig
-from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.gate import IntegratedPolicy, gate_for
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.integration.gate_fit import train_gate
 from rilnav.evaluate import run_episodes
@@ -52,7 +51,7 @@ def main() -> None:
         defaults = ril_config(CompareConfig(small_validation=True)).gate if args.small else GateConfig()
         fitting = GATE_FIT.maps(world, args.seed, defaults.train_maps)
         selection = SELECTION.maps(world, args.seed, defaults.selection_maps)
-        even = IntegratedPolicy(rl, il, Gate(2 * HIDDEN), defaults.temperature)
+        even = IntegratedPolicy(rl, il, gate_for(rl, il), defaults.temperature)
         before = run_episodes(even, world, selection).summary().success_rate
         seconds = {}
         for method in ("cem", "counterfactual"):

@@ -138,7 +138,7 @@ def test_networks_expose_features_and_act_on_a_batch_of_500_in_one_pass(obs_mode
     world = GridNavConfig(obs_mode=obs_mode)
     obs = torch.as_tensor(core.observe(core.reset(world, np.arange(500))))
     for network in (QNetwork(as_world(world)), PolicyNetwork(as_world(world))):
-        assert network(obs).shape == (500, 4) and network.features(obs).shape == (500, 256)
+        assert network(obs).shape == (500, 4) and network.features(obs).shape == (500, network.hidden[-1])
 
 
 @pytest.mark.parametrize("algo, kwargs, message", [

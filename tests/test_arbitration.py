@@ -12,7 +12,7 @@ import rilnav
 from rilnav import GridNavConfig
 from rilnav.agents import registry
 from rilnav.agents.api import load
-from rilnav.agents.base.networks import HIDDEN, QNetwork
+from rilnav.agents.base.networks import POLICY_HIDDEN, Q_HIDDEN, QNetwork
 from rilnav.agents.base.policies import BCPolicy, DQNPolicy
 from rilnav.agents.base.run_dir import CheckpointError
 from rilnav.agents.bc.bc import BCConfig, train_bc
@@ -211,7 +211,7 @@ def test_the_config_names_the_bad_field(fields, name):
 
 def test_training_with_a_given_ril_run_arbitrates_its_parts(good_and_bad, demos, tmp_path):
     good, bad = good_and_bad
-    ril = RILPolicy(bad, good, Gate(2 * HIDDEN), SMALL, TINY_RIL.to_dict(), 0)
+    ril = RILPolicy(bad, good, Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1]), SMALL, TINY_RIL.to_dict(), 0)
     policy = rilnav.train("threshold", SMALL, demos=demos, seed=0, algo_config=TINY, parts={"ril": ril})
     assert isinstance(policy, ThresholdPolicy) and policy.rl is bad and policy.il is good
     metrics = policy.metrics

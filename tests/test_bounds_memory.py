@@ -64,7 +64,7 @@ def test_a_world_whose_networks_do_not_fit_is_refused_before_the_run_directory(t
                                                   "--out", "X"],
                   "rilnav: error: training rl needs about ", before=["big.toml"])
     assert "more than the 256.0 MiB left under physical memory" in err
-    assert "networks 15.0 GiB (view_size)" in err and "replay buffer" in err and "(the training budget; " in err
+    assert "networks 7.5 GiB (view_size)" in err and "replay buffer" in err and "(the training budget; " in err
 
 
 # -- learners' fields ------------------------------------------------------------------------------------

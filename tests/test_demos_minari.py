@@ -189,7 +189,7 @@ def test_demonstrations_of_a_gymnasium_world_are_refused_in_one_line():
     from rilnav.worlds import catalog
 
     demos = collect_demonstrations(catalog.get("minigrid-8x8").world, 2, seed=0)
-    with pytest.raises(ValueError, match="takes demonstrations of a GridNav world; these were recorded in MiniGrid"):
+    with pytest.raises(ValueError, match="takes demonstrations of a GridNav world; these were recorded in Dynamic-Obstacles 8x8"):
         export_minari(demos, "rilnav/minigrid-v0")
 
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from rilnav import GridNavConfig
-from rilnav.agents.base.networks import HIDDEN, PolicyNetwork, QNetwork
+from rilnav.agents.base.networks import POLICY_HIDDEN, Q_HIDDEN, PolicyNetwork, QNetwork
 from rilnav.agents.base.policies import BCPolicy, DQNPolicy
 from rilnav.agents.integration.gate import Gate, IntegratedPolicy
 from rilnav.experiments.gate_analysis import (GateAnalysis, analyse_from_samples, analyse_gate, cell_weights,
@@ -121,10 +121,10 @@ def tiny_policy():
     torch.manual_seed(0)
     rl = DQNPolicy(QNetwork(TINY), TINY, {}, 0)
     il = BCPolicy(PolicyNetwork(TINY), TINY, {}, 0)
-    gate = Gate(2 * HIDDEN)
+    gate = Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1])
     torch.nn.init.normal_(gate.linear.weight, std=0.3)
-    rl_features = rl.features(np.zeros((1, *rl.world.observation_shape), dtype=np.float32))
-    gate.standardise_with(torch.cat([rl_features, rl_features], dim=1).repeat(2, 1))
+    zeros = np.zeros((1, *rl.world.observation_shape), dtype=np.float32)
+    gate.standardise_with(torch.cat([rl.features(zeros), il.features(zeros)], dim=1).repeat(2, 1))
     return IntegratedPolicy(rl, il, gate, 0.05)
 
 
@@ -167,7 +167,7 @@ def test_outside_gridnav_the_crowding_fields_are_none():
     world = GymWorld("CartPole-v1")
     torch.manual_seed(0)
     policy = IntegratedPolicy(DQNPolicy(QNetwork(world), world, {}, 0), BCPolicy(PolicyNetwork(world), world, {}, 0),
-                              Gate(2 * HIDDEN), 0.05)
+                              Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1]), 0.05)
     result = analyse_gate(policy, world, world.seeds.test(3))
     assert result.crowding_slope is None and result.crowding_interval is None and result.weight_by_near is None
     assert result.states > 0 and result.confidence_slope == 0.0  # the untrained gate's w is 0.5 everywhere

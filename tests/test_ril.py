@@ -10,7 +10,7 @@ import torch
 import rilnav
 from rilnav import GridNavConfig
 from rilnav.agents.api import load
-from rilnav.agents.base.networks import HIDDEN, QNetwork
+from rilnav.agents.base.networks import POLICY_HIDDEN, Q_HIDDEN, QNetwork
 from rilnav.agents.base.policies import BCPolicy, DQNPolicy
 from rilnav.agents.base.run_dir import CONFIG_FILE, CheckpointError
 from rilnav.agents.bc.bc import BCConfig, train_bc
@@ -53,7 +53,7 @@ def _observations(n=300):
 
 def test_gate_output_is_strictly_between_zero_and_one(good_and_random):
     good, bad = good_and_random
-    gate = Gate(2 * HIDDEN)
+    gate = Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1])
     torch.nn.init.normal_(gate.linear.weight, std=0.5)
     obs = _observations()
     w = IntegratedPolicy(bad, good, gate, 0.05).weights(obs)
@@ -64,7 +64,7 @@ def test_w_one_is_the_rl_policy_and_w_zero_the_il_policy_exactly(good_and_random
     good, bad = good_and_random
     obs = _observations(500)
     for bias, rl_side in ((100.0, True), (-100.0, False)):
-        gate = Gate(2 * HIDDEN)
+        gate = Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1])
         torch.nn.init.constant_(gate.linear.bias, bias)  # sigmoid(+-100) is exactly 1 or 0 in float32
         policy = IntegratedPolicy(bad, good, gate, 0.05)
         assert np.all(policy.weights(obs) == (1.0 if rl_side else 0.0))
@@ -72,7 +72,8 @@ def test_w_one_is_the_rl_policy_and_w_zero_the_il_policy_exactly(good_and_random
         assert np.array_equal(policy.act(obs), expected)
     assert not np.array_equal(bad.act(obs), good.act(obs))  # the two limits really differ
     for weight, side in ((1.0, bad), (0.0, good)):
-        assert np.array_equal(IntegratedPolicy(bad, good, Gate(2 * HIDDEN), 0.05, weight).act(obs), side.act(obs))
+        mixed = IntegratedPolicy(bad, good, Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1]), 0.05, weight)
+        assert np.array_equal(mixed.act(obs), side.act(obs))
 
 
 def test_mixture_is_a_distribution():
@@ -84,7 +85,7 @@ def test_mixture_is_a_distribution():
 def _harmful_rl_setup(good_and_random):
     """An untrained RL side made sharp (tau 0.002): at w = 0.5 it overrides the good IL side and costs return."""
     good, bad = good_and_random
-    return IntegratedPolicy(bad, good, Gate(2 * HIDDEN), 0.002)
+    return IntegratedPolicy(bad, good, Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1]), 0.002)
 
 
 def test_gate_fitting_changes_only_w_and_b(good_and_random):
@@ -121,7 +122,7 @@ def test_gate_fitting_improves_the_return_on_held_out_validation_maps(good_and_r
 def test_a_fitted_gate_that_does_not_help_on_held_out_maps_is_not_kept(good_and_random):
     """With one map to fit on, whatever CEM finds is noise; the untrained gate stays unless it loses."""
     good, bad = good_and_random
-    policy = IntegratedPolicy(bad, good, Gate(2 * HIDDEN), 0.05)
+    policy = IntegratedPolicy(bad, good, Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1]), 0.05)
     config = GateConfig(method="cem", generations=1, population=4, elites=1, train_maps=1, selection_maps=100)
     log = train_gate(policy, SMALL, validation_seeds(1), validation_seeds(100, 5000), config, seed=0)
     untrained = log.kept == "untrained"
@@ -251,7 +252,7 @@ def test_il_network_of_the_baseline_is_not_modified_by_ril(demos):
 
 def test_sampling_follows_the_mixture(good_and_random):
     good, bad = good_and_random
-    policy = IntegratedPolicy(bad, good, Gate(2 * HIDDEN), 0.05)
+    policy = IntegratedPolicy(bad, good, Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1]), 0.05)
     obs = np.repeat(_observations(1), 4000, axis=0)
     counts = np.bincount(policy.sample(obs, np.random.default_rng(0)), minlength=4) / len(obs)
     assert np.allclose(counts, policy.probabilities(obs[:1]).numpy()[0], atol=0.03)

@@ -188,10 +188,11 @@ def test_a_world_file_passes_its_env_kwargs_to_the_env_and_keeps_them_in_its_ide
     assert named.identity()["train"]["kwargs"] == {"max_episode_steps": 40}  # a suite database keys on them
 
 
-def test_the_shipped_minigrid_16x16_world_has_a_256_step_limit():
+def test_the_shipped_minigrid_16x16_world_has_a_256_step_limit_natively_and_in_its_reference():
     pytest.importorskip("minigrid")
-    world = catalog.get("minigrid-16x16").world
-    assert world.max_steps == 256 and world.make_env().unwrapped.max_steps == 256
+    named = catalog.get("minigrid-16x16")
+    assert named.world.max_steps == 256 and named.world.to_dict()["kind"] == "dynamic-obstacles"
+    assert named.reference.make_env().unwrapped.max_steps == 256  # MiniGrid's own env, where the suite checks
 
 
 def test_an_unknown_world_names_the_choices():

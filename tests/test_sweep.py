@@ -275,8 +275,8 @@ def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
     and with the networks' width as a config field and seeds trained together, so an older database is rightly
     refused.)"""
     world = GridNavConfig()
-    before = {"episodes": ("513a5b866bf65fcb", "b4f354ad19dee4cb"),
-              "iterations": ("ba503e38b8ddc0af", "8cd9b26ceec57db5"), "demos": ("f6802b7717af9fc0", "e6c458791ae071c1")}
+    before = {"episodes": ("0c020b7ab40cdf71", "f764162516786876"),
+              "iterations": ("48be16146cdb2438", "c2c33818e68aa4b4"), "demos": ("e9128919180592c9", "b0d883b1cd38be5f")}
     for sweep, (paper, quick) in before.items():
         assert "algos" not in SweepConfig(sweep).identity(world)
         assert SweepConfig(sweep).config_hash(world) == paper

@@ -11,9 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from rilnav.agents.base.networks import HIDDEN
 from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
-from rilnav.agents.integration.gate import Gate, IntegratedPolicy
+from rilnav.agents.integration.gate import IntegratedPolicy, gate_for
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.integration.gate_fit import train_gate
 from rilnav.agents.registry import RIL, Role, with_role
@@ -55,7 +54,7 @@ def refit(ril: Any, world: World, seed: int) -> tuple[Any, dict]:
     the same maps with the same sizes: the two methods compared on one pair of policies."""
     config = GateConfig(**ril.algo_config["gate"])
     config = replace(config, method="cem" if config.method == "counterfactual" else "counterfactual")
-    policy = IntegratedPolicy(ril.rl, ril.il, Gate(2 * HIDDEN), ril.temperature)
+    policy = IntegratedPolicy(ril.rl, ril.il, gate_for(ril.rl, ril.il), ril.temperature)
     log = train_gate(policy, world, GATE_FIT.maps(world, seed, config.train_maps),
                      SELECTION.maps(world, seed, config.selection_maps), config, seed=seed)
     return policy, {key: value for key, value in asdict(log).items() if key != "references"}

@@ -22,9 +22,14 @@ from torch import nn
 
 from rilnav.worlds import World
 
-HIDDEN = 256
-"""The widths' default (`DEFAULT_HIDDEN`: two layers of it)."""
-DEFAULT_HIDDEN = (HIDDEN, HIDDEN)
+Q_HIDDEN = (128, 128)
+"""DQN's default widths (`DQNConfig.hidden`), chosen by measurement (docs/algorithms.md, "Network width")."""
+POLICY_HIDDEN = (256, 256)
+"""Behaviour cloning's default widths (`BCConfig.hidden`): narrower learned as well from 2,000 demonstrations but
+slower from few, and not on every seed with grid observations (docs/algorithms.md, "Network width")."""
+LEGACY_HIDDEN = (256, 256)
+"""The widths of every network made before the width was a config field: a run directory that records none."""
+DEFAULT_HIDDEN = Q_HIDDEN
 
 
 def check_hidden(owner: object, name: str = "hidden") -> tuple[int, ...]:
@@ -41,7 +46,7 @@ def check_hidden(owner: object, name: str = "hidden") -> tuple[int, ...]:
 class GridEncoder(nn.Module):
     """(B, 4, H, W) uint8 planes -> (B, hidden) features."""
 
-    def __init__(self, height: int, width: int, channels: int = 32, hidden: int = HIDDEN) -> None:
+    def __init__(self, height: int, width: int, channels: int = 32, hidden: int = Q_HIDDEN[-1]) -> None:
         super().__init__()
         self.height, self.width = height, width
         self.conv = nn.Sequential(
@@ -106,7 +111,8 @@ class MLPEncoder(nn.Module):
 class ImageEncoder(nn.Module):
     """(B, C, H, W) or (B, H, W, C) images (uint8 scaled by 1/255) -> (B, hidden): two convolutions, a layer."""
 
-    def __init__(self, shape: tuple[int, int, int], channels_last: bool, scale: float, hidden: int = HIDDEN) -> None:
+    def __init__(self, shape: tuple[int, int, int], channels_last: bool, scale: float,
+                 hidden: int = Q_HIDDEN[-1]) -> None:
         super().__init__()
         self.channels_last, self.scale = channels_last, scale
         in_channels = shape[-1] if channels_last else shape[0]
@@ -145,9 +151,11 @@ def make_encoder(world: World, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> nn.M
 class EncoderWithHead(nn.Module):
     """The world's encoder and a linear head with one output per action; `features(obs)` is `h`."""
 
-    def __init__(self, world: World, hidden: tuple[int, ...] = DEFAULT_HIDDEN) -> None:
+    default_hidden: tuple[int, ...] = DEFAULT_HIDDEN
+
+    def __init__(self, world: World, hidden: tuple[int, ...] | None = None) -> None:
         super().__init__()
-        self.hidden = tuple(hidden)
+        self.hidden = tuple(hidden) if hidden is not None else self.default_hidden
         self.encoder = make_encoder(world, self.hidden)
         self.head = nn.Linear(self.encoder.out_features, world.n_actions)
 
@@ -161,6 +169,10 @@ class EncoderWithHead(nn.Module):
 class QNetwork(EncoderWithHead):
     """The RL network: outputs Q(s, .) for each action; its features are `h_rl`."""
 
+    default_hidden = Q_HIDDEN
+
 
 class PolicyNetwork(EncoderWithHead):
     """The IL network: outputs action logits; its features are `h_il`."""
+
+    default_hidden = POLICY_HIDDEN

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from rilnav.agents.base import run_dir as runs
-from rilnav.agents.base.networks import DEFAULT_HIDDEN, EncoderWithHead, PolicyNetwork, QNetwork
+from rilnav.agents.base.networks import LEGACY_HIDDEN, EncoderWithHead, PolicyNetwork, QNetwork
 from rilnav.worlds import World
 
 
@@ -67,7 +67,7 @@ class NetworkPolicy:
     @classmethod
     def from_run(cls, meta: dict, world: World, tensors: dict, metrics: dict, where: Path,
                  device: str | torch.device) -> NetworkPolicy:
-        network = cls.network_type(world, hidden_of(meta["algo_config"], where))
+        network = cls.network_type(world, hidden_in(tensors, "network"))
         runs.load_state_dict_checked(network, tensors, "network", where)
         return cls(network, world, meta["algo_config"], meta["seed"], metrics, device=device)
 
@@ -89,14 +89,16 @@ class BCPolicy(NetworkPolicy):
         return torch.softmax(self.scores(observations), dim=1)
 
 
-def hidden_of(config: object, where: Path) -> tuple[int, ...]:
-    """The layer widths a run's config records (`hidden`; runs made before it was a field: the default)."""
-    hidden = config.get("hidden", DEFAULT_HIDDEN) if isinstance(config, dict) else DEFAULT_HIDDEN
-    if not isinstance(hidden, (list, tuple)) or not hidden or any(
-            isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in hidden):
-        raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config hidden={hidden!r} is not a list "
-                                   "of positive layer widths")
-    return tuple(hidden)
+def hidden_in(tensors: dict, prefix: str) -> tuple[int, ...]:
+    """The layer widths of the network saved under `prefix` (`prefix.encoder...`), read off its weights: an MLP's
+    layers, or a CNN's linear layer; where neither is found, the widths of runs made before the width was a
+    field (the loader then names the tensors that do not fit)."""
+    layers = sorted((int(name.split(".")[-2]), tensor.shape[0]) for name, tensor in tensors.items()
+                    if name.startswith(f"{prefix}.encoder.net.") and name.endswith(".weight"))
+    if layers:
+        return tuple(width for _, width in layers)
+    fc = tensors.get(f"{prefix}.encoder.fc.1.weight", tensors.get(f"{prefix}.encoder.fc.0.weight"))
+    return (int(fc.shape[0]),) if fc is not None and fc.dim() == 2 else LEGACY_HIDDEN
 
 
 def load_as(cls: type, run_dir: str | Path, device: str | torch.device = "cpu"):

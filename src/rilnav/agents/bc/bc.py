@@ -29,7 +29,7 @@ from torch import nn
 from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
 from rilnav.agents.base.needs import (ACCURACY_ROWS, TRAINED_COPIES, TRANSITION_BYTES, networks_need,
                                       observation_fields, row_bytes)
-from rilnav.agents.base.networks import DEFAULT_HIDDEN, PolicyNetwork, check_hidden
+from rilnav.agents.base.networks import POLICY_HIDDEN, PolicyNetwork, check_hidden
 from rilnav.agents.base.policies import BCPolicy
 from rilnav.agents.base.quality import FitFailed, check_beats_random
 from rilnav.checks import require_bools, require_ints, require_numbers
@@ -48,7 +48,7 @@ class BCConfig(LearnerConfig):
 
     loss: str = "mse"
     """"mse" (paper Eq. 3, with SGD) or "cross_entropy" (with Adam)."""
-    hidden: tuple[int, ...] = DEFAULT_HIDDEN
+    hidden: tuple[int, ...] = POLICY_HIDDEN
     """The policy network's layer widths (docs/algorithms.md, "Network width")."""
     learning_rate: float | None = None
     """Step size; None picks the loss's default (SGD 0.1 with momentum 0.9 for mse, Adam 1e-3). The paper's 0.5

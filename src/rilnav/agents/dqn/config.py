@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rilnav.agents.base.entry import LearnerConfig
-from rilnav.agents.base.networks import DEFAULT_HIDDEN, check_hidden
+from rilnav.agents.base.networks import Q_HIDDEN, check_hidden
 from rilnav.agents.base.needs import TRAINED_COPIES, TRANSITION_BYTES, networks_need, observation_fields, row_bytes
 from rilnav.checks import require_bools, require_ints, require_numbers
 from rilnav.memory import Need
@@ -24,7 +24,7 @@ class DQNConfig(LearnerConfig):
 
     episodes: int | None = 1000
     """Stop after this many finished training episodes (None: no episode limit)."""
-    hidden: tuple[int, ...] = DEFAULT_HIDDEN
+    hidden: tuple[int, ...] = Q_HIDDEN
     """The Q-network's layer widths (docs/algorithms.md, "Network width")."""
     iterations: int | None = None
     """Stop after this many gradient updates (None: no update limit)."""

@@ -24,7 +24,7 @@ import torch
 
 from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.networks import PolicyNetwork, QNetwork
-from rilnav.agents.base.policies import BCPolicy, DQNPolicy, hidden_of, load_as
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy, hidden_in, load_as
 from rilnav.agents.integration.gate import mixture
 from rilnav.rollout import copies, rollout
 from rilnav.worlds import World
@@ -88,8 +88,8 @@ class ThresholdPolicy:
             raise runs.CheckpointError(f"{where}: threshold missing or not a 1-element float64 tensor >= 0 "
                                              "(+inf allowed)")
         seed, ril = meta["seed"], config["ril"]
-        q_network = QNetwork(world, hidden_of(ril.get("dqn", {}), where))
-        policy_network = PolicyNetwork(world, hidden_of(ril.get("bc", {}), where))
+        q_network = QNetwork(world, hidden_in(tensors, "rl"))
+        policy_network = PolicyNetwork(world, hidden_in(tensors, "il"))
         runs.load_state_dict_checked(q_network, tensors, "rl", where)
         runs.load_state_dict_checked(policy_network, tensors, "il", where)
         rl = DQNPolicy(q_network, world, ril.get("dqn", {}), seed, device=device)

@@ -25,7 +25,7 @@ from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
 from rilnav.agents.base.needs import TRANSITION_BYTES, heaviest, networks_need, played_need, typical_steps, widest
 from rilnav.agents.base.networks import PolicyNetwork, QNetwork
-from rilnav.agents.base.policies import BCPolicy, DQNPolicy, hidden_of, load_as
+from rilnav.agents.base.policies import BCPolicy, DQNPolicy, hidden_in, load_as
 from rilnav.agents.base.validation_maps import DAGGER, FINE_TUNE, GATE_FIT, SELECTION
 from rilnav.agents.bc.bc import BCConfig, bc_needs, train_bc
 from rilnav.agents.bc.dagger import aggregate, copied_network, visited_states
@@ -309,8 +309,8 @@ class RILPolicy(IntegratedPolicy):
         if not isinstance(temperature, (int, float)) or isinstance(temperature, bool) or not temperature > 0:
             raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.gate.temperature "
                                        f"missing or not a positive number")
-        q_network = QNetwork(world, hidden_of(config.get("dqn", {}), where))
-        policy_network = PolicyNetwork(world, hidden_of(config.get("bc", {}), where))
+        q_network = QNetwork(world, hidden_in(tensors, "rl"))
+        policy_network = PolicyNetwork(world, hidden_in(tensors, "il"))
         gate = Gate(q_network.encoder.out_features + policy_network.encoder.out_features)
         runs.load_state_dict_checked(q_network, tensors, "rl", where)
         runs.load_state_dict_checked(policy_network, tensors, "il", where)
