@@ -187,3 +187,13 @@ def test_flat_observations_reach_the_networks_scaled_from_their_bounds():
     learner = make_learner([network], 1e-3, torch.device("cpu"))
     obs = torch.tensor([[[4.0, 0.5, 0.1, -2.0]]])
     assert torch.allclose(learner.online(obs)[0], network(obs[0]), atol=1e-6)
+
+
+def test_an_env_step_budget_stops_every_seed_at_the_same_experience():
+    config = DQNConfig(episodes=None, env_steps=500, learning_starts=100, batch_size=32, hidden=(16,))
+    for _, log in train_dqn_group(SMALL, config, [Member(seed) for seed in range(3)]):
+        assert 500 <= log.transitions < 500 + config.num_envs
+    with pytest.raises(ValueError, match="give a budget: episodes, iterations or env_steps"):
+        DQNConfig(episodes=None)
+    with pytest.raises(ValueError, match="env_steps=0"):
+        DQNConfig(env_steps=0)

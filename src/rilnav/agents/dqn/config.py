@@ -28,6 +28,9 @@ class DQNConfig(LearnerConfig):
     """The Q-network's layer widths (docs/algorithms.md, "Network width")."""
     iterations: int | None = None
     """Stop after this many gradient updates (None: no update limit)."""
+    env_steps: int | None = None
+    """Stop after this many env transitions collected (None: no limit): a budget every learner can be given alike,
+    whatever its replay ratio."""
     num_envs: int = 16
     """Environments stepped together to collect experience."""
     replay_ratio: float = 2.0
@@ -65,9 +68,9 @@ class DQNConfig(LearnerConfig):
 
     def __post_init__(self) -> None:
         check_hidden(self)
-        require_ints(self, ("episodes", "iterations"), optional=True)
-        if self.episodes is None and self.iterations is None:
-            raise ValueError("give a budget: episodes or iterations (or both)")
+        require_ints(self, ("episodes", "iterations", "env_steps"), optional=True)
+        if self.episodes is None and self.iterations is None and self.env_steps is None:
+            raise ValueError("give a budget: episodes, iterations or env_steps")
         require_ints(self, ("num_envs", "batch_size", "buffer_size", "target_update_interval", "epsilon_decay_steps",
                             "n_step"))
         require_ints(self, ("learning_starts",), low=0)
@@ -140,6 +143,8 @@ def replay_rows(world: World, config: DQNConfig, prefill: int = 0) -> int:
     if config.iterations is not None:  # updates start at learning_starts (n-step lag), then replay_ratio a step
         collected = min(collected, config.learning_starts + envs * (config.n_step + 3)
                         + math.ceil(config.iterations / config.replay_ratio))
+    if config.env_steps is not None:  # the last step may overshoot by fewer than num_envs
+        collected = min(collected, config.env_steps + envs)
     return int(min(config.buffer_size, prefill + collected))
 
 

@@ -415,9 +415,10 @@ def train_group(requests: list[TrainRequest]) -> list[DQNPolicy]:
 
 
 def finished_budget(config: DQNConfig, log: TrainingLog) -> bool:
-    """Whether the run has reached its episode or update budget."""
+    """Whether the run has reached its episode, update or env-step budget."""
     return ((config.episodes is not None and log.episodes >= config.episodes)
-            or (config.iterations is not None and log.updates >= config.iterations))
+            or (config.iterations is not None and log.updates >= config.iterations)
+            or (config.env_steps is not None and log.transitions >= config.env_steps))
 
 
 Update = Callable[[DQNGroup, np.ndarray, Symmetries | None], np.ndarray]
