@@ -125,5 +125,8 @@ class Overrides:
                 if changed is not value:
                     changes[item.name] = changed
         values = {**self.tables.get(getattr(config, SECTION_ATTRIBUTE, None) or "", {}), **own}
+        for name in values:
+            if is_dataclass(getattr(config, name, None)):
+                raise ValueError(f"{name} is a part of {type(config).__name__}: set its fields ({name}.FIELD)")
         changes.update({name: tuple(value) if isinstance(value, list) else value for name, value in values.items()})
         return replace(config, **changes) if changes else config
