@@ -272,11 +272,11 @@ def test_an_algorithm_is_refused_on_a_sweep_its_entry_does_not_list():
 def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
     """The hashes of the paper's sweeps (and --quick's), which naming the paper's algorithms must not change: a
     database of a default sweep must stay resumable. (They change where the rows do: with RIL's default gate fit,
-    and with the networks' width as a config field and seeds trained together, so an older database is rightly
-    refused.)"""
+    with the networks' width as a config field and seeds trained together, and with DQN's env-step budget, so an
+    older database is rightly refused.)"""
     world = GridNavConfig()
-    before = {"episodes": ("0c020b7ab40cdf71", "f764162516786876"),
-              "iterations": ("48be16146cdb2438", "c2c33818e68aa4b4"), "demos": ("e9128919180592c9", "b0d883b1cd38be5f")}
+    before = {"episodes": ("cb24c12a8bc6434a", "e66f36678617749c"),
+              "iterations": ("6fba81b70e969de1", "e94978cace481750"), "demos": ("4da1365db35a3ed4", "e29eeae1a330129f")}
     for sweep, (paper, quick) in before.items():
         assert "algos" not in SweepConfig(sweep).identity(world)
         assert SweepConfig(sweep).config_hash(world) == paper

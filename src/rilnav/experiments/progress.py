@@ -8,10 +8,14 @@ lines when a worker's learner changes or every `QUIET` seconds."""
 from __future__ import annotations
 
 import multiprocessing
+import os
 import sys
 import threading
 import time
+from multiprocessing.managers import SyncManager
 from typing import Any, TextIO
+
+from rilnav.experiments.backends import init_worker
 
 INTERVAL = 1.0
 """Seconds between two reports of one worker (a report is a call to the coordinator's manager)."""
@@ -78,7 +82,10 @@ class Board:
 
     def __init__(self, stream: TextIO = sys.stderr) -> None:
         self.stream = stream
-        self.manager = multiprocessing.get_context("spawn").Manager()
+        # The manager's server holds the coordinator's stderr: it dies with the coordinator like a worker does,
+        # so a killed run leaves no process behind that keeps its output open.
+        self.manager = SyncManager(ctx=multiprocessing.get_context("spawn"))
+        self.manager.start(initializer=init_worker, initargs=(os.getpid(),))
         self.shared = self.manager.dict()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._draw, daemon=True)
