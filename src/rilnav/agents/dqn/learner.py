@@ -121,11 +121,13 @@ class StackedLearner:
             steps = self.steps.clamp(min=1.0)
             step_size = (self.learning_rate / (1 - beta1 ** steps)).float()
             correction2 = torch.sqrt(1 - beta2 ** steps).float()
-            # Per-seed factors spread over each seed's elements (`index_select`: several times faster than indexing).
-            # Every element sees the same arithmetic whichever path: a seed's step must not depend on its group.
-            grad = self.grad * clip.index_select(0, self.seed_of)
-            correction2 = correction2.index_select(0, self.seed_of)
-            step_size = step_size.index_select(0, self.seed_of)
+            # Per-seed factors spread over each seed's elements (`index_select`: several times faster than indexing;
+            # one seed's factors broadcast as they are, the same values without the copy). Every element sees the
+            # same arithmetic whichever path: a seed's step must not depend on its group.
+            spread = self._spread
+            grad = self.grad * spread(clip)
+            correction2 = spread(correction2)
+            step_size = spread(step_size)
             if every:
                 self.exp_avg.lerp_(grad, 1 - beta1)
                 self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
@@ -140,6 +142,10 @@ class StackedLearner:
             self.storage.copy_(torch.where(where, self.storage - step_size * exp_avg / denom, self.storage))
             self.exp_avg.copy_(exp_avg)
             self.exp_avg_sq.copy_(exp_avg_sq)
+
+    def _spread(self, factors: torch.Tensor) -> torch.Tensor:
+        """(S,) per-seed factors as a tensor that multiplies the flat parameter buffers element by element."""
+        return factors if self.seeds == 1 else factors.index_select(0, self.seed_of)
 
     def copy_to_target(self, which: np.ndarray) -> None:
         """Hard target updates of the seeds in `which`."""
@@ -240,6 +246,10 @@ class LoopedLearner:
         for seed in chosen:
             nn.utils.clip_grad_norm_(self.nets[seed].parameters(), max_grad_norm)
             self.optimizers[seed].step()
+
+    def _spread(self, factors: torch.Tensor) -> torch.Tensor:
+        """(S,) per-seed factors as a tensor that multiplies the flat parameter buffers element by element."""
+        return factors if self.seeds == 1 else factors.index_select(0, self.seed_of)
 
     def copy_to_target(self, which: np.ndarray) -> None:
         for seed in np.flatnonzero(which):
