@@ -21,7 +21,7 @@ def __getattr__(name: str) -> Any:
     """`rilnav.train` and `rilnav.load`, imported on first use: they bring in torch (a lazy boundary,
     docs/architecture.md)."""
     if name in ("train", "load"):
-        from rilnav.agents import api
+        from rilnav.agents import api  # start-up: torch
 
         return getattr(api, name)
     raise AttributeError(f"module 'rilnav' has no attribute {name!r}")

@@ -96,7 +96,7 @@ def parse_layout(text: str) -> Layout:
         obstacles=tuple(found[OBSTACLE]),
         movers=tuple(found[MOVER]),
     )
-    from rilnav.env.reach import is_reachable  # here, not at the top: importing rilnav needs no Numba
+    from rilnav.env.reach import is_reachable  # start-up: importing rilnav needs no Numba
 
     if not is_reachable(layout.obstacle_mask(), *layout.start, *layout.goal):
         raise LayoutError(

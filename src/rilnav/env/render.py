@@ -17,7 +17,7 @@ from rilnav.atomic import atomic_write, check_writable
 from rilnav.env.layouts import grid_to_text
 
 if TYPE_CHECKING:  # annotations only: importing the renderer needs no Numba
-    from rilnav.env.core import EnvState
+    from rilnav.env.core import EnvState  # start-up: annotations only, no Numba
 
 CELL_PIXELS = 32
 BACKGROUND = (245, 245, 240)

@@ -12,9 +12,9 @@ from rilnav.worlds.base import (FILE_FIELDS, DemonstrationsFile, EpisodeBatch, S
                                 World, WorldError)
 from rilnav.worlds.gym_adapter import GymWorld, Reading
 
-if TYPE_CHECKING:
-    from rilnav.worlds.dynamic_obstacles import DynamicObstaclesWorld, native_dynamic_obstacles
-    from rilnav.worlds.gridnav import GridNavWorld
+if TYPE_CHECKING:  # start-up: the names below load when first used (`__getattr__`)
+    from rilnav.worlds.dynamic_obstacles import DynamicObstaclesWorld, native_dynamic_obstacles  # start-up
+    from rilnav.worlds.gridnav import GridNavWorld  # start-up
 
 __all__ = ["DemonstrationsFile", "DynamicObstaclesWorld", "EpisodeBatch", "GridNavWorld", "GymWorld", "Reading",
            "SeedRanges", "StatePolicy", "StepOutcome", "World", "WorldError", "as_world", "from_dict", "make",
@@ -23,11 +23,11 @@ __all__ = ["DemonstrationsFile", "DynamicObstaclesWorld", "EpisodeBatch", "GridN
 
 def __getattr__(name: str) -> Any:
     if name == "GridNavWorld":  # imported on first use: it brings in the Numba kernels (rilnav/env/core.py)
-        from rilnav.worlds.gridnav import GridNavWorld
+        from rilnav.worlds.gridnav import GridNavWorld  # start-up
 
         return GridNavWorld
     if name in ("DynamicObstaclesWorld", "native_dynamic_obstacles"):  # MiniGrid's rules natively; Numba on first step
-        from rilnav.worlds import dynamic_obstacles
+        from rilnav.worlds import dynamic_obstacles  # start-up
 
         return getattr(dynamic_obstacles, name)
     raise AttributeError(f"module 'rilnav.worlds' has no attribute {name!r}")
@@ -39,15 +39,15 @@ def make(env_id: str, **kwargs: Any) -> World:
     if not isinstance(env_id, str) or not env_id:
         raise WorldError(f"env id must be a non-empty string, got {env_id!r}")
     if env_id == ENV_ID:
-        from rilnav.worlds.gridnav import GridNavWorld
+        from rilnav.worlds.gridnav import GridNavWorld  # start-up: Numba
 
         return GridNavWorld(config_from_kwargs(kwargs.pop("config", None), kwargs))
     if env_id.startswith("rilnav/DynamicObstacles-"):
-        from rilnav.worlds.dynamic_obstacles import native_dynamic_obstacles
+        from rilnav.worlds.dynamic_obstacles import native_dynamic_obstacles  # start-up
 
         return native_dynamic_obstacles(env_id, **kwargs)
     if env_id.startswith("MiniGrid-"):
-        from rilnav.worlds.minigrid import MiniGridWorld, import_minigrid
+        from rilnav.worlds.minigrid import MiniGridWorld, import_minigrid  # optional: MiniGrid
 
         import_minigrid()
         return MiniGridWorld(env_id, kwargs)
@@ -59,7 +59,7 @@ def as_world(world: World | GridNavConfig | str) -> World:
     if isinstance(world, World):
         return world
     if isinstance(world, GridNavConfig):
-        from rilnav.worlds.gridnav import GridNavWorld
+        from rilnav.worlds.gridnav import GridNavWorld  # start-up: Numba
 
         return GridNavWorld(world)
     if isinstance(world, str):
@@ -79,14 +79,14 @@ def from_dict(data: dict[str, Any]) -> World:
         return from_dict(data).with_demonstrations(DemonstrationsFile(*recorded))
     kind = data.get("kind")
     if kind is None:
-        from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS, GridNavWorld
+        from rilnav.worlds.gridnav import DEMONSTRATOR_FIELDS, GridNavWorld  # start-up: Numba
 
         fields = dict(data)
         demonstrator = {key: fields.pop(key) for key in DEMONSTRATOR_FIELDS if key in fields}
         return GridNavWorld(GridNavConfig.from_dict(fields), **demonstrator)
     if kind == "dynamic-obstacles":
-        from rilnav.env.dynamic_obstacles_config import DynamicObstaclesConfig
-        from rilnav.worlds.dynamic_obstacles import DynamicObstaclesWorld
+        from rilnav.env.dynamic_obstacles_config import DynamicObstaclesConfig  # start-up
+        from rilnav.worlds.dynamic_obstacles import DynamicObstaclesWorld  # start-up
 
         try:
             return DynamicObstaclesWorld(DynamicObstaclesConfig.from_dict(data))

@@ -24,7 +24,7 @@ from rilnav.memory import Need, require_memory
 from rilnav.worlds.base import StepOutcome, World, WorldError
 
 if TYPE_CHECKING:
-    from rilnav.env.dynamic_obstacles import DynamicObstaclesState
+    from rilnav.env.dynamic_obstacles import DynamicObstaclesState  # start-up: annotations only, no Numba
 
 OBS_SIZE = VIEW_SIZE * VIEW_SIZE * 3
 N_ACTIONS = 3
@@ -32,7 +32,7 @@ N_ACTIONS = 3
 
 def _kernels():
     """The Numba core, imported when a world is first stepped."""
-    from rilnav.env import dynamic_obstacles  # lazy: Numba loads when a world is first stepped
+    from rilnav.env import dynamic_obstacles  # start-up: Numba loads when a world is first stepped
 
     return dynamic_obstacles
 
@@ -207,7 +207,7 @@ class DynamicObstaclesWorld(World):
         return envs.state
 
     def expert(self):
-        from rilnav.expert.dynamic_obstacles_planner import NativeDynamicObstaclesExpert  # lazy: a Numba kernel
+        from rilnav.expert.dynamic_obstacles_planner import NativeDynamicObstaclesExpert  # start-up: Numba
 
         return NativeDynamicObstaclesExpert(self.config.size)
 
@@ -231,7 +231,7 @@ class DynamicObstaclesWorld(World):
         reseed = np.asarray(reseed, dtype=np.uint64)
         if reseed.shape != (len(saved),):
             raise ValueError(f"reseed must hold one value per saved env ({len(saved)}), got shape {reseed.shape}")
-        from rilnav.env.counter_rng import GOLDEN, mix  # lazy: counter_rng loads Numba
+        from rilnav.env.counter_rng import GOLDEN, mix  # start-up: counter_rng loads Numba
 
         fresh = reseed != 0
         arrays[0][fresh] = mix(arrays[0][fresh] ^ mix(reseed[fresh] * GOLDEN))

@@ -9,13 +9,12 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any
 
+from rilnav.demos import Demonstrations
+from rilnav.memory import Need
 from rilnav.worlds import World
 
 if TYPE_CHECKING:
     import torch
-
-    from rilnav.demos import Demonstrations
-    from rilnav.memory import Need
 
 BUDGETS = ("episodes", "iterations")
 DEMONSTRATION_ARGUMENTS = ("demos", "num_demos")

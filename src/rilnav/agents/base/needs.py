@@ -7,21 +7,18 @@ activations are counted without allocating them or drawing a random number."""
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 
-from rilnav.agents.base.entry import DEFAULT_NUM_DEMOS
+from rilnav.agents.base.entry import DEFAULT_NUM_DEMOS, Algorithm
 from rilnav.agents.base.networks import DEFAULT_HIDDEN, QNetwork
+from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
 from rilnav.memory import Need, require_memory
 from rilnav.rollout import batch_need
 from rilnav.worlds import World
-
-if TYPE_CHECKING:
-    from rilnav.agents.base.entry import Algorithm
-    from rilnav.demos import Demonstrations
 
 FLOAT = 4
 TRAINED_COPIES = 5

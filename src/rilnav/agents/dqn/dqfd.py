@@ -31,7 +31,7 @@ from rilnav.agents.dqn.config import DQNConfig, WithDQN, demonstration_replay_ne
 from rilnav.agents.dqn.dqn import (DQNGroup, DQNRun, Member, dqn_metrics, stacked, start_group, td_targets,
                                    train_dqn_group, update_target)
 from rilnav.agents.dqn.learner import l2_penalty
-from rilnav.agents.dqn.replay import demonstration_transitions
+from rilnav.agents.dqn.replay import demonstration_metrics, demonstration_transitions
 from rilnav.checks import require_ints, require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.memory import Need
@@ -189,8 +189,7 @@ def train_group(requests: list[TrainRequest]) -> list[DQfDPolicy]:
         trained = train_dqn_group(world, dqn, members, device, group=group, update=update)
     policies = []
     for request, run, columns, (network, log) in zip(requests, group.runs, demos, trained, strict=True):
-        metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes,
-                   "demonstration_transitions": int(len(columns[1])),
+        metrics = {**dqn_metrics(log), **demonstration_metrics(request.demos, columns),
                    "pretrain_updates": run.extra.get("pretrain_updates"),
                    "pretrain_loss": run.extra.get("pretrain_loss")}
         policy = DQfDPolicy(network, world, config.to_dict(), request.seed, metrics, device=device)

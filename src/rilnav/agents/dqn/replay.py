@@ -4,12 +4,10 @@ n-step return accumulator that feeds it, and demonstrations turned into the same
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from rilnav.demos import Demonstrations
+from rilnav.demos import Demonstrations
 
 COLUMNS = ("obs", "actions", "rewards", "next_obs", "discounts")
 """A transition's columns, in the order `add` takes and `sample` returns them."""
@@ -118,6 +116,11 @@ class NStepReturns:
         last = len(queue) == 1
         one_next = next_obs.copy() if last else queue[1][0]
         return (*transition, first_reward, one_next, 0.0 if terminated and last else self.gamma)
+
+
+def demonstration_metrics(demos: Demonstrations, transitions: tuple[np.ndarray, ...]) -> dict[str, int]:
+    """What a learner that replays demonstrations records of them: episodes, and the transitions they became."""
+    return {"demonstrations": demos.n_episodes, "demonstration_transitions": int(len(transitions[1]))}
 
 
 def demonstration_transitions(demos: Demonstrations, n_step: int, gamma: float, reward: float | None = None,

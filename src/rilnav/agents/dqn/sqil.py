@@ -23,7 +23,7 @@ from rilnav.agents.base.quality import check_beats_random
 from rilnav.agents.dqn.config import DQNConfig, WithDQN, demonstration_replay_need, dqn_needs
 from rilnav.agents.dqn.dqn import (DQNGroup, DQNRun, Member, dqn_metrics, stacked, td_losses,
                                    train_dqn_group)
-from rilnav.agents.dqn.replay import demonstration_transitions
+from rilnav.agents.dqn.replay import demonstration_metrics, demonstration_transitions
 from rilnav.checks import require_numbers
 from rilnav.env.symmetry import Symmetries
 from rilnav.memory import Need
@@ -99,8 +99,7 @@ def train_group(requests: list[TrainRequest]) -> list[SQILPolicy]:
     trained = train_dqn_group(world, dqn, members, device, group=group, update=update)
     policies = []
     for request, columns, (network, log) in zip(requests, demos, trained, strict=True):
-        metrics = {**dqn_metrics(log), "demonstrations": request.demos.n_episodes,
-                   "demonstration_transitions": int(len(columns[1]))}
+        metrics = {**dqn_metrics(log), **demonstration_metrics(request.demos, columns)}
         policy = SQILPolicy(network, world, config.to_dict(), request.seed, metrics, device=device)
         if dqn.check_learning:
             check_beats_random(policy, world, request.seed, f"SQIL ({log.episodes} episodes, {log.updates} updates)",
