@@ -30,6 +30,7 @@ class Reporter:
         self.shared, self.key = shared, key
         self._last = 0.0
         self._learner: str | None = None
+        self._budget: int | None = None
         self._started = time.time()
 
     def __getstate__(self) -> dict:
