@@ -46,10 +46,10 @@ def comparable(rows):
     return [tuple(row[key] for key in COMPARED) for row in rows]
 
 
-@pytest.mark.parametrize("axis, budgets", [("episodes", (12, 30)), ("updates", (40, 100))])
+@pytest.mark.parametrize("axis, budgets", [("episodes", (12, 30)), ("updates", (40, 100)), ("transitions", (90, 200))])
 def test_a_learning_curve_snapshot_is_the_network_trained_from_scratch_with_that_budget(axis, budgets):
     curve = Snapshots(axis, budgets)
-    field = "episodes" if axis == "episodes" else "iterations"
+    field = {"episodes": "episodes", "updates": "iterations", "transitions": "env_steps"}[axis]
     common = {"learning_starts": 64, "batch_size": 16, "num_envs": 4, "episodes": None, "iterations": None}
     train_dqn(SMALL, DQNConfig(**{**common, field: max(budgets)}), seed=3, snapshots=curve)
     assert sorted(curve.taken) == list(budgets)

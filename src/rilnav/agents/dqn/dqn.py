@@ -82,19 +82,24 @@ class TrainingLog:
     seconds: float = 0.0
 
 
+AXES = ("episodes", "updates", "transitions")
+"""What a `Snapshots` budget counts: finished episodes, gradient updates, or env transitions (`TrainingLog`)."""
+
+
 @dataclass
 class Snapshots:
     """Copies of the network taken during one run, for learning curves: for each budget in `at`, the network at
-    the moment a run with that budget (`axis` "episodes" or "updates") would have stopped, so a snapshot is
-    bit-identical to training from scratch with that budget (no schedule depends on the total budget)."""
+    the moment a run with that budget (`axis` "episodes", "updates" or "transitions": env steps) would have
+    stopped, so a snapshot is bit-identical to training from scratch with that budget (no schedule depends on
+    the total budget)."""
 
     axis: str
     at: tuple[int, ...]
     taken: dict[int, tuple[dict[str, torch.Tensor], TrainingLog]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.axis not in ("episodes", "updates"):
-            raise ValueError(f"axis={self.axis!r} is unknown: allowed 'episodes' or 'updates'")
+        if self.axis not in AXES:
+            raise ValueError(f"axis={self.axis!r} is unknown: allowed {', '.join(map(repr, AXES))}")
 
     def observe(self, log: TrainingLog, network: Callable[[], nn.Module], seconds: float) -> None:
         """Take the copies due at this point of the run (`network()` gives the network as it is now)."""
@@ -290,7 +295,7 @@ def run_group(group: DQNGroup, members: list[Member], update: Update | None = No
         for index in np.flatnonzero(playing):
             run, member = runs[index], members[index]
             run.log.seconds = clock.seconds(index)
-            if member.snapshots is not None and member.snapshots.axis == "episodes":
+            if member.snapshots is not None and member.snapshots.axis in ("episodes", "transitions"):
                 member.snapshots.observe(run.log, lambda: run.q_net, run.log.seconds)
             if member.on_step is not None:
                 member.on_step(run)
