@@ -29,6 +29,9 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--updates", type=int,
                          help="cap on every DQN's gradient updates (training stops at whichever of it and --episodes "
                               "comes first; default: none)")
+    compare.add_argument("--env-steps", type=int,
+                         help="every DQN's env transitions, the same for every online learner (without --episodes "
+                              "it is the budget; with it, whichever comes first)")
     compare.add_argument("--num-demos", type=int, help="expert demonstrations for IL (default 2000; --quick: 300)")
     compare.add_argument("--test-maps", type=int, default=500, help="fixed test maps (default 500)")
     compare.add_argument("--variant", choices=VARIANTS, help="RIL variant (default: the better measured)")
@@ -56,11 +59,13 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_compare_command(args: argparse.Namespace) -> int:
-    given = {name: getattr(args, name) for name in ("seeds", "episodes", "updates", "num_demos")
+    given = {name: getattr(args, name) for name in ("seeds", "episodes", "updates", "env_steps", "num_demos")
              if getattr(args, name) is not None}
     for name, value in given.items():
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
+    if args.env_steps is not None and args.episodes is None:
+        given["episodes"] = None
     extra = {"test_maps": args.test_maps, "variant": args.variant, "workers": args.workers,
              "small_validation": args.small_validation, "check_learning": not args.no_learning_check,
              "gate_study": args.gate_study,
@@ -75,7 +80,9 @@ def run_compare_command(args: argparse.Namespace) -> int:
     check_writable(out / "compare.json")
 
     torch.set_num_threads(1)
-    print(f"rilnav compare: {config.seeds} seed(s), RL {config.episodes} episodes, IL {config.num_demos} "
+    budget = ", ".join(f"{value} {name}" for name, value in (("episodes", config.episodes), ("updates", config.updates),
+                                                             ("env steps", config.env_steps)) if value is not None)
+    print(f"rilnav compare: {config.seeds} seed(s), RL {budget}, IL {config.num_demos} "
           f"demonstrations, {config.test_maps} test maps", file=sys.stderr)
 
     with Board(sys.stderr) if not args.no_progress else nullcontext() as board:

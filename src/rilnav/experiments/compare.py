@@ -84,11 +84,14 @@ class CompareConfig:
 
     seeds: int = 5
     """Training seeds (each trains RL, IL and RIL on its own training maps and demonstrations)."""
-    episodes: int = 1000
-    """RL training episodes (RL alone and RIL's RL part)."""
+    episodes: int | None = 1000
+    """RL training episodes (RL alone and RIL's RL part); None: no episode limit (`updates` or `env_steps` is)."""
     updates: int | None = None
     """A cap on the gradient updates of every DQN (RL and the DQN of each hybrid): training stops at whichever of
-    `episodes` and `updates` comes first. None: episodes only."""
+    `episodes`, `updates` and `env_steps` comes first. None: no cap."""
+    env_steps: int | None = None
+    """A cap on the env transitions every DQN collects, whichever of the three comes first: the same experience for
+    every online learner, whatever its replay ratio. None: no cap."""
     num_demos: int = 2000
     """Expert demonstrations (IL alone and RIL's IL part)."""
     test_maps: int = 500
@@ -116,8 +119,9 @@ class CompareConfig:
     `rilnav.agents.base.overrides`), applied to every learner's config."""
 
     def __post_init__(self) -> None:
-        require_ints(self, ("episodes",))
-        require_ints(self, ("updates",), optional=True)
+        require_ints(self, ("episodes", "updates", "env_steps"), optional=True)
+        if self.episodes is None and self.updates is None and self.env_steps is None:
+            raise ValueError("give a budget: episodes, updates or env_steps")
         require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)  # dataset seeds 0 .. seeds - 1
         require_ints(self, ("test_maps",), high=RANGE_SIZE)
         require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)  # one dataset's training maps
@@ -147,7 +151,7 @@ def ril_config(config: CompareConfig):
     """RIL's config in a comparison: these budgets, and the small validation budgets with `quick` or
     `small_validation`."""
     ril = RILConfig(variant=config.variant or DEFAULT_VARIANT,
-                    dqn=DQNConfig(episodes=config.episodes, iterations=config.updates,
+                    dqn=DQNConfig(episodes=config.episodes, iterations=config.updates, env_steps=config.env_steps,
                                    check_learning=config.check_learning),
                     bc=BCConfig(check_learning=config.check_learning))
     if config.quick:

@@ -35,8 +35,8 @@ from rilnav.experiments.store import ResultsStore, StoreError
 from rilnav.expert.collect import file_demonstrations
 from rilnav.policy import RandomPolicy
 from rilnav.seeds import DATASET_STRIDE, MAX_DATASET_SEED, RANGE_SIZE
-from rilnav.worlds import World, catalog
-from rilnav.worlds.catalog import NamedWorld
+from rilnav.worlds import catalog
+from rilnav.worlds.catalog import NamedWorld, WorldBudget
 from rilnav.worlds.gym_adapter import GymWorld
 
 PREFIX = "suite:"
@@ -103,9 +103,17 @@ class SuiteConfig:
         DQN it shares with the others (fine-tuning, DAgger rounds, the gate fit) stays small too; without the cap,
         only where the world is a Python Gymnasium env (slow to play)."""
         small = self.updates is not None or isinstance(named.world, GymWorld)
-        return CompareConfig(seeds=self.seeds, episodes=self.episodes, updates=self.updates, num_demos=self.num_demos,
-                             test_maps=self.test_maps, quick=self.quick, check_learning=False, algos=tuple(algos),
-                             small_validation=small, hyper_parameters=named.algorithm)
+        return CompareConfig(seeds=self.seeds, **self.budgets(named), test_maps=self.test_maps, quick=self.quick,
+                             check_learning=False, algos=tuple(algos), small_validation=small,
+                             hyper_parameters=named.algorithm)
+
+    def budgets(self, named: NamedWorld) -> dict[str, int | None]:
+        """The comparison's budgets in `named`: its file's `[budget]` where it has one (its env steps in place of
+        the episodes and the update cap), else these; `--quick` keeps its own everywhere."""
+        budget = named.budget if not self.quick else WorldBudget()
+        steps = {"episodes": None, "updates": None, "env_steps": budget.env_steps} if budget.env_steps else \
+            {"episodes": self.episodes, "updates": self.updates}
+        return {**steps, "num_demos": budget.demonstrations or self.num_demos}
 
     def identity(self, named: NamedWorld) -> dict:
         """What a world's rows depend on (not the algorithms or seeds, which a resume may add to)."""
@@ -151,10 +159,13 @@ def _closure(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(name for name in algorithms() if name in wanted)
 
 
-def environment_key(world: World) -> str:
-    """A world's identity without its demonstrator: worlds with the same key give a learner that takes no
-    demonstrations the same training (RL's rows are identical in `rooms` and `rooms-blind`), so it is trained once."""
-    return json.dumps(world.environment(), sort_keys=True)
+def training_key(named: NamedWorld) -> str:
+    """What a learner without demonstrations trains on in `named`: its environment without its demonstrator, its
+    hyper-parameters and its budget. Worlds with one key are one training group: a learner that takes no
+    demonstrations gives them the same training (RL's rows are identical in `rooms` and `rooms-blind`), so it is
+    trained once."""
+    return json.dumps({"environment": named.world.environment(), "algorithm": named.algorithm,
+                       "budget": named.budget.to_dict()}, sort_keys=True)
 
 
 def _demonstration_free(names: Sequence[str]) -> tuple[str, ...]:
@@ -244,7 +255,7 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
             tasks.append((run_reference_task, (named, config, missing)))
     groups: dict[str, list[NamedWorld]] = {}
     for named in worlds:
-        groups.setdefault(environment_key(named.world), []).append(named)
+        groups.setdefault(training_key(named), []).append(named)
     for group in sorted(groups.values(), key=_expected_cost, reverse=True):
         by_missing: dict[str, tuple[dict, list[int]]] = {}  # seeds that miss the same cells train together
         for seed in range(config.seeds):

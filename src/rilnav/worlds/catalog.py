@@ -19,23 +19,58 @@ Optional, with any of them:
   docs/cli.md, "Hyper-parameters"; checked against the learners' configs by `rilnav.agents.base.overrides`);
 - `reference_env = "ID"` beside `env`: another env of the same rules (MiniGrid's own, where `env` is rilnav's
   native Dynamic-Obstacles), on which the suite also evaluates every learner once, as the record that the two
-  agree.
+  agree;
+- `[budget]`: the suite's training budget in this world (`WorldBudget`): `env_steps` for every DQN of the
+  online learners, in place of the suite's episodes and update cap, and `demonstrations` for the learners that
+  take them. A transfer world without its own takes its training world's.
 """
 
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from rilnav import worlds
 from rilnav.env.config import GridNavConfig
+from rilnav.seeds import DATASET_STRIDE
 from rilnav.worlds.base import DEMONSTRATOR_FIELDS, DemonstrationsFile, World, WorldError
 
 _KEYS = {"description", "expert_success", "order", "world", "env", "env_kwargs", "train", "test", "demonstrations",
-         "algorithm", "reference_env"}
+         "algorithm", "reference_env", "budget"}
+
+
+@dataclass(frozen=True)
+class WorldBudget:
+    """A world's own training budget in the suite (its file's `[budget]`); None: the suite's."""
+
+    env_steps: int | None = None
+    """Env transitions of every DQN (RL's, and each hybrid's): the same experience for every online learner,
+    whatever its replay ratio or episode length."""
+    demonstrations: int | None = None
+    """Demonstrations for IL and the hybrids that take them."""
+
+    def __bool__(self) -> bool:
+        return self.env_steps is not None or self.demonstrations is not None
+
+    def to_dict(self) -> dict[str, int]:
+        return {key: value for key, value in asdict(self).items() if value is not None}
+
+    @classmethod
+    def parse(cls, table: Any, label: str) -> WorldBudget:
+        """A `[budget]` table; a wrong key or value is a `WorldError` naming it."""
+        if not isinstance(table, dict):
+            raise WorldError(f"{label}: [budget] must be a table, e.g. [budget] env_steps = 50000")
+        allowed = [item.name for item in fields(cls)]
+        for key, value in table.items():
+            if key not in allowed:
+                raise WorldError(f"{label}: [budget] {key} is unknown: allowed {', '.join(allowed)}")
+            high = DATASET_STRIDE if key == "demonstrations" else None
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1 or (high and value > high):
+                raise WorldError(f"{label}: [budget] {key}={value!r} must be an integer in 1..{high or 'any'}")
+        return cls(**table)
 
 
 @dataclass(frozen=True)
@@ -53,6 +88,8 @@ class NamedWorld:
     """The learners' hyper-parameters in this world (`[algorithm]`, by section), as written."""
     reference: World | None = None
     """Another env of the same rules (`reference_env`, e.g. MiniGrid's own), where the suite also evaluates."""
+    budget: WorldBudget = field(default_factory=WorldBudget)
+    """Its own training budget in the suite (`[budget]`); empty: the suite's."""
 
     @property
     def is_transfer(self) -> bool:
@@ -67,6 +104,8 @@ class NamedWorld:
         identity = {"name": self.name, "train": described(self.world), "test": described(self.test_world)}
         if self.algorithm:
             identity["algorithm"] = self.algorithm
+        if self.budget:
+            identity["budget"] = self.budget.to_dict()
         return identity
 
 
@@ -128,6 +167,7 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...], folder: 
     algorithm = data.get("algorithm", {})
     if not isinstance(algorithm, dict) or not all(isinstance(table, dict) for table in algorithm.values()):
         raise WorldError(f"{label}: [algorithm] must hold tables by section, e.g. [algorithm.dqn] gamma = 0.99")
+    budget = WorldBudget.parse(data.get("budget", {}), label)
     if "train" in data:
         parts = []
         for key in ("train", "test"):
@@ -137,14 +177,15 @@ def _parse(name: str, data: dict[str, Any], resolving: tuple[str, ...], folder: 
             parts.append(_shipped(other, (*resolving, other)))
         if any(part.is_transfer for part in parts):
             raise WorldError(f"{label}: train and test must name worlds that are not transfer worlds themselves")
-        return NamedWorld(name, description, parts[0].world, parts[1].world, expert, algorithm)
+        return NamedWorld(name, description, parts[0].world, parts[1].world, expert, algorithm,
+                          budget=budget or parts[0].budget)
     world = _env_world(label, data["env"], data.get("env_kwargs", {})) if "env" in data else \
         _grid_world(label, data["world"])
     if "demonstrations" in data:
         world = _with_file(label, world, data["demonstrations"], _named_folder() if folder is None else folder)
     reference = _env_world(label, data["reference_env"], data.get("env_kwargs", {})) if "reference_env" in data \
         else None
-    return NamedWorld(name, description, world, world, expert, algorithm, reference)
+    return NamedWorld(name, description, world, world, expert, algorithm, reference, budget)
 
 
 def _with_file(label: str, world: World, path: Any, folder: Any) -> World:
