@@ -19,9 +19,10 @@ of env steps, so its checkpoints too are runs stopped there, as rilnav's are. Tr
 checkpoint evaluations. Runs share the machine `--workers` at a time, so the seconds are comparable within one
 run of this script, not as a speed benchmark.
 
-    .venv/bin/python benchmarks/sb3_reference.py [--worlds default rooms minigrid-8x8 minigrid-16x16]
-        [--seeds 0 1 2] [--checkpoints 10000 20000 40000] [--test-maps 500] [--configs ...] [--workers 2]
+    .venv/bin/python benchmarks/sb3_reference.py [--worlds default minigrid-8x8 minigrid-16x16]
+        [--seeds 0 1 2] [--checkpoints 5000 10000 20000 40000] [--test-maps 500] [--configs ...] [--workers 2]
         [--json OUT] [--plot OUT.png]
+    .venv/bin/python benchmarks/sb3_reference.py --configs --variant g99:gamma=0.99 ...   # rilnav variants only
     .venv/bin/python benchmarks/sb3_reference.py --replot RUN.json --plot OUT.png   # the figure of an earlier run
 """
 
@@ -138,9 +139,11 @@ class Task:
     world: str
     seed: int
     learner: str
-    """"rilnav", or "sb3:NAME" for `SB3_CONFIGS[NAME]`."""
+    """"rilnav", "rilnav:NAME" for a `--variant`, or "sb3:NAME" for `SB3_CONFIGS[NAME]`."""
     checkpoints: tuple[int, ...]
     test_maps: int
+    settings: tuple[str, ...] = ()
+    """A variant's `--set`-style DQN settings (FIELD=VALUE), over the world file's."""
 
 
 def _test(named, task: Task, policy) -> dict:
@@ -150,7 +153,8 @@ def _test(named, task: Task, policy) -> dict:
 def run_rilnav(named, task: Task) -> list[dict]:
     world = named.world
     config = DQNConfig(episodes=None, env_steps=max(task.checkpoints), check_learning=False)
-    config = Overrides.from_table(named.algorithm, f"{named.name}'s [algorithm]").apply("rl", config)
+    overrides = Overrides.from_table(named.algorithm, f"{named.name}'s [algorithm]")
+    config = overrides.merged(Overrides.from_settings(task.settings, "rl")).apply("rl", config)
     snapshots = Snapshots("transitions", task.checkpoints)
     train_dqn(world, config, seed=task.seed, snapshots=snapshots)
     points = []
@@ -202,7 +206,7 @@ def run_task(task: Task) -> tuple[Task, list[dict], float]:
     torch.set_num_threads(1)
     named = catalog.get(task.world)
     clock = time.perf_counter()
-    points = run_rilnav(named, task) if task.learner == RILNAV else run_sb3(named, task)
+    points = run_rilnav(named, task) if task.learner.split(":")[0] == RILNAV else run_sb3(named, task)
     return task, points, time.perf_counter() - clock
 
 
@@ -225,30 +229,41 @@ def report(world: str, runs: dict[tuple[str, int], list[dict]], seeds: list[int]
     learners = sorted({learner for learner, _ in runs})
     mean = {learner: [statistics.mean(success(runs[learner, seed])[k] for seed in seeds)
                       for k in range(len(checkpoints))] for learner in learners}
-    sb3 = [learner for learner in learners if learner != RILNAV]
-    best = max(sb3, key=lambda learner: mean[learner][-1])
-    print(f"\n### {world} (seeds {seeds}; success on the same test maps; SB3's best configuration: {best})\n")
-    print("| env steps | rilnav DQN | " + " | ".join(f"SB3 {name.split(':')[1]}" for name in sb3)
-          + " | rilnav - SB3 best, paired [95% CI] |")
-    print("|---:" * (len(sb3) + 3) + "|")
-    differences = []
+    sb3 = [learner for learner in learners if learner.startswith("sb3:")]
+    ours = [RILNAV, *(learner for learner in learners if learner.startswith(RILNAV + ":"))]
+    # rilnav's DQN against SB3's best configuration; without SB3 runs, each variant against rilnav's defaults
+    best = max(sb3, key=lambda learner: mean[learner][-1]) if sb3 else RILNAV
+    pairs = [(RILNAV, best)] if sb3 else [(variant, RILNAV) for variant in ours[1:]]
+    shown = ours + sb3
+    against = f"; SB3's best configuration: {best}" if sb3 else ""
+    print(f"\n### {world} (seeds {seeds}; success on the same test maps{against})\n")
+    print("| env steps | " + " | ".join(shown) + " | " + " | ".join(f"{a} - {b}, paired [95% CI]" for a, b in pairs)
+          + " |")
+    print("|---:" * (len(shown) + len(pairs) + 1) + "|")
+    differences: dict[str, list] = {f"{a} - {b}": [] for a, b in pairs}
     for k, steps in enumerate(checkpoints):
-        ours = score_table([runs[RILNAV, seed][k]["outcomes"] for seed in seeds], "success_rate")
-        theirs = score_table([runs[best, seed][k]["outcomes"] for seed in seeds], "success_rate")
-        difference = paired_difference(ours, theirs, "success_rate")
-        differences.append(difference.to_dict())
-        interval = ("" if difference.ci_low is None else
-                    f" [{difference.ci_low:+.3f}, {difference.ci_high:+.3f}] {difference.verdict}")
-        print(f"| {steps:,} | {mean[RILNAV][k]:.3f} | " + " | ".join(f"{mean[name][k]:.3f}" for name in sb3)
-              + f" | {difference.difference:+.3f}{interval} |")
+        cells = []
+        for a, b in pairs:
+            tables = [score_table([runs[name, seed][k]["outcomes"] for seed in seeds], "success_rate")
+                      for name in (a, b)]
+            difference = paired_difference(*tables, "success_rate")
+            differences[f"{a} - {b}"].append(difference.to_dict())
+            interval = ("" if difference.ci_low is None else
+                        f" [{difference.ci_low:+.3f}, {difference.ci_high:+.3f}] {difference.verdict}")
+            cells.append(f"{difference.difference:+.3f}{interval}")
+        print(f"| {steps:,} | " + " | ".join(f"{mean[name][k]:.3f}" for name in shown) + " | " + " | ".join(cells)
+              + " |")
+    if not sb3:
+        per_seed = {learner: [success(runs[learner, seed]) for seed in seeds] for learner in learners}
+        return {"mean_success": mean, "paired": differences, "per_seed_success": per_seed}
     level = mean[best][-1]
     if level == 0:
         print("- SB3's final success is 0: no time to quality")
         level = float("inf")
     times = {learner: [first_reaching(runs[learner, seed], level) for seed in seeds] for learner in (RILNAV, best)}
     for learner, values in times.items():
-        shown = ", ".join("-" if t is None else f"{t:.0f}" for t in values)
-        print(f"- {learner}: training seconds to SB3's final success {level:.3f}, per seed: {shown}")
+        listed = ", ".join("-" if t is None else f"{t:.0f}" for t in values)
+        print(f"- {learner}: training seconds to SB3's final success {level:.3f}, per seed: {listed}")
     per_seed = {learner: [success(runs[learner, seed]) for seed in seeds] for learner in learners}
     return {"mean_success": mean, "best_sb3": best, "paired": differences, "seconds_to_sb3_final": times,
             "per_seed_success": per_seed,
@@ -270,7 +285,8 @@ def plot(document: dict, path: str) -> None:
         others = iter(("C0", "C1", "C2", "C4", "C5", "C6"))
         for learner, curve in sorted(figures["mean_success"].items()):
             colour = "black" if learner == RILNAV else next(others)
-            name = "rilnav DQN" if learner == RILNAV else f"SB3 {learner.split(':', 1)[1]}"
+            kind, _, variant = learner.partition(":")
+            name = "rilnav DQN" if learner == RILNAV else f"{'SB3' if kind == 'sb3' else 'rilnav'} {variant}"
             axis.plot(steps, curve, marker="o", color=colour, linewidth=2 if learner == RILNAV else 1.2, label=name)
             for seed_curve in figures["per_seed_success"][learner]:
                 axis.plot(steps, seed_curve, color=colour, linewidth=0.5, alpha=0.35)
@@ -289,11 +305,14 @@ def plot(document: dict, path: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--worlds", nargs="+", default=["default", "rooms", "minigrid-8x8", "minigrid-16x16"])
+    parser.add_argument("--worlds", nargs="+", default=["default", "minigrid-8x8", "minigrid-16x16"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--checkpoints", nargs="+", type=int, default=[10_000, 20_000, 40_000])
+    parser.add_argument("--checkpoints", nargs="+", type=int, default=[5_000, 10_000, 20_000, 40_000])
     parser.add_argument("--test-maps", type=int, default=500)
-    parser.add_argument("--configs", nargs="+", default=list(SB3_CONFIGS), choices=list(SB3_CONFIGS))
+    parser.add_argument("--configs", nargs="*", default=list(SB3_CONFIGS), choices=list(SB3_CONFIGS),
+                        help="SB3's configurations (none: rilnav's variants against its defaults only)")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME:FIELD=VALUE[,FIELD=VALUE]",
+                        help="also rilnav's DQN with these settings (e.g. g99:gamma=0.99), as rilnav:NAME")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", help="write every curve and the tables' figures here")
     parser.add_argument("--plot", help="draw the learning curves here (PNG)")
@@ -304,10 +323,13 @@ def main() -> None:
             plot(json.load(source), args.plot)
         return
     checkpoints = tuple(sorted(set(args.checkpoints)))
-    learners = [RILNAV, *(f"sb3:{name}" for name in args.configs)]
-    tasks = [Task(world, seed, learner, checkpoints, args.test_maps)
-             for world in args.worlds for learner in learners for seed in args.seeds]
-    tasks.sort(key=lambda task: task.learner != RILNAV)  # rilnav's runs are the dearest: first
+    variants = {name: tuple(settings.split(",")) for name, _, settings in
+                (text.partition(":") for text in args.variant)}
+    learners = [(RILNAV, ()), *((f"{RILNAV}:{name}", settings) for name, settings in variants.items()),
+                *((f"sb3:{name}", ()) for name in args.configs)]
+    tasks = [Task(world, seed, learner, checkpoints, args.test_maps, settings)
+             for world in args.worlds for learner, settings in learners for seed in args.seeds]
+    tasks.sort(key=lambda task: not task.learner.startswith(RILNAV))  # rilnav's runs are the dearest: first
     runs: dict[str, dict] = {world: {} for world in args.worlds}
     clock = time.perf_counter()
     with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
