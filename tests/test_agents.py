@@ -190,3 +190,27 @@ def test_rilnav_train_returns_policies_that_act_save_and_load(tmp_path):
             rilnav.train("il", EGO, num_demos=10, device="cuda")
         else:
             raise ValueError("cuda available: nothing to check")
+
+
+def test_the_td_target_is_double_dqns_unless_switched_to_the_original_max():
+    from types import SimpleNamespace
+
+    from rilnav.agents.dqn.dqn import td_targets
+
+    online = torch.tensor([[[0.0, 5.0, 1.0]]])  # (seeds, batch, actions): the online net prefers action 1
+    target = torch.tensor([[[3.0, 2.0, 4.0]]])  # the target net values action 1 at 2 and its best (2) at 4
+    learner = SimpleNamespace(online=lambda obs: online, target=lambda obs: target)
+    returns, discounts, obs = torch.tensor([[1.0]]), torch.tensor([[0.5]]), torch.zeros(1, 1, 1)
+    assert td_targets(learner, returns, obs, discounts).item() == 1.0 + 0.5 * 2.0
+    assert td_targets(learner, returns, obs, discounts, double=False).item() == 1.0 + 0.5 * 4.0
+
+
+def test_a_dqn_without_double_q_trains_another_network_from_the_same_seed():
+    common = {"episodes": 40, "learning_starts": 64, "batch_size": 16, "num_envs": 4, "check_learning": False}
+    double, _ = train_dqn(SMALL, DQNConfig(**common), seed=1)
+    original, log = train_dqn(SMALL, DQNConfig(**common, double_q=False), seed=1)
+    assert log.updates > 0
+    assert not all(torch.equal(a, b) for a, b in zip(double.state_dict().values(), original.state_dict().values(),
+                                                      strict=True))
+    with pytest.raises(ValueError, match="double_q"):
+        DQNConfig(double_q="no")

@@ -57,6 +57,9 @@ class DQNConfig(LearnerConfig):
     """Exploration after the decay."""
     epsilon_decay_steps: int = 2_500
     """Env transitions over which epsilon decays linearly (a fixed count, not a share of the budget)."""
+    double_q: bool = True
+    """Double-DQN targets (the online network picks the next action, the target network values it); False: the
+    original DQN's max over the target network, as Stable-Baselines3's DQN does."""
     max_grad_norm: float = 10.0
     """Gradient clipping."""
     augment: bool = True
@@ -74,7 +77,7 @@ class DQNConfig(LearnerConfig):
         require_ints(self, ("num_envs", "batch_size", "buffer_size", "target_update_interval", "epsilon_decay_steps",
                             "n_step"))
         require_ints(self, ("learning_starts",), low=0)
-        require_bools(self, ("augment", "check_learning"))
+        require_bools(self, ("augment", "check_learning", "double_q"))
         if self.target_tau is not None and not (isinstance(self.target_tau, float) and 0 < self.target_tau <= 1):
             raise ValueError(f"target_tau={self.target_tau!r} must be a float in (0, 1] or None")
         require_numbers(self, ("replay_ratio",), 0, 1e3, low_open=True)

@@ -97,7 +97,7 @@ def dqfd_losses(group: DQNGroup, batch: tuple[torch.Tensor, ...], demo_rows: int
     q = q_all.gather(2, actions[..., None]).squeeze(2)
     # Both targets in one pass of each network over the n-step and the 1-step next observations.
     targets = td_targets(learner, torch.cat([returns, one_reward], dim=1), torch.cat([next_obs, one_next], dim=1),
-                         torch.cat([discounts, one_discount], dim=1))
+                         torch.cat([discounts, one_discount], dim=1), config.dqn.double_q)
     rows = q.shape[1]
     n_target, one_target = targets[:, :rows], targets[:, rows:]
     one_step = nn.functional.smooth_l1_loss(q, one_target, reduction="none").mean(dim=1)

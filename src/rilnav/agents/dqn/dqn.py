@@ -490,30 +490,32 @@ def stacked(group: DQNGroup, active: np.ndarray, sample: Callable[[DQNRun], tupl
     return group.mirrors.apply(tensors, which, observation_columns)
 
 
-def td_targets(learner: Learner, returns: torch.Tensor, next_obs: torch.Tensor, discounts: torch.Tensor
-               ) -> torch.Tensor:
-    """Double-DQN targets of every seed: return + discount * Q_target(s', argmax_a Q_online(s', a)), (S, B),
-    without gradients."""
+def td_targets(learner: Learner, returns: torch.Tensor, next_obs: torch.Tensor, discounts: torch.Tensor,
+               double: bool = True) -> torch.Tensor:
+    """TD targets of every seed, (S, B), without gradients: Double DQN's return + discount * Q_target(s',
+    argmax_a Q_online(s', a)), or with `double` off the original DQN's return + discount * max_a Q_target(s', a)."""
     with torch.no_grad():
+        if not double:
+            return returns + discounts * learner.target(next_obs).max(dim=2).values
         next_actions = learner.online(next_obs).argmax(dim=2, keepdim=True)
         return returns + discounts * learner.target(next_obs).gather(2, next_actions).squeeze(2)
 
 
-def td_losses(learner: Learner, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
-    """Each seed's mean Huber loss of Q(s, a) against the Double-DQN target on (obs, actions, returns, next_obs,
-    discounts) columns of shape (S, B, ...): an (S,) tensor."""
+def td_losses(learner: Learner, batch: tuple[torch.Tensor, ...], double: bool = True) -> torch.Tensor:
+    """Each seed's mean Huber loss of Q(s, a) against the TD target (`td_targets`) on (obs, actions, returns,
+    next_obs, discounts) columns of shape (S, B, ...): an (S,) tensor."""
     obs, actions, returns, next_obs, discounts = batch[:5]
-    target = td_targets(learner, returns, next_obs, discounts)
+    target = td_targets(learner, returns, next_obs, discounts, double)
     q = learner.online(obs).gather(2, actions[..., None]).squeeze(2)
     return nn.functional.smooth_l1_loss(q, target, reduction="none").mean(dim=1)
 
 
 def dqn_update(group: DQNGroup, active: np.ndarray, symmetries: Symmetries | None, *, config: DQNConfig
                ) -> np.ndarray:
-    """One Double-DQN gradient step of each active seed on a batch sampled from its replay buffer; returns the
-    Huber losses."""
+    """One DQN gradient step of each active seed on a batch sampled from its replay buffer (Double-DQN targets
+    unless `config.double_q` is off); returns the Huber losses."""
     batch = stacked(group, active, lambda run: run.buffer.sample(config.batch_size, run.rng), symmetries)
-    losses = td_losses(group.learner, batch)
+    losses = td_losses(group.learner, batch, config.double_q)
     group.learner.step(losses, active, config.max_grad_norm)
     return losses.detach().cpu().numpy()
 

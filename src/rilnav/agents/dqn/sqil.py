@@ -77,7 +77,7 @@ def sqil_update(group: DQNGroup, active: np.ndarray, symmetries: Symmetries | No
     def sample(run: DQNRun) -> tuple[np.ndarray, ...]:
         return sqil_batch(run, demos[run.index], config.dqn.batch_size, config.demo_share)
 
-    losses = td_losses(group.learner, stacked(group, active, sample, symmetries))
+    losses = td_losses(group.learner, stacked(group, active, sample, symmetries), config.dqn.double_q)
     group.learner.step(losses, active, config.dqn.max_grad_norm)
     return losses.detach().cpu().numpy()
 
