@@ -11,7 +11,8 @@ map and playing that env's next maps, its observations scaled from the space's b
 scale them. The RL Baselines3 Zoo publishes no DQN hyper-parameters for these worlds: its hyperparams/dqn.yml
 has Atari and the classic-control tasks. So SB3 runs every configuration in `SB3_CONFIGS`, a small search
 stated here:
-- the Zoo's two tuned settings for discrete-action MLP tasks, CartPole-v1 and LunarLander-v3;
+- two of the Zoo's tuned settings for discrete-action MLP tasks, CartPole-v1's and LunarLander-v3's (its
+  Acrobot-v1 settings are LunarLander's; MountainCar-v0's were left out to save time);
 - rilnav's own settings translated to SB3, at rilnav's replay ratio 2 and at SB3's usual 0.25.
 SB3's reference on a world is the configuration with the best mean success at the last checkpoint, chosen on
 the test maps themselves, so the search favours SB3. Every configuration's epsilon decays over a fixed count
@@ -44,6 +45,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from rilnav.agents.base.networks import QNetwork, input_scale
+from rilnav.agents.base.policies import DQNPolicy
 from rilnav.agents.base.overrides import Overrides
 from rilnav.agents.dqn.config import DQNConfig
 from rilnav.agents.dqn.dqn import Snapshots, train_dqn
@@ -122,16 +124,15 @@ class WorldVecEnv(VecEnv):
         return [False]
 
 
-class Greedy:
-    """argmax of a Q-network as a rilnav policy."""
+class SB3Greedy:
+    """SB3's Q-network, greedy, as a rilnav policy: it sees observations as its training env showed them."""
 
-    def __init__(self, q_values, scale: np.ndarray | None = None) -> None:
-        self.q_values, self.scale = q_values, scale
+    def __init__(self, model: DQN, env: WorldVecEnv) -> None:
+        self.model, self.env = model, env
 
     def act(self, observations: np.ndarray) -> np.ndarray:
-        obs = observations.astype(np.float32) * self.scale if self.scale is not None else observations
         with torch.no_grad():
-            return self.q_values(torch.as_tensor(obs)).argmax(dim=1).numpy()
+            return self.model.q_net(torch.as_tensor(self.env._seen(observations))).argmax(dim=1).numpy()
 
 
 @dataclass(frozen=True)
@@ -162,18 +163,18 @@ def run_rilnav(named, task: Task) -> list[dict]:
         state, log = snapshots.taken[budget]
         network = QNetwork(world, config.hidden)
         network.load_state_dict(state)
-        network.eval()
+        policy = DQNPolicy(network, world, config.to_dict(), task.seed)
         points.append({"env_steps": budget, "transitions": log.transitions, "seconds": log.seconds,
-                       "outcomes": _test(named, task, Greedy(network))})
+                       "outcomes": _test(named, task, policy)})
     return points
 
 
 class _Checkpoints(BaseCallback):
     """Evaluates the model at each env-step checkpoint, its clock paused meanwhile."""
 
-    def __init__(self, named, task: Task, scale: np.ndarray | None) -> None:
+    def __init__(self, named, task: Task, env: WorldVecEnv) -> None:
         super().__init__()
-        self.named, self.task, self.scale = named, task, scale
+        self.named, self.task, self.env = named, task, env
         self.points: list[dict] = []
         self.start, self.paused = time.perf_counter(), 0.0
 
@@ -182,7 +183,7 @@ class _Checkpoints(BaseCallback):
         if self.num_timesteps >= due:
             seconds = time.perf_counter() - self.start - self.paused
             began = time.perf_counter()
-            outcomes = _test(self.named, self.task, Greedy(self.model.q_net, self.scale))
+            outcomes = _test(self.named, self.task, SB3Greedy(self.model, self.env))
             self.paused += time.perf_counter() - began
             self.points.append({"env_steps": due, "transitions": self.num_timesteps, "seconds": seconds,
                                 "outcomes": outcomes})
@@ -197,7 +198,7 @@ def run_sb3(named, task: Task) -> list[dict]:
     model = DQN("MlpPolicy", env, exploration_initial_eps=1.0, exploration_fraction=min(decay / steps, 1.0),
                 max_grad_norm=10, policy_kwargs={"net_arch": arch}, seed=task.seed, device="cpu", verbose=0,
                 **settings)
-    callback = _Checkpoints(named, task, env.scale)  # the test maps' observations scaled as training's
+    callback = _Checkpoints(named, task, env)
     model.learn(total_timesteps=steps + 1, callback=callback)
     return callback.points
 

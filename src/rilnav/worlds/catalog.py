@@ -69,7 +69,8 @@ class WorldBudget:
                 raise WorldError(f"{label}: [budget] {key} is unknown: allowed {', '.join(allowed)}")
             high = DATASET_STRIDE if key == "demonstrations" else None
             if isinstance(value, bool) or not isinstance(value, int) or value < 1 or (high and value > high):
-                raise WorldError(f"{label}: [budget] {key}={value!r} must be an integer in 1..{high or 'any'}")
+                allowed = f"in 1..{high}" if high else ">= 1"
+                raise WorldError(f"{label}: [budget] {key}={value!r} must be an integer {allowed}")
         return cls(**table)
 
 
