@@ -4,7 +4,8 @@ took to reach SB3's final success.
 
 rilnav's DQN runs with its defaults and the world file's `[algorithm]` settings (what the suite trains), one
 seed alone on one core, as `rilnav train rl` does. Its curve comes from one run per seed: `Snapshots` on env
-steps, each point bit-identical to a run stopped at that budget.
+steps, each point bit-identical to a run stopped at that budget (with `exploration_fraction`, whose schedule
+depends on the budget, a run of its own for each checkpoint).
 
 SB3's DQN runs on the same world's own env: one env (SB3's usual setup), started on the seed's first training
 map and playing that env's next maps, its observations scaled from the space's bounds as rilnav's networks
@@ -35,7 +36,7 @@ import multiprocessing
 import statistics
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -157,7 +158,12 @@ def run_rilnav(named, task: Task) -> list[dict]:
     overrides = Overrides.from_table(named.algorithm, f"{named.name}'s [algorithm]")
     config = overrides.merged(Overrides.from_settings(task.settings, "rl")).apply("rl", config)
     snapshots = Snapshots("transitions", task.checkpoints)
-    train_dqn(world, config, seed=task.seed, snapshots=snapshots)
+    if config.exploration_fraction is None:
+        train_dqn(world, config, seed=task.seed, snapshots=snapshots)
+    else:  # epsilon's schedule is a share of the budget: a run of its own for each checkpoint
+        for budget in task.checkpoints:
+            network, log = train_dqn(world, replace(config, env_steps=budget), seed=task.seed)
+            snapshots.taken[budget] = network.state_dict(), log
     points = []
     for budget in task.checkpoints:
         state, log = snapshots.taken[budget]

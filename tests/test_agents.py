@@ -1,6 +1,8 @@
 """Learning modules: DQN learns, tabular Q-learning finds the shortest path, BC imitates the expert,
 training is reproducible, configs are validated."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -55,6 +57,35 @@ def test_epsilon_decays_over_a_fixed_number_of_transitions():
     config = DQNConfig(epsilon_start=1.0, epsilon_end=0.1, epsilon_decay_steps=100)
     assert epsilon_at(config, 0) == 1.0 and epsilon_at(config, 50) == pytest.approx(0.55)
     assert epsilon_at(config, 100) == pytest.approx(0.1) and epsilon_at(config, 10_000) == pytest.approx(0.1)
+
+
+def test_exploration_fraction_decays_epsilon_over_that_share_of_the_env_step_budget():
+    config = DQNConfig(episodes=None, env_steps=1_000, exploration_fraction=0.2, epsilon_end=0.1,
+                       epsilon_decay_steps=10)  # the fraction takes the place of the fixed count
+    assert epsilon_at(config, 100) == pytest.approx(0.55) and epsilon_at(config, 200) == pytest.approx(0.1)
+    assert epsilon_at(replace(config, env_steps=4_000), 400) == pytest.approx(0.55)  # it scales with the budget
+    with pytest.raises(ValueError, match="exploration_fraction=0.2 is a share of the env_steps budget"):
+        DQNConfig(exploration_fraction=0.2)
+    for bad in (0.0, 1.5, "0.1"):
+        with pytest.raises(ValueError, match=r"exploration_fraction=.* must be a number in \(0, 1\]"):
+            DQNConfig(env_steps=100, exploration_fraction=bad)
+
+
+def test_snapshots_refuse_a_schedule_that_depends_on_the_budget():
+    from rilnav.agents.dqn.dqn import Snapshots
+
+    config = DQNConfig(episodes=None, env_steps=200, exploration_fraction=0.5, learning_starts=50, batch_size=16)
+    with pytest.raises(ValueError, match="snapshots need a schedule that does not depend on the total budget"):
+        train_dqn(SMALL, config, seed=0, snapshots=Snapshots("transitions", (100, 200)))
+
+
+def test_rils_fine_tuning_keeps_its_constant_epsilon_under_an_exploration_fraction():
+    from rilnav.agents.ril.ril import RILConfig, fine_tuning
+
+    dqn = DQNConfig(episodes=None, env_steps=5_000, exploration_fraction=0.25)
+    tuned = fine_tuning(RILConfig(dqn=dqn))
+    assert tuned.env_steps is None and tuned.exploration_fraction is None
+    assert epsilon_at(tuned, 0) == epsilon_at(tuned, 10_000) == RILConfig().fine_tune_epsilon
 
 
 @pytest.mark.parametrize("fields, name", [({"episodes": 0}, "episodes"), ({"episodes": None}, "budget"),

@@ -273,11 +273,11 @@ def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
     """The hashes of the paper's sweeps (and --quick's), which naming the paper's algorithms must not change: a
     database of a default sweep must stay resumable. (They change where the rows do: with RIL's default gate fit,
     with the networks' width as a config field and seeds trained together, and with DQN's env-step budget, so an
-    older database is rightly refused; and with DQN's `double_q` switch, whose default keeps the rows, in the same
-    unreleased version.)"""
+    older database is rightly refused; and with DQN's `double_q` switch and `exploration_fraction`, whose defaults keep
+    the rows, in the same unreleased version.)"""
     world = GridNavConfig()
-    before = {"episodes": ("d4cb7c7489864e30", "9bef3c32dc9289f5"),
-              "iterations": ("e4b6da7d382dc8f5", "b898d192362a2a7a"), "demos": ("183fadeee6b9f48b", "e0ffff80b4567b6f")}
+    before = {"episodes": ("5d696a4f6ca27d88", "d7bc52954b150905"),
+              "iterations": ("4da0b97682da7e1a", "18a77bbb42166c8b"), "demos": ("7292781e29cff095", "5b84292d261816ad")}
     for sweep, (paper, quick) in before.items():
         assert "algos" not in SweepConfig(sweep).identity(world)
         assert SweepConfig(sweep).config_hash(world) == paper

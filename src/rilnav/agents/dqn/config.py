@@ -57,6 +57,10 @@ class DQNConfig(LearnerConfig):
     """Exploration after the decay."""
     epsilon_decay_steps: int = 2_500
     """Env transitions over which epsilon decays linearly (a fixed count, not a share of the budget)."""
+    exploration_fraction: float | None = None
+    """If set, epsilon decays over this share of the `env_steps` budget instead (as Stable-Baselines3's
+    `exploration_fraction`), so exploration scales with the budget; needs `env_steps`. Such a run is no prefix
+    of a longer one, so `Snapshots` (learning curves from one run) refuse it."""
     double_q: bool = True
     """Double-DQN targets (the online network picks the next action, the target network values it); False: the
     original DQN's max over the target network, as Stable-Baselines3's DQN does."""
@@ -84,6 +88,11 @@ class DQNConfig(LearnerConfig):
         require_numbers(self, ("learning_rate",), 0, 1, low_open=True)
         require_numbers(self, ("max_grad_norm",), 0, 1e6, low_open=True)
         require_numbers(self, ("gamma", "epsilon_start", "epsilon_end"), 0, 1)
+        if self.exploration_fraction is not None:
+            require_numbers(self, ("exploration_fraction",), 0, 1, low_open=True)
+            if self.env_steps is None:
+                raise ValueError(f"exploration_fraction={self.exploration_fraction!r} is a share of the env_steps "
+                                 "budget: give env_steps too, or leave it unset (epsilon_decay_steps applies)")
         if self.num_envs > DATASET_STRIDE:
             raise ValueError(f"num_envs={self.num_envs} is too large: allowed 1..{DATASET_STRIDE} (the envs start on "
                              "distinct training maps of one dataset seed)")
@@ -96,6 +105,14 @@ class DQNConfig(LearnerConfig):
         if episodes is None and iterations is None:
             return self
         return DQNConfig(**{**self.to_dict(), "episodes": episodes, "iterations": iterations})
+
+    @property
+    def decay_steps(self) -> float:
+        """Env transitions over which epsilon decays: `exploration_fraction` of `env_steps`, else
+        `epsilon_decay_steps`."""
+        if self.exploration_fraction is None:
+            return self.epsilon_decay_steps
+        return max(self.exploration_fraction * self.env_steps, 1.0)
 
     @property
     def run_dqn(self) -> DQNConfig:

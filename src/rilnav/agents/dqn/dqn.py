@@ -1,8 +1,9 @@
 """The RL module: DQN (paper Alg. 1, Eq. 1, with a deep network) on a world's vector env.
 
 Double DQN targets with a target network, Huber loss, Adam, gradient clipping, a linear epsilon-greedy
-schedule over a fixed number of env steps (never a share of the budget, so learning curves can be read
-off one run), a NumPy replay buffer. Truncation is not termination: a truncated transition bootstraps.
+schedule over a fixed number of env steps by default (so learning curves can be read off one run; or over a
+share of an env-step budget, `exploration_fraction`), a NumPy replay buffer. Truncation is not termination: a
+truncated transition bootstraps.
 Experience comes from the world's vector env (GridNav's native `GridNavVectorEnv`; a `SyncVectorEnv` of any
 other Gymnasium env) with Gymnasium's NEXT_STEP autoreset: the step after a done is the new episode's reset,
 and that transition is not stored.
@@ -44,8 +45,8 @@ from rilnav.worlds import World
 
 
 def epsilon_at(config: DQNConfig, transitions: int) -> float:
-    """Linear decay from epsilon_start to epsilon_end over epsilon_decay_steps transitions."""
-    fraction = min(transitions / config.epsilon_decay_steps, 1.0)
+    """Linear decay from epsilon_start to epsilon_end over `config.decay_steps` transitions."""
+    fraction = min(transitions / config.decay_steps, 1.0)
     return config.epsilon_start + fraction * (config.epsilon_end - config.epsilon_start)
 
 
@@ -91,7 +92,7 @@ class Snapshots:
     """Copies of the network taken during one run, for learning curves: for each budget in `at`, the network at
     the moment a run with that budget (`axis` "episodes", "updates" or "transitions": env steps) would have
     stopped, so a snapshot is bit-identical to training from scratch with that budget (no schedule depends on
-    the total budget)."""
+    the total budget: a run with `exploration_fraction` is refused)."""
 
     axis: str
     at: tuple[int, ...]
@@ -276,6 +277,9 @@ def train_dqn_group(world: World, config: DQNConfig, members: list[Member], devi
 def run_group(group: DQNGroup, members: list[Member], update: Update | None = None) -> None:
     """Collect and learn until every run of the group has reached its budget (or its callback said stop)."""
     config, world, device = group.config, group.world, group.device
+    if config.exploration_fraction is not None and any(member.snapshots is not None for member in members):
+        raise ValueError("snapshots need a schedule that does not depend on the total budget: exploration_fraction "
+                         "does, so a snapshot would not be the run stopped there (use epsilon_decay_steps)")
     update = update or partial(dqn_update, config=config)
     symmetries = world.symmetries() if config.augment else None
     guidances = [member.guidance or Guidance() for member in members]

@@ -151,7 +151,8 @@ class RILParts:
 def fine_tuning(config: RILConfig) -> DQNConfig:
     """The DQN config of RIL's RL fine-tuning on validation maps."""
     return replace(config.dqn, episodes=config.fine_tune_episodes, iterations=None, env_steps=None,
-                   epsilon_start=config.fine_tune_epsilon, epsilon_end=config.fine_tune_epsilon,
+                   exploration_fraction=None, epsilon_start=config.fine_tune_epsilon,
+                   epsilon_end=config.fine_tune_epsilon,
                    learning_rate=config.fine_tune_learning_rate,
                    learning_starts=min(config.dqn.learning_starts, 500))
 
