@@ -14,7 +14,7 @@ from rilnav.agents import registry
 from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.entry import DEFAULT_NUM_DEMOS, TrainRequest
 from rilnav.agents.base.needs import check_group_training, check_training
-from rilnav.agents.dqn.dqn import DQNRun, TrainingLog
+from rilnav.agents.dqn.dqn import DQNRun, Snapshots, TrainingLog
 from rilnav.demos import Demonstrations
 from rilnav.env.config import GridNavConfig
 from rilnav.expert.collect import collect
@@ -81,21 +81,27 @@ def train_group(algo: str, world: World | GridNavConfig | str, seeds: list[int],
                 iterations: int | None = None, demos: list[Demonstrations] | None = None,
                 num_demos: int | None = None, device: str = "cpu", algo_config: Any = None,
                 parts: list[dict[str, Any]] | None = None,
-                callbacks: list[Callable[[TrainingLog], bool | None]] | None = None) -> list[Any]:
+                callbacks: list[Callable[[TrainingLog], bool | None]] | None = None,
+                snapshots: list[Snapshots] | None = None) -> list[Any]:
     """`train` for several seeds of one algorithm, with the same arguments (`demos` and `parts`: one per seed):
     trained together where the algorithm can (its entry's `train_group`: the DQN family, each seed as it would be
     alone), else one after the other. `callbacks`: one per seed, as `train`'s `callback` (online learners).
+    `snapshots`: one per seed, each filled with that seed's network on the way (a learning curve from one run;
+    the DQN family only).
     Returns their policies in the order of `seeds`."""
     entry = registry.get(algo) if isinstance(algo, str) else registry.get(repr(algo))
     seeds = list(seeds)
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds={seeds!r} must be distinct seeds, at least one")
-    for name, given in (("demos", demos), ("parts", parts), ("callbacks", callbacks)):
+    for name, given in (("demos", demos), ("parts", parts), ("callbacks", callbacks), ("snapshots", snapshots)):
         if given is not None and len(given) != len(seeds):
             raise ValueError(f"{name} has {len(given)} entries for {len(seeds)} seeds")
+    if snapshots is not None and not registry.is_dqn_family(entry):
+        raise ValueError(f"snapshots apply to the DQN family ({', '.join(registry.dqn_family())}), not {entry.name}")
     demos = demos or [None] * len(seeds)
     parts = parts or [None] * len(seeds)
     callbacks = callbacks or [None] * len(seeds)
+    snapshots = snapshots or [None] * len(seeds)
     if entry.train_group is None:
         return [train(algo, world, episodes=episodes, iterations=iterations, demos=d, num_demos=num_demos, seed=s,
                       device=device, algo_config=algo_config, parts=p, callback=c)
@@ -110,11 +116,11 @@ def train_group(algo: str, world: World | GridNavConfig | str, seeds: list[int],
     check_group_training(entry, world, settings, demos, num_demos)
     torch_device = resolve_device(device)
     requests = []
-    for seed, given, reused, callback in zip(seeds, demos, parts, callbacks, strict=True):
+    for seed, given, reused, callback, taken in zip(seeds, demos, parts, callbacks, snapshots, strict=True):
         if entry.demonstrations:
             given = demonstrations(world, given, DEFAULT_NUM_DEMOS if num_demos is None else num_demos, seed)
         requests.append(TrainRequest(world, settings, seed, torch_device, iterations=iterations, demos=given,
-                                     parts=dict(reused or {}), callback=callback))
+                                     parts=dict(reused or {}), callback=callback, snapshots=taken))
     return entry.train_group(requests)
 
 

@@ -13,11 +13,13 @@ from collections.abc import Callable
 from rilnav.agents.base.entry import BUDGETS, DEMONSTRATION_ARGUMENTS, ONLINE_ARGUMENTS, Algorithm, Role, TrainRequest
 from rilnav.agents.bc import bc, dagger
 from rilnav.agents.dqn import dqfd, dqn, jsrl, sqil
+from rilnav.agents.dqn.config import DQNConfig, WithDQN
 from rilnav.agents.ril import ril, threshold
 from rilnav.agents.tabular import qtable
 
-__all__ = ["ALGORITHMS", "Algorithm", "Role", "TrainRequest", "check_applicable", "demonstration_algorithms", "get",
-           "learners", "names", "online_algorithms", "register", "role", "with_role"]
+__all__ = ["ALGORITHMS", "Algorithm", "Role", "TrainRequest", "check_applicable", "demonstration_algorithms",
+           "dqn_family", "get", "is_dqn_family", "learners", "names", "online_algorithms", "register", "role",
+           "with_role"]
 
 BUILTIN = (dqn.ENTRY, bc.ENTRY, ril.ENTRY, qtable.ENTRY, dqfd.ENTRY, jsrl.ENTRY, sqil.ENTRY, dagger.ENTRY,
            threshold.ENTRY)
@@ -63,6 +65,16 @@ def learners() -> tuple[str, ...]:
 
 def online_algorithms() -> tuple[str, ...]:
     return tuple(name for name, entry in ALGORITHMS.items() if entry.online)
+
+
+def dqn_family() -> tuple[str, ...]:
+    """The learners that train a DQN on their own env steps: their config is a `DQNConfig` or holds one as its
+    `dqn` (`WithDQN`), so their runs take `Snapshots`."""
+    return tuple(name for name, entry in ALGORITHMS.items() if is_dqn_family(entry))
+
+
+def is_dqn_family(entry: Algorithm) -> bool:
+    return issubclass(entry.config_type, (DQNConfig, WithDQN))
 
 
 def demonstration_algorithms() -> tuple[str, ...]:

@@ -98,6 +98,9 @@ class TrainRequest:
     on_phase: Callable[[str], None] | None = None
     parts: dict[str, Any] = field(default_factory=dict)
     """Policies of the algorithms in the entry's `reuses`, trained in the same run, to start from."""
+    snapshots: Any = None
+    """A `Snapshots` the run fills with its network at each budget on the way (a learning curve from one run; the
+    DQN family)."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -178,7 +178,7 @@ def train_group(requests: list[TrainRequest]) -> list[DQfDPolicy]:
     dqn, world, device = config.run_dqn, first.world, first.device
     demos = [demonstration_transitions(r.demos, dqn.n_step, dqn.gamma, one_step=True) for r in requests]
     symmetries = world.symmetries() if dqn.augment else None
-    members = [Member(r.seed, callback=r.callback, on_step=r.on_step) for r in requests]
+    members = [Member(r.seed, callback=r.callback, on_step=r.on_step, snapshots=r.snapshots) for r in requests]
     with denormals_flushed():
         if first.run is not None:  # resumed (one seed): its pre-training is done
             group = first.run.group

@@ -409,7 +409,7 @@ def train_group(requests: list[TrainRequest]) -> list[DQNPolicy]:
     """The registry's group train function: the requests' seeds (one world, one config) trained together."""
     first = requests[0]
     config = first.algo_config
-    members = [Member(r.seed, callback=r.callback, on_step=r.on_step) for r in requests]
+    members = [Member(r.seed, callback=r.callback, on_step=r.on_step, snapshots=r.snapshots) for r in requests]
     group = first.run.group if first.run is not None else None
     trained = train_dqn_group(first.world, config, members, first.device, group=group)
     policies = []

@@ -162,7 +162,8 @@ def train_group(requests: list[TrainRequest]) -> list[JSRLPolicy]:
         guides.append(guide)
         curricula.append(curriculum)
         members.append(Member(request.seed, callback=request.callback, behaviour=guide_behaviour(guide, curriculum),
-                              on_step=_evaluating(guide, curriculum, world, maps, device, request.on_step)))
+                              on_step=_evaluating(guide, curriculum, world, maps, device, request.on_step),
+                              snapshots=request.snapshots))
     group = first.run.group if first.run is not None else start_group(world, config.dqn, [r.seed for r in requests],
                                                                       device)
     for run, curriculum in zip(group.runs, curricula, strict=True):

@@ -94,7 +94,7 @@ def train_group(requests: list[TrainRequest]) -> list[SQILPolicy]:
     world, device, dqn = first.world, first.device, config.dqn
     demos = [sqil_demonstrations(r.demos, dqn.n_step, dqn.gamma) for r in requests]
     update = partial(sqil_update, config=config, demos=demos)
-    members = [Member(r.seed, callback=r.callback, on_step=r.on_step) for r in requests]
+    members = [Member(r.seed, callback=r.callback, on_step=r.on_step, snapshots=r.snapshots) for r in requests]
     group = first.run.group if first.run is not None else None
     trained = train_dqn_group(world, dqn, members, device, group=group, update=update)
     policies = []

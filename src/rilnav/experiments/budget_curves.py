@@ -1,0 +1,128 @@
+"""A world's training budget read off learning curves: success against env steps for every DQN-family learner,
+and the rule that picks the budget (`choose_budget`; docs/leaderboard.md, "Budgets from learning curves").
+
+The rule: on doubling env-step checkpoints, the budget is the first checkpoint at which the best learner's mean
+success over seeds rose less than `TOLERANCE` (one point) over the last doubling, once it is above that level,
+or the cap (500,000 env steps) where it never stops rising. A curve is one run per learner and seed to the last
+checkpoint, its network copied at each checkpoint on the way (`Snapshots` on env steps: each copy is the run
+stopped there), scored on the seed's model-selection validation maps, so the test maps stay unseen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import torch
+
+from rilnav.agents import registry
+from rilnav.agents.api import train_group
+from rilnav.agents.base.networks import QNetwork
+from rilnav.agents.base.overrides import Overrides
+from rilnav.agents.base.policies import DQNPolicy
+from rilnav.agents.base.validation_maps import SELECTION
+from rilnav.agents.dqn.config import DQNConfig
+from rilnav.agents.dqn.dqn import Snapshots
+from rilnav.evaluate import run_episodes
+from rilnav.expert.collect import collect
+from rilnav.worlds.catalog import NamedWorld
+
+DQN_FAMILY = registry.dqn_family()
+"""The learners whose curves choose a world's budget: those that learn from their own env steps with a DQN."""
+TOLERANCE = 0.01
+"""Success gained over the last doubling below which the curve has stopped rising (one point)."""
+CAP = 500_000
+"""The largest budget the rule gives, in env steps."""
+
+
+def doubling(start: int, cap: int = CAP) -> tuple[int, ...]:
+    """start, 2 start, 4 start, ... while below `cap`, then `cap`."""
+    if not 1 <= start <= cap:
+        raise ValueError(f"start={start} must be in 1..cap={cap}")
+    steps = [start]
+    while steps[-1] * 2 < cap:
+        steps.append(steps[-1] * 2)
+    return (*steps, cap) if steps[-1] != cap else tuple(steps)
+
+
+@dataclass(frozen=True)
+class BudgetChoice:
+    """What the rule read off a world's curves."""
+
+    env_steps: int | None
+    """The budget; None: the curves still rose at their last checkpoint, below the cap (measure further)."""
+    learner: str
+    """The best learner at that budget (or at the last checkpoint)."""
+    success: float
+    """Its mean success there."""
+    reason: str
+
+
+def choose_budget(checkpoints: tuple[int, ...], curves: dict[str, list[float]], tolerance: float = TOLERANCE,
+                  cap: int = CAP) -> BudgetChoice:
+    """The rule, on each learner's mean success at `checkpoints` (increasing env steps)."""
+    if not curves or any(len(curve) != len(checkpoints) for curve in curves.values()):
+        raise ValueError("give each learner's success at every checkpoint")
+    best = np.max(np.asarray(list(curves.values()), dtype=np.float64), axis=0)
+    leader = [max(curves, key=lambda name, k=k: curves[name][k]) for k in range(len(checkpoints))]
+    for k in range(1, len(checkpoints)):
+        gain = best[k] - best[k - 1]
+        if checkpoints[k] <= cap and gain < tolerance and best[k] > tolerance:
+            return BudgetChoice(checkpoints[k], leader[k], float(best[k]),
+                                f"{gain:+.3f} from {checkpoints[k - 1]:,} to {checkpoints[k]:,} env steps")
+    last = len(checkpoints) - 1
+    if checkpoints[last] >= cap:
+        return BudgetChoice(cap, leader[last], float(best[last]), f"still rising at the cap ({cap:,} env steps)")
+    return BudgetChoice(None, leader[last], float(best[last]),
+                        f"still rising at {checkpoints[last]:,} env steps, below the cap: measure further")
+
+
+def curve_config(named: NamedWorld, name: str, env_steps: int, settings: tuple[str, ...] = ()) -> Any:
+    """`name`'s config for a curve to `env_steps`: its defaults, the world file's `[algorithm]` and `settings`
+    (FIELD=VALUE), the env steps the only budget, the learning check off (a small budget at chance is a
+    measurement)."""
+    overrides = Overrides.from_table(named.algorithm, f"{named.name}'s [algorithm]")
+    config = overrides.merged(Overrides.from_settings(settings, name)).apply(name, registry.get(name).config_type())
+    dqn = replace(config if isinstance(config, DQNConfig) else config.dqn, episodes=None, iterations=None,
+                  env_steps=env_steps, check_learning=False)
+    return dqn if isinstance(config, DQNConfig) else replace(config, dqn=dqn)
+
+
+def learner_curves(named: NamedWorld, name: str, seeds: tuple[int, ...], checkpoints: tuple[int, ...],
+                   maps: int = 300, num_demos: int | None = None, settings: tuple[str, ...] = ()) -> dict:
+    """One DQN-family learner's curves in `named`, its seeds trained together: per seed, the success, return and
+    training seconds at each checkpoint on `maps` model-selection validation maps, and what it used besides
+    its env steps (DQfD's pre-training updates, JSRL's curriculum episodes on validation maps)."""
+    torch.set_num_threads(1)
+    world, entry = named.world, registry.get(name)
+    config = curve_config(named, name, max(checkpoints), settings)
+    if config.run_dqn.exploration_fraction is not None:
+        raise ValueError("exploration_fraction makes epsilon depend on the budget, so one run cannot give a curve")
+    demos_wanted = num_demos or named.budget.demonstrations or 2000
+    demos = [collect(world, demos_wanted, seed=seed) for seed in seeds] if entry.demonstrations else None
+    snapshots = [Snapshots("transitions", checkpoints) for _ in seeds]
+    policies = train_group(name, world, list(seeds), algo_config=config, demos=demos, snapshots=snapshots)
+    runs = {}
+    for seed, taken, policy in zip(seeds, snapshots, policies, strict=True):
+        validation = SELECTION.maps(world, seed, maps)
+        points = []
+        for budget in checkpoints:
+            state, log = taken.taken[budget]
+            network = QNetwork(world, config.run_dqn.hidden)
+            network.load_state_dict(state)
+            outcomes = run_episodes(DQNPolicy(network, world, config.to_dict(), seed), world, validation)
+            points.append({"env_steps": budget, "transitions": log.transitions, "updates": log.updates,
+                           "seconds": log.seconds, "success": float(outcomes.success.mean()),
+                           "return": float(outcomes.returns.mean())})
+        metrics = getattr(policy, "metrics", {})
+        extra = {"pretrain_updates": metrics.get("pretrain_updates"),
+                 "curriculum_episodes": len(metrics.get("evaluations") or ()) * getattr(config, "eval_maps", 0)}
+        runs[seed] = {"points": points, "extra": extra}
+    return runs
+
+
+def mean_curve(runs: dict) -> list[float]:
+    """Mean success over the seeds at each checkpoint."""
+    return [float(np.mean([run["points"][k]["success"] for run in runs.values()]))
+            for k in range(len(next(iter(runs.values()))["points"]))]
