@@ -20,8 +20,8 @@ import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-from rilnav.experiments.budget_curves import (CAP, DQN_FAMILY, TOLERANCE, choose_budget, doubling, learner_curves,
-                                              mean_curve)
+from rilnav.experiments.budget_curves import (CAP, DQN_FAMILY, TOLERANCE, chance_success, choose_budget, doubling,
+                                              learner_curves, mean_curve)
 from rilnav.worlds import catalog
 
 
@@ -32,12 +32,12 @@ def run_task(world: str, learner: str, seeds: tuple[int, ...], checkpoints: tupl
     return world, learner, runs, time.perf_counter() - clock
 
 
-def report(world: str, curves: dict[str, dict], checkpoints: tuple[int, ...], cap: int) -> dict:
+def report(world: str, curves: dict[str, dict], checkpoints: tuple[int, ...], cap: int, chance: float) -> dict:
     """One world's table (printed): mean success per learner and checkpoint, and the budget chosen."""
     means = {learner: mean_curve(runs) for learner, runs in curves.items()}
-    choice = choose_budget(checkpoints, means, TOLERANCE, cap)
+    choice = choose_budget(checkpoints, means, TOLERANCE, cap, chance)
     learners = [name for name in DQN_FAMILY if name in means]
-    print(f"\n### {world} (mean success over seeds on validation maps)\n")
+    print(f"\n### {world} (mean success over seeds on validation maps; random actions: {chance:.3f})\n")
     print("| env steps | " + " | ".join(learners) + " |")
     print("|---:" * (len(learners) + 1) + "|")
     for k, steps in enumerate(checkpoints):
@@ -52,7 +52,7 @@ def report(world: str, curves: dict[str, dict], checkpoints: tuple[int, ...], ca
     print(f"- budget: {budget} ({choice.learner} {choice.success:.3f}; {choice.reason})")
     if choice.env_steps is not None:
         print(f"  [budget]\n  env_steps = {choice.env_steps}")
-    return {"mean_success": means, "budget": choice.env_steps, "learner": choice.learner,
+    return {"mean_success": means, "chance": chance, "budget": choice.env_steps, "learner": choice.learner,
             "success": choice.success, "reason": choice.reason, "curves": curves}
 
 
@@ -124,7 +124,9 @@ def main() -> None:
             print(f"{world} {learner}: mean success " + ", ".join(f"{value:.3f}" for value in mean_curve(runs))
                   + f" ({seconds:.0f} s)", flush=True)
     document = {"args": vars(args), "checkpoints": list(checkpoints), "seconds": time.perf_counter() - clock,
-                "worlds": {world: report(world, curves[world], checkpoints, args.cap) for world in args.worlds}}
+                "worlds": {world: report(world, curves[world], checkpoints, args.cap,
+                                         chance_success(catalog.get(world), tuple(args.seeds), args.maps))
+                           for world in args.worlds}}
     print(f"\n{time.perf_counter() - clock:.0f} s in all")
     if args.json:
         with open(args.json, "w") as out:

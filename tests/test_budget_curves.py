@@ -27,9 +27,12 @@ def test_the_budget_is_where_the_best_learner_stops_rising():
     assert choice.success == pytest.approx(0.705) and "+0.005 from 20,000 to 40,000" in choice.reason
 
 
-def test_a_curve_still_at_zero_has_not_stopped_rising():
+def test_a_curve_still_at_chance_has_not_stopped_rising():
     curves = {"rl": [0.0, 0.0, 0.0, 0.3, 0.301]}
     assert choose_budget(STEPS, curves).env_steps == 80_000
+    near_chance = {"rl": [0.021, 0.024, 0.060, 0.236, 0.237]}  # random actions reach 0.02 on these maps
+    assert choose_budget(STEPS, near_chance).env_steps == 10_000
+    assert choose_budget(STEPS, near_chance, chance=0.02).env_steps == 80_000
 
 
 def test_a_curve_rising_to_the_end_gives_the_cap_or_asks_for_more():

@@ -2,8 +2,9 @@
 and the rule that picks the budget (`choose_budget`; docs/leaderboard.md, "Budgets from learning curves").
 
 The rule: on doubling env-step checkpoints, the budget is the first checkpoint at which the best learner's mean
-success over seeds rose less than `TOLERANCE` (one point) over the last doubling, once it is above that level,
-or the cap (500,000 env steps) where it never stops rising. A curve is one run per learner and seed to the last
+success over seeds rose less than `TOLERANCE` (one point) over the last doubling, once it is more than that
+above chance (uniform-random actions on the same maps: a curve at chance has not started rising), or the cap
+(500,000 env steps) where it never stops rising. A curve is one run per learner and seed to the last
 checkpoint, its network copied at each checkpoint on the way (`Snapshots` on env steps: each copy is the run
 stopped there), scored on the seed's model-selection validation maps, so the test maps stay unseen.
 """
@@ -26,6 +27,7 @@ from rilnav.agents.dqn.config import DQNConfig
 from rilnav.agents.dqn.dqn import Snapshots
 from rilnav.evaluate import run_episodes
 from rilnav.expert.collect import collect
+from rilnav.policy import RandomPolicy
 from rilnav.worlds.catalog import NamedWorld
 
 DQN_FAMILY = registry.dqn_family()
@@ -60,15 +62,16 @@ class BudgetChoice:
 
 
 def choose_budget(checkpoints: tuple[int, ...], curves: dict[str, list[float]], tolerance: float = TOLERANCE,
-                  cap: int = CAP) -> BudgetChoice:
-    """The rule, on each learner's mean success at `checkpoints` (increasing env steps)."""
+                  cap: int = CAP, chance: float = 0.0) -> BudgetChoice:
+    """The rule, on each learner's mean success at `checkpoints` (increasing env steps); `chance`: random
+    actions' success on the same maps."""
     if not curves or any(len(curve) != len(checkpoints) for curve in curves.values()):
         raise ValueError("give each learner's success at every checkpoint")
     best = np.max(np.asarray(list(curves.values()), dtype=np.float64), axis=0)
     leader = [max(curves, key=lambda name, k=k: curves[name][k]) for k in range(len(checkpoints))]
     for k in range(1, len(checkpoints)):
         gain = best[k] - best[k - 1]
-        if checkpoints[k] <= cap and gain < tolerance and best[k] > tolerance:
+        if checkpoints[k] <= cap and gain < tolerance and best[k] > chance + tolerance:
             return BudgetChoice(checkpoints[k], leader[k], float(best[k]),
                                 f"{gain:+.3f} from {checkpoints[k - 1]:,} to {checkpoints[k]:,} env steps")
     last = len(checkpoints) - 1
@@ -120,6 +123,13 @@ def learner_curves(named: NamedWorld, name: str, seeds: tuple[int, ...], checkpo
                  "curriculum_episodes": len(metrics.get("evaluations") or ()) * getattr(config, "eval_maps", 0)}
         runs[seed] = {"points": points, "extra": extra}
     return runs
+
+
+def chance_success(named: NamedWorld, seeds: tuple[int, ...], maps: int = 300) -> float:
+    """Uniform-random actions' mean success on the seeds' model-selection validation maps (a curve's floor)."""
+    world = named.world
+    return float(np.mean([run_episodes(RandomPolicy(seed, world.n_actions), world,
+                                       SELECTION.maps(world, seed, maps)).success.mean() for seed in seeds]))
 
 
 def mean_curve(runs: dict) -> list[float]:
