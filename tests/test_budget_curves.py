@@ -21,18 +21,26 @@ def test_checkpoints_double_up_to_the_cap():
 
 
 def test_the_budget_is_where_the_best_learner_stops_rising():
-    curves = {"rl": [0.10, 0.40, 0.70, 0.705, 0.80], "dqfd": [0.50, 0.60, 0.65, 0.66, 0.66]}
+    curves = {"rl": [0.10, 0.40, 0.70, 0.705, 0.708], "dqfd": [0.50, 0.60, 0.65, 0.66, 0.66]}
     choice = choose_budget(STEPS, curves)
-    assert (choice.env_steps, choice.learner) == (40_000, "rl")  # the envelope: 0.5, 0.6, 0.7, 0.705
-    assert choice.success == pytest.approx(0.705) and "+0.005 from 20,000 to 40,000" in choice.reason
+    assert (choice.env_steps, choice.learner) == (20_000, "rl")  # the envelope: 0.5, 0.6, 0.7, 0.705, 0.708
+    assert choice.success == pytest.approx(0.70) and "at most +0.008 from 20,000 env steps to 80,000" in choice.reason
+
+
+def test_an_early_plateau_is_not_the_budget_when_success_rises_after_it():
+    rooms = {"rl": [0.048, 0.062, 0.069, 0.417, 0.628, 0.643]}  # RL in rooms, replay ratio 0.5, gamma 0.97
+    steps = (5_000, 10_000, 20_000, 40_000, 80_000, 160_000)
+    assert choose_budget(steps, rooms, cap=160_000).env_steps == 160_000
+    assert choose_budget(steps, {"rl": [0.048, 0.062, 0.069, 0.417, 0.628, 0.633]}, cap=160_000).env_steps == 80_000
 
 
 def test_a_curve_still_at_chance_has_not_stopped_rising():
     curves = {"rl": [0.0, 0.0, 0.0, 0.3, 0.301]}
-    assert choose_budget(STEPS, curves).env_steps == 80_000
-    near_chance = {"rl": [0.021, 0.024, 0.060, 0.236, 0.237]}  # random actions reach 0.02 on these maps
-    assert choose_budget(STEPS, near_chance).env_steps == 10_000
-    assert choose_budget(STEPS, near_chance, chance=0.02).env_steps == 80_000
+    assert choose_budget(STEPS, curves).env_steps == 40_000
+    flat = {"rl": [0.021, 0.024, 0.025, 0.026, 0.026]}  # random actions reach 0.02 on these maps
+    assert choose_budget(STEPS, flat).env_steps == 5_000
+    at_chance = choose_budget(STEPS, flat, chance=0.02)
+    assert at_chance.env_steps is None and at_chance.reason.startswith("at chance at 80,000 env steps")
 
 
 def test_a_curve_rising_to_the_end_gives_the_cap_or_asks_for_more():

@@ -1,12 +1,15 @@
 """A world's training budget read off learning curves: success against env steps for every DQN-family learner,
-and the rule that picks the budget (`choose_budget`; docs/leaderboard.md, "Budgets from learning curves").
+and the rule that picks the budget (`choose_budget`; docs/BENCHMARKS.md, "Budgets from learning curves").
 
-The rule: on doubling env-step checkpoints, the budget is the first checkpoint at which the best learner's mean
-success over seeds rose less than `TOLERANCE` (one point) over the last doubling, once it is more than that
+The rule: on doubling env-step checkpoints, the budget is the first checkpoint from which the best learner's mean
+success over seeds rises less than `TOLERANCE` (one point) to every later checkpoint, once it is more than that
 above chance (uniform-random actions on the same maps: a curve at chance has not started rising), or the cap
-(500,000 env steps) where it never stops rising. A curve is one run per learner and seed to the last
-checkpoint, its network copied at each checkpoint on the way (`Snapshots` on env steps: each copy is the run
-stopped there), scored on the seed's model-selection validation maps, so the test maps stay unseen.
+(500,000 env steps) where it never stops rising. Every later checkpoint, not just the next doubling: RL in
+`rooms` gains 0.007 from 10,000 to 20,000 env steps and then rises to 0.64.
+
+A curve is one run per learner and seed to the last checkpoint, its network copied at each checkpoint on the way
+(`Snapshots` on env steps: each copy is the run stopped there), scored on the seed's model-selection validation
+maps, so the test maps stay unseen.
 """
 
 from __future__ import annotations
@@ -69,16 +72,17 @@ def choose_budget(checkpoints: tuple[int, ...], curves: dict[str, list[float]], 
         raise ValueError("give each learner's success at every checkpoint")
     best = np.max(np.asarray(list(curves.values()), dtype=np.float64), axis=0)
     leader = [max(curves, key=lambda name, k=k: curves[name][k]) for k in range(len(checkpoints))]
-    for k in range(1, len(checkpoints)):
-        gain = best[k] - best[k - 1]
+    last = len(checkpoints) - 1
+    for k in range(last):
+        gain = float(best[k + 1:].max() - best[k])
         if checkpoints[k] <= cap and gain < tolerance and best[k] > chance + tolerance:
             return BudgetChoice(checkpoints[k], leader[k], float(best[k]),
-                                f"{gain:+.3f} from {checkpoints[k - 1]:,} to {checkpoints[k]:,} env steps")
-    last = len(checkpoints) - 1
+                                f"at most {gain:+.3f} from {checkpoints[k]:,} env steps to {checkpoints[last]:,}")
+    state = "still rising" if best[last] > chance + tolerance else "at chance"
     if checkpoints[last] >= cap:
-        return BudgetChoice(cap, leader[last], float(best[last]), f"still rising at the cap ({cap:,} env steps)")
+        return BudgetChoice(cap, leader[last], float(best[last]), f"{state} at the cap ({cap:,} env steps)")
     return BudgetChoice(None, leader[last], float(best[last]),
-                        f"still rising at {checkpoints[last]:,} env steps, below the cap: measure further")
+                        f"{state} at {checkpoints[last]:,} env steps, below the cap: measure further")
 
 
 def curve_config(named: NamedWorld, name: str, env_steps: int, settings: tuple[str, ...] = ()) -> Any:
