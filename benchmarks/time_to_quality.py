@@ -1,6 +1,7 @@
-"""Time to quality: wall-clock seconds rilnav's DQN and Stable-Baselines3's DQN need to reach 0.90 success on
-the same 500 fixed test maps of the default world (egocentric observations), trained on the same training maps
-of each seed, with the same network (MLP obs->256->256->4) and one torch thread.
+"""Time to quality: wall-clock seconds rilnav's DQN and Stable-Baselines3's DQN need to reach a success
+(`--target`, 0.90) on the same 500 fixed test maps of a suite world (`--world`: `default`, `minigrid-8x8`, ...),
+trained on the same training maps of each seed, with the same network (an MLP of `DQNConfig().hidden`, rilnav's
+default width) and one torch thread.
 
 Both trainers are evaluated greedily on the 500 test maps every `--every` seconds of training time; the clock
 is paused while they are evaluated, so only training counts. A run stops at its first checkpoint at or above
@@ -9,11 +10,14 @@ within the limit) and SB3's success at rilnav's time; then the medians and the r
 
 SB3's hyper-parameters are `SB3_CONFIGS[--sb3-config]`; `--tune` runs every named configuration on the
 given seeds first and prints how each did (that is how the default was chosen: docs/BENCHMARKS.md).
-rilnav runs its defaults (`DQNConfig()`: 16 envs, replay ratio 2, Double DQN, mirror augmentation) and, as
-`RILNAV_CONFIGS` names, the same at SB3's replay ratio 0.25; the ratio is printed for each.
+rilnav runs its defaults (`DQNConfig()`: 16 envs, replay ratio 2, Double DQN, mirror augmentation where the
+world has mirrors) with the world file's `[algorithm]` settings and, as `RILNAV_CONFIGS` names, the same at SB3's
+replay ratio 0.25; the ratio is printed for each. SB3 plays the world's own env (`sb3_reference.WorldVecEnv`:
+one env started on the seed's first training map; its 16-env configuration only in `default`).
 
-    .venv/bin/python benchmarks/time_to_quality.py [--seeds 0 1 2 3 4] [--every 5] [--rilnav-limit 150]
-        [--sb3-limit 400] [--sb3-config NAME] [--tune] [--json OUT]
+    .venv/bin/python benchmarks/time_to_quality.py [--world default] [--seeds 0 1 2 3 4] [--every 5]
+        [--target 0.90] [--rilnav-limit 150] [--sb3-limit 400] [--sb3-config NAME] [--rilnav-configs NAME ...]
+        [--tune] [--json OUT]
 """
 
 from __future__ import annotations
@@ -31,14 +35,18 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-import rilnav
-from rilnav.agents.dqn.dqn import DQNConfig, greedy_actions, train_dqn
-from rilnav.env.config import GridNavConfig
-from rilnav.policy import RandomPolicy
-from rilnav.worlds import as_world
+from sb3_reference import SB3Greedy, WorldVecEnv
 
-WORLD = GridNavConfig(obs_mode="egocentric")
+from rilnav.agents.base.overrides import Overrides
+from rilnav.agents.dqn.dqn import DQNConfig, greedy_actions, train_dqn
+from rilnav.evaluate import run_episodes
+from rilnav.policy import RandomPolicy
+from rilnav.worlds import catalog
+from rilnav.worlds.catalog import NamedWorld
+
 ENV_ID = "rilnav/GridNav-v0"
+"""The default world's Gymnasium id: SB3's 16-env configuration plays it (in `default` only)."""
+TEST_MAPS = 500
 STEPS = 10_000_000
 """SB3's `total_timesteps` (never reached: runs stop at the target or the time limit); its exploration
 fraction is set so that epsilon decays over the configuration's `decay_steps` env steps."""
@@ -57,6 +65,9 @@ SB3_CONFIGS: dict[str, dict] = {
     "rilnav-like-ratio1": {**RILNAV_LIKE, "target_update_interval": 100, "train_freq": 1},
     # 16 envs as rilnav collects, 4 updates per vector step (ratio 0.25), a target copy every 100 updates.
     "rilnav-like-16envs": {**RILNAV_LIKE, "n_envs": 16, "train_freq": 1, "gradient_steps": 4},
+    # rilnav's replay ratio 2 (two updates per env step, a target copy every 100 updates): SB3's best setting on
+    # MiniGrid 8x8 in benchmarks/sb3_reference.py.
+    "rilnav-like-ratio2": {**RILNAV_LIKE, "target_update_interval": 50, "train_freq": 1, "gradient_steps": 2},
     # SB3's default discount.
     "rilnav-like-gamma0.99": {**RILNAV_LIKE, "gamma": 0.99},
     # A slower epsilon decay (10,000 steps) and a smaller step size.
@@ -109,28 +120,31 @@ class Checkpoints:
         return self.reached is None and at < self.limit
 
 
-def test_success(act: Callable[[np.ndarray], np.ndarray]) -> float:
-    """Greedy success rate on the 500 fixed test maps."""
-
-    class Greedy:
-        def act(self, observations: np.ndarray) -> np.ndarray:
-            return act(observations)
-
-    return rilnav.evaluate(Greedy(), WORLD).success_rate
+def test_success(named: NamedWorld, policy) -> float:
+    """Greedy success rate on the world's 500 fixed test maps."""
+    world = named.test_world
+    return float(run_episodes(policy, world, world.seeds.test(TEST_MAPS)).success.mean())
 
 
-def run_rilnav(seed: int, every: float, limit: float, target: float, name: str) -> Checkpoints:
-    """rilnav's DQN with `RILNAV_CONFIGS[name]`, stopped by the checkpoints."""
+class _Greedy:
+    def __init__(self, act: Callable[[np.ndarray], np.ndarray]) -> None:
+        self.act = act
+
+
+def run_rilnav(named: NamedWorld, seed: int, every: float, limit: float, target: float, name: str) -> Checkpoints:
+    """rilnav's DQN with `RILNAV_CONFIGS[name]` over the world file's `[algorithm]`, stopped by the checkpoints."""
     device = torch.device("cpu")
     state: dict = {}
-    checkpoints = Checkpoints(lambda: test_success(lambda obs: greedy_actions(state["net"], obs, device)),
+    checkpoints = Checkpoints(lambda: test_success(named, _Greedy(lambda obs: greedy_actions(state["net"], obs,
+                                                                                              device))),
                               every, limit, target)
 
     def on_step(run) -> None:
         state["net"] = run.q_net
 
     config = DQNConfig(episodes=None, iterations=10**9, check_learning=False, **RILNAV_CONFIGS[name])
-    train_dqn(as_world(WORLD), config, seed=seed, on_step=on_step, callback=lambda log: checkpoints.tick())
+    config = Overrides.from_table(named.algorithm, f"{named.name}'s [algorithm]").apply("rl", config)
+    train_dqn(named.world, config, seed=seed, on_step=on_step, callback=lambda log: checkpoints.tick())
     return checkpoints
 
 
@@ -143,23 +157,28 @@ class _Tick(BaseCallback):
         return self.checkpoints.tick()
 
 
-def run_sb3(seed: int, every: float, limit: float, target: float, name: str) -> Checkpoints:
-    """SB3's DQN with configuration `name`, on rilnav's Gymnasium env started on the seed's training maps."""
+def run_sb3(named: NamedWorld, seed: int, every: float, limit: float, target: float, name: str) -> Checkpoints:
+    """SB3's DQN with configuration `name`, on the world's env started on the seed's training maps."""
     settings = dict(SB3_CONFIGS[name])
     n_envs, decay_steps = settings.pop("n_envs"), settings.pop("decay_steps")
-    env = DummyVecEnv([lambda: gymnasium.make(ENV_ID, obs_mode="egocentric") for _ in range(n_envs)])
-    model = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=[256, 256]), exploration_initial_eps=1.0,
-                exploration_final_eps=0.05, exploration_fraction=decay_steps / STEPS, seed=seed, device="cpu",
-                **settings)
-    env.seed(int(as_world(WORLD).seeds.train(1, seed)[0]))  # env i starts on training map i of the seed
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return model.q_net(torch.as_tensor(obs)).argmax(dim=1).numpy()
-
-    checkpoints = Checkpoints(lambda: test_success(act), every, limit, target)
+    first_map = int(named.world.seeds.train(1, seed)[0])
+    if n_envs == 1:
+        env = WorldVecEnv(named.world, first_map)
+    else:  # (the default world's Gymnasium env; `main` allows it there only)
+        env = DummyVecEnv([lambda: gymnasium.make(ENV_ID, obs_mode="egocentric") for _ in range(n_envs)])
+        env.seed(first_map)  # env i starts on training map i of the seed
+    model = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=list(DQNConfig().hidden)),
+                exploration_initial_eps=1.0, exploration_final_eps=0.05, exploration_fraction=decay_steps / STEPS,
+                seed=seed, device="cpu", **settings)
+    policy = SB3Greedy(model, env) if n_envs == 1 else _Greedy(lambda obs: sb3_greedy(model, obs))
+    checkpoints = Checkpoints(lambda: test_success(named, policy), every, limit, target)
     model.learn(total_timesteps=STEPS, callback=_Tick(checkpoints))
     return checkpoints
+
+
+def sb3_greedy(model: DQN, obs: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        return model.q_net(torch.as_tensor(obs)).argmax(dim=1).numpy()
 
 
 def success_at(curve: list[tuple[float, float]], at: float | None) -> float | None:
@@ -179,27 +198,33 @@ def median_time(times: list[float | None], limit: float) -> tuple[float, bool]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--world", default="default", help="a suite world (rilnav worlds lists them)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--every", type=float, default=5.0, help="seconds of training between evaluations")
     parser.add_argument("--target", type=float, default=0.90)
     parser.add_argument("--rilnav-limit", type=float, default=150.0)
     parser.add_argument("--sb3-limit", type=float, default=400.0)
     parser.add_argument("--sb3-config", default=DEFAULT_SB3, choices=sorted(SB3_CONFIGS))
+    parser.add_argument("--rilnav-configs", nargs="+", default=list(RILNAV_CONFIGS), choices=sorted(RILNAV_CONFIGS))
     parser.add_argument("--tune", action="store_true", help="run every SB3 configuration (no rilnav runs)")
     parser.add_argument("--json", help="write the curves here")
     args = parser.parse_args()
+    named = catalog.get(args.world)
+    wide = [name for name in ([*SB3_CONFIGS] if args.tune else [args.sb3_config]) if SB3_CONFIGS[name]["n_envs"] > 1]
+    if wide and args.world != "default":
+        parser.error(f"SB3 configuration {wide[0]} plays several envs: only in the default world")
     torch.set_num_threads(1)
-    rilnav.evaluate(RandomPolicy(), WORLD)  # compile the env core before any clock starts
+    test_success(named, RandomPolicy(n_actions=int(named.world.action_space.n)))  # compile before any clock starts
     results: dict = {"args": vars(args), "runs": []}
-    ours_names = [] if args.tune else list(RILNAV_CONFIGS)
+    ours_names = [] if args.tune else args.rilnav_configs
     theirs_names = sorted(SB3_CONFIGS) if args.tune else [args.sb3_config]
     limits = {**{f"rilnav:{n}": args.rilnav_limit for n in ours_names},
               **{f"sb3:{n}": args.sb3_limit for n in theirs_names}}
     for seed in args.seeds:
         row: dict = {"seed": seed}
-        runs = [(f"rilnav:{n}", lambda n=n: run_rilnav(seed, args.every, args.rilnav_limit, args.target, n))
+        runs = [(f"rilnav:{n}", lambda n=n: run_rilnav(named, seed, args.every, args.rilnav_limit, args.target, n))
                 for n in ours_names]
-        runs += [(f"sb3:{n}", lambda n=n: run_sb3(seed, args.every, args.sb3_limit, args.target, n))
+        runs += [(f"sb3:{n}", lambda n=n: run_sb3(named, seed, args.every, args.sb3_limit, args.target, n))
                  for n in theirs_names]
         for key, run in runs:
             checkpoints = run()
@@ -220,7 +245,7 @@ def main() -> None:
     for ours in ours_names:
         for theirs in theirs_names:
             ratio = results[f"median:sb3:{theirs}"] / results[f"median:rilnav:{ours}"]
-            print(f"ratio sb3:{theirs} / rilnav:{ours} (median times): {ratio:.2f}x (target: >= 3x)")
+            print(f"ratio sb3:{theirs} / rilnav:{ours} (median times): {ratio:.2f}x (issue 32's target: >= 2x)")
     if args.json:
         with open(args.json, "w") as out:
             json.dump(results, out, indent=1)
