@@ -194,9 +194,9 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_130(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["il", "--out", "r", "--checkpoint-every", "5"], "--checkpoint-every does not apply to il (only to rl, ril, dqfd, jsrl and sqil)"),
-    (["qtable", "--out", "r", "--resume", "r"], "--resume does not apply to qtable (only to rl, ril, dqfd, jsrl and sqil)"),
-    (["il", "--out", "r", "--tensorboard", "tb"], "--tensorboard does not apply to il (only to rl, ril, dqfd, jsrl and sqil)"),
+    (["il", "--out", "r", "--checkpoint-every", "5"], "--checkpoint-every does not apply to il (only to rl, ril, dqfd, jsrl, sqil and ril-dqfd)"),
+    (["qtable", "--out", "r", "--resume", "r"], "--resume does not apply to qtable (only to rl, ril, dqfd, jsrl, sqil and ril-dqfd)"),
+    (["il", "--out", "r", "--tensorboard", "tb"], "--tensorboard does not apply to il (only to rl, ril, dqfd, jsrl, sqil and ril-dqfd)"),
     (["ril", "--resume", "nowhere", "--num-demos", "5"], "drop --num-demos"),
     (["rl", "--out", "r", "--checkpoint-every", "0"], "--checkpoint-every 0 must be >= 1"),
     (["rl", "--resume", "nowhere"], "--resume nowhere does not exist: no training checkpoint to resume from"),

@@ -14,15 +14,15 @@ from rilnav.agents.base.entry import BUDGETS, DEMONSTRATION_ARGUMENTS, ONLINE_AR
 from rilnav.agents.bc import bc, dagger
 from rilnav.agents.dqn import dqfd, dqn, jsrl, sqil
 from rilnav.agents.dqn.config import DQNConfig, WithDQN
-from rilnav.agents.ril import ril, threshold
+from rilnav.agents.ril import parts, ril, threshold
 from rilnav.agents.tabular import qtable
 
-__all__ = ["ALGORITHMS", "Algorithm", "Role", "TrainRequest", "check_applicable", "demonstration_algorithms",
-           "dqn_family", "get", "is_dqn_family", "learners", "names", "online_algorithms", "register", "role",
-           "with_role"]
+__all__ = ["ALGORITHMS", "Algorithm", "Role", "TrainRequest", "check_applicable", "default_learners",
+           "demonstration_algorithms", "dqn_family", "get", "integrations_with_parts", "is_dqn_family", "learners",
+           "names", "online_algorithms", "register", "role", "with_role"]
 
 BUILTIN = (dqn.ENTRY, bc.ENTRY, ril.ENTRY, qtable.ENTRY, dqfd.ENTRY, jsrl.ENTRY, sqil.ENTRY, dagger.ENTRY,
-           threshold.ENTRY)
+           threshold.ENTRY, parts.ENTRY)
 """The built-in algorithms in registry order: an algorithm comes after those it reuses."""
 
 ALGORITHMS: dict[str, Algorithm] = {}
@@ -59,8 +59,13 @@ def names() -> tuple[str, ...]:
 
 
 def learners() -> tuple[str, ...]:
-    """The algorithms that learn in any world (what `compare` and the sweeps run by default)."""
+    """The algorithms that learn in any world (what `compare`, the sweeps and the suite can run)."""
     return tuple(name for name, entry in ALGORITHMS.items() if entry.any_world)
+
+
+def default_learners() -> tuple[str, ...]:
+    """The learners `compare`, the sweeps and the suite run when none are named (`Algorithm.by_default`)."""
+    return tuple(name for name in learners() if ALGORITHMS[name].by_default)
 
 
 def online_algorithms() -> tuple[str, ...]:
@@ -75,6 +80,14 @@ def dqn_family() -> tuple[str, ...]:
 
 def is_dqn_family(entry: Algorithm) -> bool:
     return issubclass(entry.config_type, (DQNConfig, WithDQN))
+
+
+def integrations_with_parts() -> tuple[str, ...]:
+    """The integrations other than RIL that hold RL and IL parts of their own and a gate (their policy is a RIL
+    policy: RIL over chosen parts), so a comparison plays their parts and the oracle between them."""
+    ril_policy = ALGORITHMS[role(Role.RIL)].policy_type
+    return tuple(name for name, entry in ALGORITHMS.items()
+                 if entry.role is Role.INTEGRATION and issubclass(entry.policy_type, ril_policy))
 
 
 def demonstration_algorithms() -> tuple[str, ...]:
@@ -141,6 +154,7 @@ def markdown_table() -> str:
         if entry.reuses:
             sources.append(f"reuses {', '.join(f'`{part}`' for part in entry.reuses)}")
         where = "" if entry.any_world else " (not in `compare`)"
+        where += "" if entry.by_default or not entry.any_world else " (in `compare` when named: `--algos`)"
         rows.append(f"| `{name}` | {entry.label} | {entry.summary}{where} | {', '.join(sources) or 'interaction'} | "
                     f"{', '.join(entry.budgets) or '-'} |")
     return "\n".join(rows)

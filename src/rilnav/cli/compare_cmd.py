@@ -44,7 +44,8 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument("--no-learning-check", action="store_true",
                          help="keep a DQN or BC that learned nothing as a row (by default an error, exit 2)")
     compare.add_argument("--algos", nargs="+", metavar="ALGO",
-                         help=f"the learners to train (default: all of the registry: {' '.join(registry.learners())})")
+                         help=f"the learners to train, of {' '.join(registry.learners())} (default: "
+                         f"{' '.join(registry.default_learners())})")
     compare.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                          help="a hyper-parameter of every learner that has that part (dqn.hidden=[64,64], "
                               "bc.hidden=[64,64]) or of one learner (ril.dagger_rounds=1); repeatable; over a world "

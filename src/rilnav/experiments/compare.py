@@ -50,13 +50,13 @@ from rilnav.worlds.gridnav import GridNavWorld
 
 
 def algorithms(chosen: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """What compare trains: `chosen` (default: every registered learner that learns in any world,
-    `registry.learners()`), in registry order, so an algorithm comes after those it reuses."""
+    """What compare trains: `chosen` (any registered learner that learns in any world, `registry.learners()`;
+    default: `registry.default_learners()`), in registry order, so an algorithm comes after those it reuses."""
     learners = registry.learners()
     unknown = [name for name in chosen if name not in learners]
     if unknown:
         raise ValueError(f"algos: {', '.join(map(repr, unknown))} cannot be compared: allowed {', '.join(learners)}")
-    return tuple(name for name in learners if not chosen or name in chosen)
+    return tuple(name for name in learners if name in chosen) if chosen else registry.default_learners()
 
 
 ABLATIONS = ("ril_rl_part", "ril_il_part", "ril_fixed_0.5")
@@ -266,9 +266,17 @@ def _seed_row(world: World, config: CompareConfig, seed: int, policies: dict[str
     # Every policy's per-map outcomes are kept: the report's paired comparisons use them (the maps are shared).
     episodes = {name: run_episodes(policy, world, maps) for name, policy in {**policies, **extra}.items()}
     gate_details: dict = {}
+    for name in registry.integrations_with_parts():  # RIL over other parts: its parts, w = 0.5, their oracle
+        if name in policies:
+            clock = time.perf_counter()
+            studied, details = gate_study.parts_extras(policies[name], name, world, maps, config.gate_study)
+            episodes |= studied
+            gate_details |= details
+            seconds[f"{name}_parts"] = time.perf_counter() - clock
     if ril is not None:
         clock = time.perf_counter()
-        studied, gate_details = gate_study.seed_extras(ril, world, maps, config.gate_study, seed)
+        studied, details = gate_study.seed_extras(ril, world, maps, config.gate_study, seed)
+        gate_details |= details
         episodes |= studied
         seconds["gate_study"] = time.perf_counter() - clock
     metrics = {name: episodes[name].summary().to_dict() for name in policies}
@@ -284,7 +292,8 @@ def _seed_row(world: World, config: CompareConfig, seed: int, policies: dict[str
         row |= {"validation": ril.metrics["validation_after"], "validation_before": ril.metrics["validation_before"],
                 "rl_fine_tune_kept": bool(ril.metrics["fine_tune"].get("kept", False)),
                 "dagger_transitions": ril.metrics["dagger_transitions"],
-                "gate_kept": ril.metrics["gate_training"]["kept"], **gate_details}
+                "gate_kept": ril.metrics["gate_training"]["kept"]}
+    row |= gate_details
     for policy in policies.values():  # DAgger's labels per round, matched to RIL's
         if "dagger_labels" in getattr(policy, "metrics", {}):
             row["dagger_labels"] = policy.metrics["dagger_labels"]
@@ -349,10 +358,11 @@ def _seeds_label(seeds: tuple[int, ...]) -> str:
 def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
     """`results` (every learner and reference: mean and t-interval over seeds per metric), `ablations` (the
     same for RIL's parts) and `paired` (the comparisons of `compared_pairs` on the per-map outcomes)."""
-    trained = tuple(name for name in algorithms() if name in per_seed[0]["metrics"])
+    trained = tuple(name for name in registry.learners() if name in per_seed[0]["metrics"])
     by_algo = {**{name: [row["metrics"][name] for row in per_seed] for name in trained}, **references}
-    ablations = [name for name in (*ABLATIONS, gate_study.OTHER_METHOD, gate_study.ORACLE)
-                 if name in per_seed[0].get("ablations", {})]
+    played = per_seed[0].get("ablations", {})
+    ablations = [name for name in (*ABLATIONS, gate_study.OTHER_METHOD, gate_study.ORACLE) if name in played]
+    ablations += [name for name in played if name not in ablations]  # those of RIL over other parts
     document = {
         "results": {name: {key: summarise([m[key] for m in rows], metric_bounds(key)) for key in compare_report.METRICS}
                     for name, rows in by_algo.items()},
@@ -365,6 +375,11 @@ def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
     }
     if RIL in trained:
         document["gate"] = gate_study.summary(per_seed, document["results"], document["ablations"])
+    with_parts = [name for name in registry.integrations_with_parts() if name in trained]
+    if with_parts:
+        document["gates_of_parts"] = {name: gate_study.parts_summary(per_seed, document["results"],
+                                                                     document["ablations"], name)
+                                      for name in with_parts}
     return document
 
 
@@ -407,7 +422,7 @@ def report_notes(document: dict) -> list[str]:
     config, per_seed = document["config"], document["per_seed"]
     ril = config[RIL]
     compare = config["compare"]
-    trained = [name for name in algorithms() if name in per_seed[0]["metrics"]]
+    trained = [name for name in registry.learners() if name in per_seed[0]["metrics"]]
     notes = [f"Budgets per seed: RL {compare['episodes']} training episodes; IL {compare['num_demos']} expert "
              "demonstrations."]
     if RIL in trained:
@@ -431,6 +446,8 @@ def report_notes(document: dict) -> list[str]:
                  f"{document['seconds']:.0f} s with {config['workers']} worker process(es).")
     if "gate" in document:
         notes += gate_study.lines(document["gate"])
+    for name, gate in document.get("gates_of_parts", {}).items():
+        notes += gate_study.parts_lines(name, registry.get(name).label, gate)
     for row in per_seed if RIL in trained else ():
         val = row["validation"]
         shown = ", ".join(f"{name} {val[name]['success_rate']:.3f}/{val[name]['average_reward']:.3f}"

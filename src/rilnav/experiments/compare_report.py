@@ -31,8 +31,16 @@ REFERENCE_LABELS = {"expert": "expert", "random": "random", "ril_rl_part": "RIL'
 
 
 def labels() -> dict[str, str]:
-    """Display labels of the registered algorithms (registry order), then the references, in display order."""
-    return {**{name: registry.get(name).label for name in registry.names()}, **REFERENCE_LABELS}
+    """Display labels of the registered algorithms (registry order), then the references and the ablations of RIL
+    and of every RIL over other parts, in display order."""
+    parts = {f"{name}_{what}": registry.get(name).label + ending for name in registry.integrations_with_parts()
+             for what, ending in PART_ENDINGS.items()}
+    return {**{name: registry.get(name).label for name in registry.names()}, **REFERENCE_LABELS, **parts}
+
+
+PART_ENDINGS = {"rl_part": "'s RL part (fine-tuned)", "il_part": "'s IL part (after DAgger)",
+                "fixed_0.5": " with w fixed at 0.5", "oracle": "'s oracle gate (analysis, first 100 test maps)"}
+"""The labels of a RIL over other parts' ablations, after its own label (`gate_study.part_key`)."""
 METRICS = (
     "success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "time_to_goal_seconds", "timeout_rate"
 )

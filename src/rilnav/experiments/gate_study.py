@@ -49,6 +49,54 @@ def seed_extras(ril: Any, world: World, maps: np.ndarray, study: bool, seed: int
     return episodes, details
 
 
+def part_key(name: str, what: str) -> str:
+    """The ablation key of `what` ("rl_part", "il_part", "fixed_0.5" or "oracle", labelled by
+    `compare_report.PART_ENDINGS`) for the integration `name` ("ril_oracle" for RIL)."""
+    return f"{name}_{what}"
+
+
+def parts_extras(policy: Any, name: str, world: World, maps: np.ndarray, study: bool) -> tuple[dict, dict]:
+    """A RIL over chosen parts on the test maps: its parts alone and at w = 0.5, and with `study` the oracle
+    between its parts on the first `ORACLE_MAPS` (so the headroom of each pair of parts is known); the details
+    for the seed's row (the oracle's log)."""
+    even = IntegratedPolicy(policy.rl, policy.il, policy.gate, policy.temperature, fixed_weight=0.5)
+    episodes = {part_key(name, what): run_episodes(part, world, maps)
+                for what, part in (("rl_part", policy.rl), ("il_part", policy.il), ("fixed_0.5", even))}
+    details = {}
+    if study:
+        episodes[part_key(name, "oracle")], log = oracle_outcomes(policy.rl, policy.il, world, maps[:ORACLE_MAPS],
+                                                                   policy.temperature)
+        details[part_key(name, "oracle")] = log.to_dict()
+    return episodes, details
+
+
+def parts_summary(per_seed: list[dict], results: dict, ablations: dict, name: str) -> dict:
+    """The gate table of one RIL over chosen parts: its success against the best fixed policy between its own parts,
+    and the oracle's headroom between them and the share of it its gate closes (as `summary` does for RIL)."""
+    fixed = tuple(part_key(name, what) for what in ("rl_part", "il_part", "fixed_0.5"))
+    best = max(fixed, key=lambda key: (ablations[key]["success_rate"]["mean"], -fixed.index(key)))
+    oracle = part_key(name, "oracle")
+    table = {key: ablations[key]["success_rate"] for key in (*fixed, oracle) if key in ablations}
+    table[name] = results[name]["success_rate"]
+    gates = [key for key in (name, oracle) if key in table]
+    paired = {key: _paired(per_seed, key, best) for key in gates}
+    out: dict[str, Any] = {"best_fixed": best, "success": table, "against_best_fixed": paired,
+                           "disjoint_above_best_fixed": {name: disjoint(table[name], table[best])}}
+    if oracle in paired:
+        out |= _headroom(per_seed, paired[oracle], name, best)
+    return out
+
+
+def _headroom(per_seed: list[dict], oracle: dict, gated: str, best: str) -> dict:
+    """On the oracle's maps: its headroom over `best`, what `gated` gains there, and the share of the headroom
+    that is (None where the headroom's interval reaches 0: a share of noise over noise read 200% on blind-demos)."""
+    headroom, maps = oracle["difference"], oracle["maps"]
+    gained = _paired(per_seed, gated, best, maps)["difference"]
+    significant = headroom is not None and oracle["ci_low"] is not None and oracle["ci_low"] > 0
+    return {"headroom": oracle, "gained_on_oracle_maps": gained,
+            "closed_share": gained / headroom if significant and gained is not None else None}
+
+
 def refit(ril: Any, world: World, seed: int) -> tuple[Any, dict]:
     """RIL's parts with a fresh gate fitted by the method RIL did not use (CEM for counterfactual and back), on
     the same maps with the same sizes: the two methods compared on one pair of policies."""
@@ -85,15 +133,10 @@ def summary(per_seed: list[dict], results: dict, ablations: dict) -> dict:
     out: dict[str, Any] = {"best_fixed": best, "success": table, "against_best_fixed": paired,
                            "disjoint_above_best_fixed": {name: disjoint(table[name], table[best])
                                                          for name in gates if name != ORACLE}}
-    if ORACLE in paired:  # on the oracle's maps: its headroom, and what the learned gate gains there
-        headroom = paired[ORACLE]["difference"]
-        maps = paired[ORACLE]["maps"]
-        gained = _paired(per_seed, RIL, best, maps)["difference"] if RIL in paired else None
-        out["headroom"] = paired[ORACLE]
-        out["gained_on_oracle_maps"] = gained
-        # a share of a headroom whose interval reaches 0 is noise over noise (it read 200% on blind-demos)
-        significant = headroom is not None and paired[ORACLE]["ci_low"] is not None and paired[ORACLE]["ci_low"] > 0
-        out["closed_share"] = gained / headroom if significant and gained is not None else None
+    if ORACLE in paired and RIL in paired:  # on the oracle's maps: its headroom, and what the learned gate gains
+        out |= _headroom(per_seed, paired[ORACLE], RIL, best)
+    elif ORACLE in paired:
+        out |= {"headroom": paired[ORACLE], "gained_on_oracle_maps": None, "closed_share": None}
     analyses = [row["gate_analysis"] for row in per_seed if "gate_analysis" in row]
     if analyses:
         out["analysis"] = {key: summarise([a.get(key) for a in analyses]) for key in
@@ -116,17 +159,7 @@ def lines(gate: dict) -> list[str]:
     out = [f"Gates against the best fixed policy between RIL's parts ({best}, by mean test success), success "
            f"paired on the shared maps: {'; '.join(parts)}."]
     if "headroom" in gate:
-        headroom = gate["headroom"]["difference"]
-        if headroom is not None and headroom < 0.01:
-            out.append(f"The oracle's headroom is {headroom:+.3f}: under 1 point, so no gate between these two "
-                       "policies can matter here.")
-        elif gate.get("closed_share") is None:
-            low, high = gate["headroom"]["ci_low"], gate["headroom"]["ci_high"]
-            out.append(f"The oracle's headroom is {headroom:+.3f} [{_signed(low)}, {_signed(high)}] on its "
-                       f"{gate['headroom']['maps']} maps: not distinguishable from 0, so no share of it is given.")
-        else:
-            out.append(f"The oracle's headroom is {headroom:+.3f} on its {gate['headroom']['maps']} maps; the learned "
-                       f"gate gains {gate['gained_on_oracle_maps']:+.3f} there, {gate['closed_share']:.0%} of it.")
+        out.append(_headroom_line(gate))
     analysis = gate.get("analysis")
     if analysis:
         slope = analysis["crowding_slope"]
@@ -142,6 +175,31 @@ def lines(gate: dict) -> list[str]:
         out.append(f"{trend}. RL and IL disagree on {analysis['disagreement_share']['mean']:.0%} of visited "
                    f"states{follows}.")
     return out
+
+
+def parts_lines(name: str, label: str, gate: dict) -> list[str]:
+    """`parts_summary`'s findings in sentences, for compare.md."""
+    difference = gate["against_best_fixed"][name]
+    out = [f"{label} against the best fixed policy between its own parts ({gate['best_fixed']}), success paired on "
+           f"the shared maps: {_signed(difference['difference'])} [{_signed(difference['ci_low'])}, "
+           f"{_signed(difference['ci_high'])}] ({difference['verdict']})."]
+    if "headroom" in gate:
+        out.append(f"Between {label}'s parts: {_headroom_line(gate)}")
+    return out
+
+
+def _headroom_line(gate: dict) -> str:
+    """The oracle's headroom over the best fixed policy, and the share of it the learned gate closes."""
+    headroom, maps = gate["headroom"]["difference"], gate["headroom"]["maps"]
+    if headroom is not None and headroom < 0.01:
+        return (f"The oracle's headroom is {headroom:+.3f}: under 1 point, so no gate between these two policies can "
+                "matter here.")
+    if gate.get("closed_share") is None:
+        low, high = gate["headroom"]["ci_low"], gate["headroom"]["ci_high"]
+        return (f"The oracle's headroom is {_signed(headroom)} [{_signed(low)}, {_signed(high)}] on its {maps} maps: "
+                "not distinguishable from 0, so no share of it is given.")
+    return (f"The oracle's headroom is {headroom:+.3f} on its {maps} maps; the learned gate gains "
+            f"{gate['gained_on_oracle_maps']:+.3f} there, {gate['closed_share']:.0%} of it.")
 
 
 def _paired(per_seed: list[dict], subject: str, other: str, maps: int | None = None) -> dict:

@@ -14,9 +14,9 @@ import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
+from rilnav.agents import registry
 from rilnav.agents.registry import RIL
 from rilnav.atomic import atomic_write, check_writable
-from rilnav.experiments.compare import algorithms
 from rilnav.experiments.compare_report import format_cell, label, markdown_rows, save_figure
 from rilnav.experiments.paired import BETTER, compare_pair
 from rilnav.experiments.stats import Summary, metric_bounds, summarise
@@ -95,7 +95,7 @@ def load_boards(db_path: str | Path) -> list[WorldBoard]:
                       for algo in REFERENCES if by_algo.get(algo)}
         learners, outcomes, at_chance = {}, {}, {}
         chance = references.get("random", {}).get("success_rate", 0.0) + CHANCE_MARGIN
-        for algo in algorithms():
+        for algo in registry.learners():
             found = sorted(by_algo.get(algo, []), key=lambda r: r["seed"])
             if not found:
                 continue
@@ -185,7 +185,7 @@ def build_leaderboard(db_path: str | Path, out_dir: str | Path, command: str | N
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     target = check_writable(out / NAME)
-    algos = [a for a in algorithms() if any(a in b.learners for b in boards)]
+    algos = [a for a in registry.learners() if any(a in b.learners for b in boards)]
     written = [heatmap(out / f"leaderboard_{metric}.png", boards, algos, metric) for metric in METRICS]
     with atomic_write(target) as file:
         file.write(leaderboard_markdown(boards, algos, command).encode("utf-8"))

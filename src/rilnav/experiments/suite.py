@@ -155,8 +155,8 @@ def _closure(names: Sequence[str]) -> tuple[str, ...]:
         name = stack.pop()
         if name not in wanted:
             wanted.add(name)
-            stack.extend(part for part in registry.get(name).reuses if part in algorithms())
-    return tuple(name for name in algorithms() if name in wanted)
+            stack.extend(part for part in registry.get(name).reuses if part in registry.learners())
+    return tuple(name for name in registry.learners() if name in wanted)
 
 
 def training_key(named: NamedWorld) -> str:

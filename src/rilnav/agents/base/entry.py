@@ -143,6 +143,9 @@ class Algorithm:
     learns from demonstrations."""
     role: Role | None = None
     """Its part in the paper's experiments, if any."""
+    by_default: bool = True
+    """Trained by `compare`, the sweeps and the suite when no learners are named; False: only when named
+    (`--algos`), as an integration still being judged is (docs/algorithms.md)."""
 
     def __post_init__(self) -> None:
         for name, allowed in (("budgets", BUDGETS), ("sweep_axes", SWEEP_AXES)):

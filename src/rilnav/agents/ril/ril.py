@@ -237,9 +237,9 @@ def train_ril_policy(world: World, ril: RILConfig, demos: Demonstrations, seed: 
                      device: torch.device, callback: Callable[[TrainingLog], bool | None] | None = None,
                      rl: object | None = None, il: object | None = None, *,
                      on_step: Callable[[DQNRun], None] | None = None, run: DQNRun | None = None,
-                     on_phase: Callable[[str], None] | None = None):
-    """RIL (Alg. 4) as a saveable `RILPolicy`; `rl`/`il` reuse already trained baselines as its starting parts.
-    `on_step`, `run`, `on_phase`: checkpoint hooks (see `train_ril`)."""
+                     on_phase: Callable[[str], None] | None = None, policy_type: type | None = None):
+    """RIL (Alg. 4) as a saveable `RILPolicy` (or `policy_type`, a subclass); `rl`/`il` reuse already trained
+    baselines as its starting parts. `on_step`, `run`, `on_phase`: checkpoint hooks (see `train_ril`)."""
     def make_rl(network: torch.nn.Module) -> DQNPolicy:
         return DQNPolicy(network, world, ril.dqn.to_dict(), seed, device=device)
 
@@ -256,7 +256,7 @@ def train_ril_policy(world: World, ril: RILConfig, demos: Demonstrations, seed: 
                "gate_training": {key: log.gate[key] for key in ("method", "mean_return", "best_return",
                                                                  "selection_return", "kept", "kept_round",
                                                                  "rounds", "seconds")}}
-    return RILPolicy(parts.rl, parts.il, parts.gate, world, ril.to_dict(), seed, metrics)
+    return (policy_type or RILPolicy)(parts.rl, parts.il, parts.gate, world, ril.to_dict(), seed, metrics)
 
 
 def _dagger(world: World, config: RILConfig, demos: Demonstrations, seed: int, rl: object, il: object,
