@@ -15,7 +15,7 @@ from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
 from rilnav.agents.integration.gate import IntegratedPolicy, gate_for
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.integration.gate_fit import train_gate
-from rilnav.agents.registry import RIL, Role, with_role
+from rilnav.agents.registry import RIL, Role, integrations_with_parts, with_role
 from rilnav.evaluate import run_episodes
 from rilnav.experiments.gate_analysis import analyse_gate
 from rilnav.experiments.oracle import oracle_outcomes
@@ -126,7 +126,7 @@ def summary(per_seed: list[dict], results: dict, ablations: dict) -> dict:
     learned gate closes, and the gate analysis over seeds."""
     best = best_fixed(ablations)
     table = {name: ablations[name]["success_rate"] for name in (*FIXED, OTHER_METHOD, ORACLE) if name in ablations}
-    integrations = with_role(Role.INTEGRATION)
+    integrations = [name for name in with_role(Role.INTEGRATION) if name not in integrations_with_parts()]
     table |= {name: results[name]["success_rate"] for name in (RIL, *integrations) if name in results}
     gates = [name for name in (RIL, OTHER_METHOD, *integrations, ORACLE) if name in table]
     paired = {name: _paired(per_seed, name, best) for name in gates}

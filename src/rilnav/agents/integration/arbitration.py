@@ -78,30 +78,40 @@ class ThresholdPolicy:
     @classmethod
     def from_run(cls, meta: dict, world: World, tensors: dict, metrics: dict, where: Path,
                  device: str | torch.device) -> ThresholdPolicy:
-        config = meta["algo_config"]
-        if not isinstance(config, dict) or not isinstance(config.get("ril"), dict):
-            raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.ril missing or "
-                                             "not an object")
+        rl, il = trained_parts(meta, world, tensors, where, device)
         threshold = tensors.get("threshold")
         if (threshold is None or tuple(threshold.shape) != (1,) or threshold.dtype != torch.float64
                 or not float(threshold[0]) >= 0):
             raise runs.CheckpointError(f"{where}: threshold missing or not a 1-element float64 tensor >= 0 "
                                              "(+inf allowed)")
-        seed, ril = meta["seed"], config["ril"]
-        q_network = QNetwork(world, hidden_in(tensors, "rl"))
-        policy_network = PolicyNetwork(world, hidden_in(tensors, "il"))
-        runs.load_state_dict_checked(q_network, tensors, "rl", where)
-        runs.load_state_dict_checked(policy_network, tensors, "il", where)
-        rl = DQNPolicy(q_network, world, ril.get("dqn", {}), seed, device=device)
-        il = BCPolicy(policy_network, world, ril.get("bc", {}), seed, device=device)
-        return cls(rl, il, float(threshold[0]), world, config, seed, metrics)
+        return cls(rl, il, float(threshold[0]), world, meta["algo_config"], meta["seed"], metrics)
 
     def save(self, run_dir: str | Path) -> Path:
-        tensors = {f"rl.{name}": t for name, t in self.rl.network.state_dict().items()}
-        tensors |= {f"il.{name}": t for name, t in self.il.network.state_dict().items()}
-        tensors["threshold"] = torch.tensor([self.threshold], dtype=torch.float64)
+        tensors = saved_parts(self.rl, self.il) | {"threshold": torch.tensor([self.threshold], dtype=torch.float64)}
         return runs.save_run(run_dir, self.algo, self.world, self.algo_config, self.seed, tensors,
                                    self.metrics)
+
+
+def saved_parts(rl: DQNPolicy, il: BCPolicy) -> dict[str, torch.Tensor]:
+    """A run directory's tensors of an arbitration's two parts (`rl.*`, `il.*`)."""
+    tensors = {f"rl.{name}": t for name, t in rl.network.state_dict().items()}
+    return tensors | {f"il.{name}": t for name, t in il.network.state_dict().items()}
+
+
+def trained_parts(meta: dict, world: World, tensors: dict, where: Path, device: str | torch.device
+                  ) -> tuple[DQNPolicy, BCPolicy]:
+    """The RL and IL parts of a saved arbitration (`saved_parts`), their configs from its `algo_config.ril`;
+    `CheckpointError` naming what is missing."""
+    config = meta["algo_config"]
+    if not isinstance(config, dict) or not isinstance(config.get("ril"), dict):
+        raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.ril missing or not an object")
+    seed, ril = meta["seed"], config["ril"]
+    q_network = QNetwork(world, hidden_in(tensors, "rl"))
+    policy_network = PolicyNetwork(world, hidden_in(tensors, "il"))
+    runs.load_state_dict_checked(q_network, tensors, "rl", where)
+    runs.load_state_dict_checked(policy_network, tensors, "il", where)
+    return (DQNPolicy(q_network, world, ril.get("dqn", {}), seed, device=device),
+            BCPolicy(policy_network, world, ril.get("bc", {}), seed, device=device))
 
 
 @dataclass

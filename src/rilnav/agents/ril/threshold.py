@@ -4,7 +4,11 @@ greedy metrics reported on RIL's selection maps."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
 
 from rilnav.agents.base.entry import Algorithm, LearnerConfig, Role, TrainRequest
 from rilnav.agents.base.needs import heaviest, networks_need, played_need, widest
@@ -66,21 +70,30 @@ class ThresholdConfig(LearnerConfig):
 def train(request: TrainRequest) -> ThresholdPolicy:
     """The registry's train function: the fine-tuned parts of the RIL run in `parts` (or of one trained here with
     `config.ril`), the threshold fitted on RIL's gate-fitting maps, its greedy metrics on RIL's selection maps."""
-    config: ThresholdConfig = request.algo_config
+    def fit(ril, maps: np.ndarray, config: ThresholdConfig) -> tuple[ThresholdPolicy, Any]:
+        log = fit_threshold(ril.rl, ril.il, ril.temperature, request.world, maps, config.candidates)
+        return ThresholdPolicy(ril.rl, ril.il, log.threshold, request.world, config.to_dict(), request.seed), log
+
+    return train_over_ril(request, fit)
+
+
+def train_over_ril(request: TrainRequest, fit: Callable[[Any, np.ndarray, Any], tuple[Any, Any]]) -> Any:
+    """A one-parameter arbitration of a RIL run's parts: the run in `parts` (or one trained here with
+    `config.ril`), `fit(ril, maps, config) -> (policy, log)` on RIL's gate-fitting maps, and the policy's greedy
+    metrics on RIL's selection maps. The log (a dataclass with `episodes_played`) goes into the metrics."""
+    config = request.algo_config
     world, seed = request.world, request.seed
     ril = request.parts.get("ril")
     trained_here = ril is None
     if trained_here:
         ril = train_ril_policy(world, config.ril, request.demos, seed, request.device, on_phase=request.on_phase)
-    fit = fit_threshold(ril.rl, ril.il, ril.temperature, world, GATE_FIT.maps(world, seed, config.train_maps),
-                        config.candidates)
-    metrics = {"demonstrations": request.demos.n_episodes, "ril_trained": trained_here, **asdict(fit)}
+    policy, log = fit(ril, GATE_FIT.maps(world, seed, config.train_maps), config)
+    policy.metrics = {"demonstrations": request.demos.n_episodes, "ril_trained": trained_here, **asdict(log)}
     if trained_here:
-        metrics["ril_metrics"] = ril.metrics
-    policy = ThresholdPolicy(ril.rl, ril.il, fit.threshold, world, config.to_dict(), seed, metrics)
+        policy.metrics["ril_metrics"] = ril.metrics
     selection = run_episodes(policy, world, SELECTION.maps(world, seed, config.selection_maps))
     policy.metrics |= {"selection": selection.summary().to_dict(),
-                       "episodes_played": fit.episodes_played + config.selection_maps}
+                       "episodes_played": log.episodes_played + config.selection_maps}
     return policy
 
 
