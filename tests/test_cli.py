@@ -292,6 +292,7 @@ def test_compare_quick_writes_every_output(tmp_path, capsys):
     assert document["paired"][0]["differences"]["success_rate"]["verdict"] == "one seed"
     assert "RIL vs RL (DQN) on success rate:" in printed and "on one seed, so not tested" in printed
     assert len(document["per_seed"][0]["outcomes"]["ril"]["success"]) == 500  # the per-map record of each policy
+    assert set(document["switching"]) == {"ril", "threshold"}  # every integration's choice by crowding
     markdown = (out / "compare.md").read_text()
     assert "## Paired comparisons" in markdown and "compare.png" in markdown and "ril.gif" in markdown
     assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"

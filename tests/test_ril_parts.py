@@ -70,7 +70,8 @@ def test_its_parts_are_their_learners_comparison_configs_and_the_paper_ril_is_un
 def test_it_is_an_integration_with_parts_that_compare_runs_only_when_named():
     assert registry.integrations_with_parts() == ("ril-dqfd",)
     assert "ril-dqfd" in registry.learners() and "ril-dqfd" not in registry.default_learners()
-    assert registry.default_learners() == tuple(name for name in registry.learners() if name != "ril-dqfd")
+    assert registry.default_learners() == tuple(name for name in registry.learners()
+                                                if name not in ("ril-dqfd", "advantage-weighted"))
 
 
 def test_it_trains_its_rl_part_with_dqfd_and_round_trips(run):
@@ -118,7 +119,11 @@ def test_compare_plays_its_parts_and_the_oracle_between_them(tmp_path):
     assert len(row["outcomes"]["ril-dqfd_oracle"]["steps"]) == 30 and "ril-dqfd_oracle" in row  # (its log)
     gate = document["gates_of_parts"]["ril-dqfd"]
     assert gate["best_fixed"].startswith("ril-dqfd_") and "headroom" in gate
+    assert set(document["switching"]) == {"ril-dqfd"} and set(row["switching"]) == {"ril-dqfd"}
+    levels = document["switching"]["ril-dqfd"]["rl_share"]
+    assert levels and all(0.0 <= level["mean"] <= 1.0 for level in levels.values())
     text = write_outputs(document, tmp_path)["markdown"].read_text()
+    assert "RIL over DQfD takes RL's action at" in text
     assert "Between RIL over DQfD's parts: The oracle's headroom is" in text
     assert "RIL over DQfD's oracle gate" in text
 

@@ -18,8 +18,8 @@ from rilnav.agents.ril import advantage_weighted, parts, ril, threshold
 from rilnav.agents.tabular import qtable
 
 __all__ = ["ALGORITHMS", "Algorithm", "Role", "TrainRequest", "check_applicable", "default_learners",
-           "demonstration_algorithms", "dqn_family", "get", "integrations_with_parts", "is_dqn_family", "learners",
-           "names", "online_algorithms", "register", "role", "with_role"]
+           "demonstration_algorithms", "dqn_family", "get", "integrations", "integrations_with_parts", "is_dqn_family",
+           "learners", "names", "online_algorithms", "register", "role", "with_role"]
 
 BUILTIN = (dqn.ENTRY, bc.ENTRY, ril.ENTRY, qtable.ENTRY, dqfd.ENTRY, jsrl.ENTRY, sqil.ENTRY, dagger.ENTRY,
            threshold.ENTRY, advantage_weighted.ENTRY, parts.ENTRY)
@@ -80,6 +80,11 @@ def dqn_family() -> tuple[str, ...]:
 
 def is_dqn_family(entry: Algorithm) -> bool:
     return issubclass(entry.config_type, (DQNConfig, WithDQN))
+
+
+def integrations() -> tuple[str, ...]:
+    """RIL and every other integration of an RL and an IL part (their policies hold `rl` and `il`)."""
+    return tuple(name for name, entry in ALGORITHMS.items() if entry.role in (Role.RIL, Role.INTEGRATION))
 
 
 def integrations_with_parts() -> tuple[str, ...]:

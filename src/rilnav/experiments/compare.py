@@ -34,7 +34,7 @@ from rilnav.atomic import atomic_write
 from rilnav.checks import require_bools, require_ints
 from rilnav.env.render import save_gif
 from rilnav.evaluate import evaluate, run_episodes
-from rilnav.experiments import compare_report, gate_study
+from rilnav.experiments import compare_report, gate_study, switching
 from rilnav.experiments.backends import cores, run_tasks, seed_groups
 from rilnav.experiments.gate_analysis import gate_map_figure
 from rilnav.experiments.paired import compare_pair
@@ -279,6 +279,9 @@ def _seed_row(world: World, config: CompareConfig, seed: int, policies: dict[str
         gate_details |= details
         episodes |= studied
         seconds["gate_study"] = time.perf_counter() - clock
+    studied_maps = maps[:gate_study.ANALYSIS_MAPS]  # every integration's choice by crowding (GridNav only)
+    switches = {name: switching.switching(policies[name], world, studied_maps)
+                for name in registry.integrations() if name in policies}
     metrics = {name: episodes[name].summary().to_dict() for name in policies}
     ablations = {name: episodes[name].summary().to_dict() for name in episodes if name not in policies}
     if runs_dir is not None:
@@ -294,6 +297,7 @@ def _seed_row(world: World, config: CompareConfig, seed: int, policies: dict[str
                 "dagger_transitions": ril.metrics["dagger_transitions"],
                 "gate_kept": ril.metrics["gate_training"]["kept"]}
     row |= gate_details
+    row["switching"] = {name: found.to_dict() for name, found in switches.items() if found is not None}
     for policy in policies.values():  # DAgger's labels per round, matched to RIL's
         if "dagger_labels" in getattr(policy, "metrics", {}):
             row["dagger_labels"] = policy.metrics["dagger_labels"]
@@ -375,12 +379,26 @@ def statistics(per_seed: list[dict], references: dict[str, list[dict]]) -> dict:
     }
     if RIL in trained:
         document["gate"] = gate_study.summary(per_seed, document["results"], document["ablations"])
+    switched = [name for name in registry.integrations() if name in per_seed[0].get("switching", {})]
+    if switched:
+        document["switching"] = {name: switching.summary([row["switching"][name] for row in per_seed])
+                                 for name in switched}
+        oracles = {name: switching.oracle_shares([row[key] for row in per_seed if key in row])
+                   for name, key in _oracle_logs(switched).items()}
+        document["switching_oracle"] = {name: shares for name, shares in oracles.items() if shares}
     with_parts = [name for name in registry.integrations_with_parts() if name in trained]
     if with_parts:
         document["gates_of_parts"] = {name: gate_study.parts_summary(per_seed, document["results"],
                                                                      document["ablations"], name)
                                       for name in with_parts}
     return document
+
+
+def _oracle_logs(integrations: list[str]) -> dict[str, str]:
+    """Each integration's key of the oracle log between its parts in a seed's row: RIL's own parts for RIL and the
+    learners over a RIL run (`gate_study`'s "oracle"), its own for a RIL over other parts."""
+    own = registry.integrations_with_parts()
+    return {name: gate_study.part_key(name, "oracle") if name in own else "oracle" for name in integrations}
 
 
 def write_outputs(document: dict, out_dir: str | Path, json_path: str | Path | None = None) -> dict[str, Path]:
@@ -448,6 +466,7 @@ def report_notes(document: dict) -> list[str]:
         notes += gate_study.lines(document["gate"])
     for name, gate in document.get("gates_of_parts", {}).items():
         notes += gate_study.parts_lines(name, registry.get(name).label, gate)
+    notes += switching.lines(document, {name: registry.get(name).label for name in registry.names()})
     for row in per_seed if RIL in trained else ():
         val = row["validation"]
         shown = ", ".join(f"{name} {val[name]['success_rate']:.3f}/{val[name]['average_reward']:.3f}"
