@@ -1,7 +1,9 @@
 """The gate table of docs/results.md from `rilnav compare --gate-study` outputs: per world, the test success of RIL's
 parts (RL alone, IL alone, w = 0.5), the counterfactual gate (RIL), the CEM gate on the same parts, the Q-threshold
-arbitration and the oracle, each gate's paired difference from the best fixed policy, the oracle's headroom, the
-learned gate's crowding slope, and what each gate fit cost.
+arbitration, the advantage-weighted mixture and the oracle, each gate's paired difference from the best fixed
+policy, the oracle's headroom, the learned gate's crowding slope, and what each gate fit cost; then the same table
+for each RIL over other parts (`ril-dqfd`), and every integration's share of RL's action by crowding beside the
+oracle's.
 
     python benchmarks/gate_study.py out/gate/rooms-blind/compare.json out/gate/large-blind/compare.json
 """
@@ -14,7 +16,10 @@ from pathlib import Path
 
 ROWS = (("ril_rl_part", "RL alone (RIL's part)"), ("ril_il_part", "IL alone (RIL's part)"),
         ("ril_fixed_0.5", "w = 0.5"), ("ril_other_gate", "CEM gate"), ("ril", "counterfactual gate (RIL)"),
-        ("threshold", "Q-threshold"), ("ril_oracle", "oracle (first 100 maps)"))
+        ("threshold", "Q-threshold"), ("advantage-weighted", "advantage-weighted mixture"),
+        ("ril_oracle", "oracle (first 100 maps)"))
+PART_ROWS = (("rl_part", "RL alone (its part)"), ("il_part", "IL alone (its part)"), ("fixed_0.5", "w = 0.5"),
+             ("", "counterfactual gate"), ("oracle", "oracle (first 100 maps)"))
 
 
 def cell(summary: dict) -> str:
@@ -69,7 +74,52 @@ def world_table(path: Path) -> list[str]:
                 f"{', '.join(f'{s:.0f}' for s in cem if s is not None)}. Oracle per seed: "
                 + "; ".join(f"{o.get('disagreements', 0)} disagreements, {o.get('episodes_played', 0)} episodes, "
                             f"{o.get('seconds', 0):.0f} s" for o in oracle) + "."]
+    for name, table in document.get("gates_of_parts", {}).items():
+        out += ["", *_parts_table(name, table)]
+    if document.get("switching"):
+        out += ["", *_switching_table(document)]
     return out
+
+
+def _parts_table(name: str, gate: dict) -> list[str]:
+    """The gate table of a RIL over other parts: its parts, its gate and the oracle between its parts."""
+    out = [f"{name}, between its own parts:", "",
+           "| policy | success [95% CI over seeds] | minus the best fixed, paired |", "|---|---:|---:|"]
+    for what, label in PART_ROWS:
+        key = f"{name}_{what}" if what else name
+        if key not in gate["success"]:
+            continue
+        difference = gate["against_best_fixed"].get(key)
+        paired = signed(difference) if difference else ("(best fixed)" if key == gate["best_fixed"] else "")
+        out.append(f"| {label} | {cell(gate['success'][key])} | {paired} |")
+    if "headroom" in gate:
+        out += ["", f"Oracle headroom over {gate['best_fixed']}: {signed(gate['headroom'])}; its gate gains "
+                    f"{gate['gained_on_oracle_maps']:+.3f} there"
+                    + (f" ({gate['closed_share']:.0%} of it)." if gate.get("closed_share") is not None else ".")]
+    return out
+
+
+def _switching_table(document: dict) -> list[str]:
+    """Each integration's share of RL's action where its parts disagree, by movers near, and its slope."""
+    levels = ("0", "1", "2+")
+    out = ["| integration | RL's action at 0 / 1 / 2+ movers near (mean over seeds) | slope per mover [95% CI] | "
+           "the oracle decides for RL at 0 / 1 / 2+ |", "|---|---:|---:|---:|"]
+    for name, table in document["switching"].items():
+        shares = " / ".join(f"{table['rl_share'][level]['mean']:.2f}" if level in table["rl_share"] else "-"
+                            for level in levels)
+        slope = table["slope"]
+        oracle = document.get("switching_oracle", {}).get(name, {})
+        decided = " / ".join(f"{oracle[level]:.2f}" if level in oracle else "-" for level in levels)
+        out.append(f"| {name} | {shares} | {_maybe(slope)} | {decided} |")
+    return out
+
+
+def _maybe(summary: dict) -> str:
+    if summary["mean"] is None:
+        return "n/a"
+    if summary["ci_low"] is None:
+        return f"{summary['mean']:+.3f}"
+    return f"{summary['mean']:+.3f} [{summary['ci_low']:+.3f}, {summary['ci_high']:+.3f}]"
 
 
 def _ril_gate_seconds(run_dir: Path) -> float | None:

@@ -124,7 +124,7 @@ def test_compare_plays_its_parts_and_the_oracle_between_them(tmp_path):
     assert levels and all(0.0 <= level["mean"] <= 1.0 for level in levels.values())
     text = write_outputs(document, tmp_path)["markdown"].read_text()
     assert "RIL over DQfD takes RL's action at" in text
-    assert "Between RIL over DQfD's parts: The oracle's headroom is" in text
+    assert "Between RIL over DQfD's parts, the oracle's headroom is" in text
     assert "RIL over DQfD's oracle gate" in text
 
 

@@ -184,7 +184,8 @@ def parts_lines(name: str, label: str, gate: dict) -> list[str]:
            f"the shared maps: {_signed(difference['difference'])} [{_signed(difference['ci_low'])}, "
            f"{_signed(difference['ci_high'])}] ({difference['verdict']})."]
     if "headroom" in gate:
-        out.append(f"Between {label}'s parts: {_headroom_line(gate)}")
+        line = _headroom_line(gate)
+        out.append(f"Between {label}'s parts, t{line[1:]}")
     return out
 
 
