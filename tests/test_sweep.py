@@ -274,10 +274,11 @@ def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
     database of a default sweep must stay resumable. (They change where the rows do: with RIL's default gate fit,
     with the networks' width as a config field and seeds trained together, and with DQN's env-step budget, so an
     older database is rightly refused; and with DQN's `double_q` switch and `exploration_fraction`, whose defaults keep
-    the rows, in the same unreleased version.)"""
+    the rows, and the gate's `hidden` widths, whose default is the paper's linear gate, in the same unreleased
+    version.)"""
     world = GridNavConfig()
-    before = {"episodes": ("5d696a4f6ca27d88", "d7bc52954b150905"),
-              "iterations": ("4da0b97682da7e1a", "18a77bbb42166c8b"), "demos": ("7292781e29cff095", "5b84292d261816ad")}
+    before = {"episodes": ("4115962bed144db7", "7dd0f73c7bf0d6d9"),
+              "iterations": ("88918034b8b290dc", "6f16ea586200a7bb"), "demos": ("33776c3b754da1e9", "ff116e02074b54bc")}
     for sweep, (paper, quick) in before.items():
         assert "algos" not in SweepConfig(sweep).identity(world)
         assert SweepConfig(sweep).config_hash(world) == paper

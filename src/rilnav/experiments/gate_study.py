@@ -101,7 +101,8 @@ def refit(ril: Any, world: World, seed: int) -> tuple[Any, dict]:
     """RIL's parts with a fresh gate fitted by the method RIL did not use (CEM for counterfactual and back), on
     the same maps with the same sizes: the two methods compared on one pair of policies."""
     config = GateConfig(**ril.algo_config["gate"])
-    config = replace(config, method="cem" if config.method == "counterfactual" else "counterfactual")
+    other = "cem" if config.method == "counterfactual" else "counterfactual"
+    config = replace(config, method=other, hidden=())  # (CEM searches the linear gate)
     policy = IntegratedPolicy(ril.rl, ril.il, gate_for(ril.rl, ril.il), ril.temperature)
     log = train_gate(policy, world, GATE_FIT.maps(world, seed, config.train_maps),
                      SELECTION.maps(world, seed, config.selection_maps), config, seed=seed)

@@ -32,13 +32,15 @@ LEGACY_HIDDEN = (256, 256)
 DEFAULT_HIDDEN = Q_HIDDEN
 
 
-def check_hidden(owner: object, name: str = "hidden") -> tuple[int, ...]:
+def check_hidden(owner: object, name: str = "hidden", empty: bool = False) -> tuple[int, ...]:
     """`owner.<name>` as a tuple of widths, or a `ValueError` naming the field: a non-empty list of integers in
-    1..65536."""
+    1..65536 (`empty`: the empty list too)."""
     value = getattr(owner, name)
     widths = tuple(value) if isinstance(value, (list, tuple)) else None
-    if not widths or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in widths):
-        raise ValueError(f"{name}={value!r} must be a non-empty list of layer widths, integers in 1..65536")
+    if widths is None or (not widths and not empty) or \
+            any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in widths):
+        what = "a list" if empty else "a non-empty list"
+        raise ValueError(f"{name}={value!r} must be {what} of layer widths, integers in 1..65536")
     object.__setattr__(owner, name, widths)
     return widths
 

@@ -47,33 +47,76 @@ def distinct_rows(array: np.ndarray, least_repeats: float = 0.1) -> tuple[np.nda
     return first, inverse.reshape(-1)
 
 
-class Gate(nn.Module):
-    """w = sigmoid(W [h_rl; h_il] + b), W and b starting at zero (w = 0.5 everywhere)."""
+VALUE_INPUTS = 2
+"""The MLP gate's inputs beside [h_rl; h_il]: RL's Q-advantage of its greedy action over IL's, and IL's confidence
+(its largest action probability). With them the gate can express the Q-threshold's rule (RL where its advantage
+is large) and weigh it by how sure IL is."""
 
-    def __init__(self, features: int) -> None:
+
+def value_inputs(q_values: torch.Tensor, il_logits: torch.Tensor) -> torch.Tensor:
+    """(B, 2): Q(s, a_rl) - Q(s, a_il) and max_a pi_il(a|s) per row."""
+    a_rl, a_il = q_values.argmax(dim=1, keepdim=True), il_logits.argmax(dim=1, keepdim=True)
+    advantage = q_values.gather(1, a_rl) - q_values.gather(1, a_il)
+    return torch.cat([advantage, torch.softmax(il_logits, dim=1).max(dim=1, keepdim=True).values], dim=1)
+
+
+class Gate(nn.Module):
+    """w = sigmoid(W [h_rl; h_il] + b), the paper's (`hidden=()`); or, with `hidden` widths, a small MLP on
+    [h_rl; h_il; RL's Q-advantage; IL's confidence] (`VALUE_INPUTS`). The last layer starts at zero (w = 0.5
+    everywhere)."""
+
+    def __init__(self, features: int, hidden: tuple[int, ...] = ()) -> None:
         super().__init__()
-        self.linear = nn.Linear(features, 1)
+        self.hidden = tuple(hidden)
+        width = features + (VALUE_INPUTS if self.hidden else 0)
+        layers: list[nn.Module] = []
+        last = width
+        for size in self.hidden:
+            layers += [nn.Linear(last, size), nn.ReLU()]
+            last = size
+        self.body = nn.Sequential(*layers)  # (empty: the identity, so the linear gate's tensors are as before)
+        self.linear = nn.Linear(last, 1)
         nn.init.zeros_(self.linear.weight)
         nn.init.zeros_(self.linear.bias)
-        self.register_buffer("mean", torch.zeros(features))
-        self.register_buffer("scale", torch.ones(features))
+        self.register_buffer("mean", torch.zeros(width))
+        self.register_buffer("scale", torch.ones(width))
+        self.reset_body(0)  # (not from the global random state: a run's untrained gate is the same every time)
 
-    def standardise_with(self, h: torch.Tensor) -> None:
-        """Fix the input statistics from a sample of features (before training; not a parameter). A feature
+    def inputs(self, h: torch.Tensor, q_values: torch.Tensor, il_logits: torch.Tensor) -> torch.Tensor:
+        """What the gate reads for a batch: [h_rl; h_il], and for the MLP gate also `value_inputs`."""
+        return torch.cat([h, value_inputs(q_values, il_logits)], dim=1) if self.hidden else h
+
+    def reset_body(self, seed: int) -> None:
+        """Draw the MLP's hidden layers afresh from `seed` (PyTorch's default scheme, its own generator, so the
+        fit does not depend on the global random state); the last layer stays at zero."""
+        generator = torch.Generator().manual_seed(seed)
+        for layer in self.body:
+            if isinstance(layer, nn.Linear):
+                bound = 1.0 / layer.in_features ** 0.5
+                with torch.no_grad():
+                    layer.weight.uniform_(-bound, bound, generator=generator)
+                    layer.bias.uniform_(-bound, bound, generator=generator)
+
+    def standardise_with(self, x: torch.Tensor) -> None:
+        """Fix the input statistics from a sample of inputs (before training; not a parameter). A feature
         that barely varies in the sample (a ReLU unit silent there) is scaled like an average one, not blown up."""
-        std = h.std(dim=0, correction=0)
+        std = x.std(dim=0, correction=0)
         floor = float(std.mean())
-        self.mean.copy_(h.mean(dim=0))
+        self.mean.copy_(x.mean(dim=0))
         self.scale.copy_(std.clamp_min(floor) if floor > 0 else torch.ones_like(std))
 
-    def forward(self, h: torch.Tensor) -> torch.Tensor:
-        """(B, features) -> (B,) weights on the RL policy, in (0, 1)."""
-        return torch.sigmoid(self.linear((h - self.mean) / self.scale)).squeeze(1)
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, inputs) -> (B,) the logit of w."""
+        return self.linear(self.body((x - self.mean) / self.scale)).squeeze(1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, inputs) -> (B,) weights on the RL policy, in (0, 1)."""
+        return torch.sigmoid(self.logits(x))
 
 
-def gate_for(rl: Any, il: Any) -> Gate:
+def gate_for(rl: Any, il: Any, hidden: tuple[int, ...] = ()) -> Gate:
     """An untrained gate (w = 0.5) on [h_rl; h_il] of these two network policies (their encoders' widths)."""
-    return Gate(rl.network.encoder.out_features + il.network.encoder.out_features)
+    return Gate(rl.network.encoder.out_features + il.network.encoder.out_features, hidden)
 
 
 def mixture(w: torch.Tensor, q_values: torch.Tensor, il_logits: torch.Tensor, temperature: float) -> torch.Tensor:
@@ -108,21 +151,21 @@ class IntegratedPolicy:
         index = torch.as_tensor(inverse)
         return tuple(part[index] for part in out)
 
-    def _weights(self, h: torch.Tensor) -> torch.Tensor:
+    def _weights(self, h: torch.Tensor, q_values: torch.Tensor, il_logits: torch.Tensor) -> torch.Tensor:
         if self.fixed_weight is not None:
             return torch.full((len(h),), float(self.fixed_weight), device=h.device)
-        return self.gate(h)
+        return self.gate(self.gate.inputs(h, q_values, il_logits))
 
     def weights(self, observations: np.ndarray) -> np.ndarray:
         """The gate's w (weight on RL) for each observation."""
-        h, _, _ = self.parts(observations)
+        parts = self.parts(observations)
         with torch.no_grad():
-            return self._weights(h).cpu().numpy()
+            return self._weights(*parts).cpu().numpy()
 
     def probabilities(self, observations: np.ndarray) -> torch.Tensor:
         h, q_values, il_logits = self.parts(observations)
         with torch.no_grad():
-            return mixture(self._weights(h), q_values, il_logits, self.temperature)
+            return mixture(self._weights(h, q_values, il_logits), q_values, il_logits, self.temperature)
 
     def act(self, observations: np.ndarray) -> np.ndarray:
         """Greedy: argmax_a pi(a|s), the test-time policy."""

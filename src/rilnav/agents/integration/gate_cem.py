@@ -87,7 +87,8 @@ def _visited_features(policy: IntegratedPolicy, world: World, seeds: np.ndarray)
     def choose(batch, rows: np.ndarray) -> np.ndarray:
         h, q_values, il_logits = policy.parts(batch.observations()[rows])
         seen.append(h)
-        return mixture(policy.gate(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+        return mixture(policy._weights(h, q_values, il_logits), q_values, il_logits, policy.temperature
+                       ).argmax(dim=1).numpy()
 
     rollout(world, seeds, choose)
     return torch.cat(seen)

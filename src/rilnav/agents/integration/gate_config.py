@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from rilnav.agents.base.needs import FLOAT, played_need
+from rilnav.agents.base.networks import check_hidden
 from rilnav.agents.integration.branching import CHUNK
 from rilnav.checks import require_ints, require_numbers
 from rilnav.memory import Need
@@ -24,6 +25,9 @@ class GateConfig:
     method: str = "counterfactual"
     """"counterfactual" (labels from both actions' returns, `gate_counterfactual`) or "cem" (search on the
     greedy return)."""
+    hidden: tuple[int, ...] = ()
+    """The gate's hidden widths: empty, the paper's linear gate on [h_rl; h_il]; e.g. [32], a small MLP that also
+    reads RL's Q-advantage and IL's confidence (`gate.VALUE_INPUTS`), fitted by counterfactual training only."""
     rounds: int = 3
     """Counterfactual: rounds of labelling the states the current gate visits, then refitting."""
     states: int = 2000
@@ -59,6 +63,10 @@ class GateConfig:
         if not strengths or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 for v in strengths):
             raise ValueError(f"l2={self.l2!r} must be a non-empty list of positive numbers")
         object.__setattr__(self, "l2", tuple(float(v) for v in strengths))
+        check_hidden(self, empty=True)
+        if self.hidden and self.method != "counterfactual":
+            raise ValueError(f"hidden={list(self.hidden)} needs method='counterfactual': CEM searches the linear "
+                             "gate (hidden=[])")
         if self.elites > self.population:
             raise ValueError(f"elites={self.elites} cannot exceed population={self.population}")
         require_numbers(self, ("temperature", "initial_std", "initial_bias_std"), 0, 100, low_open=True)

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from rilnav.agents.integration.branching import action_returns, return_difference
-from rilnav.agents.integration.gate import IntegratedPolicy, mixture
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy, mixture
 from rilnav.agents.integration.gate_config import GateConfig, GateLog
 from rilnav.agents.integration.gate_selection import reused
 from rilnav.evaluate import run_episodes
@@ -39,7 +39,7 @@ class Labels:
     """Counterfactual labels at states where RL and IL disagree."""
 
     features: torch.Tensor
-    """(N, features) [h_rl; h_il] of the labelled states."""
+    """(N, inputs) the gate's inputs at the labelled states ([h_rl; h_il], and the MLP gate's value inputs)."""
     rl_better: np.ndarray
     """(N,) bool: RL's greedy action is worth more than IL's there."""
     weight: np.ndarray
@@ -54,18 +54,19 @@ class Labels:
 
 def disagreements(policy: IntegratedPolicy, world: World, seeds: np.ndarray
                   ) -> tuple[torch.Tensor, list[tuple[int, int]]]:
-    """[h_rl; h_il] of every state `policy` visits greedily (one episode per map), and the (episode, step) of each
-    state where RL's and IL's greedy actions differ."""
+    """The gate's inputs at every state `policy` visits greedily (one episode per map), and the (episode, step) of
+    each state where RL's and IL's greedy actions differ."""
     seen, found = [], []
     steps = np.zeros(len(seeds), dtype=np.int64)
 
     def choose(batch, rows: np.ndarray) -> np.ndarray:
         h, q_values, il_logits = policy.parts(batch.observations()[rows])
-        seen.append(h)
+        seen.append(policy.gate.inputs(h, q_values, il_logits))
         differ = q_values.argmax(dim=1).numpy() != il_logits.argmax(dim=1).numpy()
         found.extend(zip(rows[differ].tolist(), steps[rows[differ]].tolist(), strict=True))
         steps[rows] += 1
-        return mixture(policy._weights(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+        return mixture(policy._weights(h, q_values, il_logits), q_values, il_logits, policy.temperature
+                       ).argmax(dim=1).numpy()
 
     rollout(world, seeds, choose)
     return torch.cat(seen), found
@@ -85,14 +86,15 @@ def label_states(policy: IntegratedPolicy, world: World, seeds: np.ndarray, want
             picked = rows[here]
             saved.extend(world.save_envs(batch, picked))
             steps_taken.append(steps[picked].copy())
-            features.append(h[torch.as_tensor(here)])
+            features.append(policy.gate.inputs(h, q_values, il_logits)[torch.as_tensor(here)])
             pair = np.stack([q_values.argmax(dim=1).numpy()[here], il_logits.argmax(dim=1).numpy()[here]], 1)
             pairs.append(pair)
             offsets.append(switch_logit(q_values[torch.as_tensor(here)], il_logits[torch.as_tensor(here)], pair,
                                         policy.temperature))
             episodes.append(picked)
         steps[rows] += 1
-        return mixture(policy._weights(h), q_values, il_logits, policy.temperature).argmax(dim=1).numpy()
+        return mixture(policy._weights(h, q_values, il_logits), q_values, il_logits, policy.temperature
+                       ).argmax(dim=1).numpy()
 
     rollout(world, seeds, choose)
     if not saved:
@@ -141,11 +143,10 @@ def fit_logistic(x: torch.Tensor, rl_better: np.ndarray, weight: np.ndarray, off
     return coef.detach().float(), float(bias.detach())
 
 
-def decided_right(x: torch.Tensor, rl_better: np.ndarray, weight: np.ndarray, offset: np.ndarray,
-                  coef: torch.Tensor, bias: float) -> float:
+def decided_right(logits: np.ndarray, rl_better: np.ndarray, weight: np.ndarray, offset: np.ndarray) -> float:
     """The share of the labels' weight that the gate decides the right way (RL's action where its logit passes
     the state's switch point)."""
-    picks_rl = ((x @ coef + bias).numpy() > offset)
+    picks_rl = logits > offset
     return float((weight * (picks_rl == rl_better)).sum() / weight.sum())
 
 
@@ -209,6 +210,58 @@ def candidate_returns(policy: IntegratedPolicy, world: World, seeds: np.ndarray,
     return returns.reshape(len(coefs), maps).mean(axis=1)
 
 
+MLP_STEPS = 300
+"""Full-batch Adam steps of each MLP gate fit (the labels are a few thousand rows)."""
+MLP_LEARNING_RATE = 1e-2
+
+
+def fit_mlp(gate: Gate, labels: Labels, l2: float, seed: int) -> dict[str, torch.Tensor]:
+    """The MLP gate's weights after weighted logistic regression with offsets on the labels (as `fit_logistic`,
+    by full-batch Adam from hidden layers drawn from `seed` and a zero last layer): P(RL better) = sigmoid(the
+    gate's logit - offset), the weighted mean log-loss plus l2 * the sum of squared weights (biases free)."""
+    gate.reset_body(seed)
+    with torch.no_grad():
+        gate.linear.weight.zero_()
+        gate.linear.bias.zero_()
+    y = torch.as_tensor(labels.rl_better, dtype=torch.float32)
+    share = torch.as_tensor(labels.weight / labels.weight.sum(), dtype=torch.float32)
+    shift = torch.as_tensor(labels.offset, dtype=torch.float32)
+    weights = [p for name, p in gate.named_parameters() if name.endswith("weight")]
+    optimiser = torch.optim.Adam(gate.parameters(), lr=MLP_LEARNING_RATE)
+    with torch.enable_grad():
+        for _ in range(MLP_STEPS):
+            optimiser.zero_grad()
+            logits = gate.logits(labels.features) - shift
+            loss = (share * torch.nn.functional.binary_cross_entropy_with_logits(logits, y, reduction="none")).sum()
+            loss = loss + l2 * sum((w * w).sum() for w in weights)
+            loss.backward()
+            optimiser.step()
+    return {name: t.detach().clone() for name, t in gate.state_dict().items()}
+
+
+def fit_mlp_by_return(policy: IntegratedPolicy, world: World, seeds: np.ndarray, labels: Labels,
+                      strengths: tuple[float, ...], seed: int) -> tuple[str, dict[str, float]]:
+    """`fit_by_return` for the MLP gate: a fit per L2 strength, each with its own last bias and with the bias moved
+    to where the labels' decisions are best, the one with the best greedy return on the fitting maps kept in
+    `policy.gate`."""
+    gate, fits = policy.gate, {}
+    for l2 in sorted(strengths, reverse=True):
+        state = fit_mlp(gate, labels, l2, seed)
+        with torch.no_grad():
+            scores = (gate.logits(labels.features) - gate.linear.bias).double().numpy()
+        moved = {**state, "linear.bias": torch.full_like(state["linear.bias"],
+                                                        best_intercept(scores, labels.rl_better, labels.weight,
+                                                                       labels.offset))}
+        fits[f"l2={l2:g}"], fits[f"l2={l2:g}, moved"] = state, moved
+    returns = {}
+    for name, state in fits.items():
+        gate.load_state_dict(state)
+        returns[name] = run_episodes(policy, world, seeds).summary().average_reward
+    chosen = max(returns, key=lambda name: returns[name])  # first of the best, in the order tried
+    gate.load_state_dict(fits[chosen])
+    return chosen, returns
+
+
 def _subset(labels: Labels, mask: np.ndarray) -> Labels:
     return Labels(labels.features[torch.as_tensor(mask)], labels.rl_better[mask], labels.weight[mask],
                   labels.error[mask], labels.episode[mask], labels.offset[mask])
@@ -251,11 +304,15 @@ def train_counterfactual(policy: IntegratedPolicy, world: World, train_seeds: np
         decisive = everything.weight > 0
         if decisive.sum() >= 2 and len(np.unique(everything.rl_better[decisive])) == 2:
             used = _subset(everything, decisive)
-            x = (used.features - gate.mean) / gate.scale
-            chosen, returns = fit_by_return(policy, world, train_seeds, x, used, config.l2)
+            if gate.hidden:
+                chosen, returns = fit_mlp_by_return(policy, world, train_seeds, used, config.l2, seed + round_)
+            else:
+                x = (used.features - gate.mean) / gate.scale
+                chosen, returns = fit_by_return(policy, world, train_seeds, x, used, config.l2)
+            with torch.no_grad():
+                logits = gate.logits(used.features).double().numpy()
             record |= {"gate": chosen, "fitting_returns": returns,
-                       "decided_right": decided_right(x, used.rl_better, used.weight, used.offset,
-                                                      gate.linear.weight[0].detach(), float(gate.linear.bias.detach()))}
+                       "decided_right": decided_right(logits, used.rl_better, used.weight, used.offset)}
             candidates.append((f"round{round_ + 1}", {name: t.clone() for name, t in gate.state_dict().items()}))
         record["seconds"] = time.perf_counter() - clock
         log.rounds.append(record)

@@ -219,7 +219,7 @@ def train_ril(world: World, config: RILConfig, demos: Demonstrations, seed: int,
 
     clock = time.perf_counter()
     phase("il_dagger")
-    gate = gate_for(rl, il).to(device)
+    gate = gate_for(rl, il, config.gate.hidden).to(device)
     il = _dagger(world, config, demos, seed, rl, il, gate, make_il, device, log)
     log.seconds["il_dagger"] = time.perf_counter() - clock
 
@@ -312,7 +312,12 @@ class RILPolicy(IntegratedPolicy):
                                        f"missing or not a positive number")
         q_network = QNetwork(world, hidden_in(tensors, "rl"))
         policy_network = PolicyNetwork(world, hidden_in(tensors, "il"))
-        gate = Gate(q_network.encoder.out_features + policy_network.encoder.out_features)
+        hidden = (config.get("gate") or {}).get("hidden", ())  # (absent in runs made before the MLP gate)
+        widths = isinstance(hidden, list | tuple) and all(type(w) is int and w > 0 for w in hidden)
+        if not widths:
+            raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.gate.hidden is not a list "
+                                       "of positive widths")
+        gate = Gate(q_network.encoder.out_features + policy_network.encoder.out_features, tuple(hidden))
         runs.load_state_dict_checked(q_network, tensors, "rl", where)
         runs.load_state_dict_checked(policy_network, tensors, "il", where)
         runs.load_state_dict_checked(gate, tensors, "gate", where)
