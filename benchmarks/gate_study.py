@@ -6,6 +6,12 @@ for each RIL over other parts (`ril-dqfd`), and every integration's share of RL'
 oracle's.
 
     python benchmarks/gate_study.py out/gate/rooms-blind/compare.json out/gate/large-blind/compare.json
+    python benchmarks/gate_study.py out/gate/rooms-blind/compare.json --variant mlp=out/gate/rb-mlp/compare.json
+
+`--variant NAME=compare.json`: RIL of another comparison on the same world, seeds and test maps (e.g. with
+`--set gate.hidden=[32]`), paired against the first one's best fixed policy and Q-threshold and measured on its
+oracle's maps; refused unless its RIL parts played exactly as the first one's (the same parts, so only the gate
+differs).
 """
 
 from __future__ import annotations
@@ -13,6 +19,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+from rilnav.experiments.paired import compare_pair
 
 ROWS = (("ril_rl_part", "RL alone (RIL's part)"), ("ril_il_part", "IL alone (RIL's part)"),
         ("ril_fixed_0.5", "w = 0.5"), ("ril_other_gate", "CEM gate"), ("ril", "counterfactual gate (RIL)"),
@@ -128,12 +136,46 @@ def _ril_gate_seconds(run_dir: Path) -> float | None:
     return json.loads(metrics.read_text())["gate_training"]["seconds"] if metrics.is_file() else None
 
 
+def variant_lines(base_path: Path, name: str, path: Path) -> list[str]:
+    """RIL of `path` against `base_path`'s best fixed policy, Q-threshold and oracle, paired on the same maps."""
+    base, other = json.loads(base_path.read_text()), json.loads(path.read_text())
+    for key in ("ril_rl_part", "ril_il_part"):
+        if [row["outcomes"][key] for row in base["per_seed"]] != [row["outcomes"][key] for row in other["per_seed"]]:
+            raise SystemExit(f"{path}: RIL's {key} did not play as in {base_path}: not the same parts")
+    gate = base["gate"]
+    records = [row["outcomes"]["ril"] for row in other["per_seed"]]
+    out = [f"RIL with the {name} gate ({path}), on the same parts:"]
+    for against in (gate["best_fixed"], "threshold", "ril"):
+        if against not in base["per_seed"][0]["outcomes"]:
+            continue
+        paired = compare_pair(name, against, records, [row["outcomes"][against] for row in base["per_seed"]])
+        out.append(f"- minus {against}: {signed(paired.differences['success_rate'].to_dict())} "
+                   f"({paired.differences['success_rate'].verdict})")
+    if "headroom" in gate:
+        maps = gate["headroom"]["maps"]
+        first = [{k: v[:maps] for k, v in record.items()} for record in records]
+        best = [{k: v[:maps] for k, v in row["outcomes"][gate["best_fixed"]].items()} for row in base["per_seed"]]
+        gained = compare_pair(name, gate["best_fixed"], first, best).differences["success_rate"].difference
+        share = gained / gate["headroom"]["difference"] if gate.get("closed_share") is not None else None
+        out.append(f"- on the oracle's {maps} maps it gains {gained:+.3f} over {gate['best_fixed']}, against a "
+                   f"headroom of {gate['headroom']['difference']:+.3f}"
+                   + (f" ({share:.0%} of it)" if share is not None else "") + ".")
+    kept = [row["gate_kept"] for row in other["per_seed"]]
+    out.append(f"- kept gate per seed: {', '.join(kept)}.")
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("documents", nargs="+", type=Path, help="compare.json files of --gate-study runs")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME=PATH",
+                        help="RIL of another comparison on the same parts, against the first document's")
     args = parser.parse_args()
     for path in args.documents:
         print("\n".join(world_table(path)) + "\n")
+    for item in args.variant:
+        name, _, path = item.partition("=")
+        print("\n".join(variant_lines(args.documents[0], name, Path(path))) + "\n")
 
 
 if __name__ == "__main__":
