@@ -20,6 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
+from rilnav.experiments.gate_study import summary
 from rilnav.experiments.paired import compare_pair
 
 ROWS = (("ril_rl_part", "RL alone (RIL's part)"), ("ril_il_part", "IL alone (RIL's part)"),
@@ -42,7 +43,7 @@ def signed(difference: dict) -> str:
 
 def world_table(path: Path) -> list[str]:
     document = json.loads(path.read_text())
-    gate = document["gate"]
+    gate = summary(document["per_seed"], document["results"], document["ablations"])  # (as this version computes it)
     seeds = len(document["per_seed"])
     out = [f"### {path.parent.name} ({seeds} seeds)", "",
            "| policy | success [95% CI over seeds] | minus the best fixed, paired | seed intervals disjoint above |",
@@ -58,6 +59,17 @@ def world_table(path: Path) -> list[str]:
         out += ["", f"Oracle headroom over {gate['best_fixed']} on its {gate['headroom']['maps']} maps: "
                     f"{signed(gate['headroom'])}; the learned gate gains {gate['gained_on_oracle_maps']:+.3f} there"
                     + (f" ({gate['closed_share']:.0%} of it)." if gate.get("closed_share") is not None else ".")]
+        by_gate = gate.get("by_gate_on_oracle_maps", {})
+        if by_gate:
+            out.append("On those maps, each gate's gain over it (share of the headroom): " + "; ".join(
+                f"{name} {found['gained']:+.3f}"
+                + (f" ({found['closed_share']:.0%})" if found["closed_share"] is not None else "")
+                for name, found in by_gate.items()) + ".")
+    rows = document["per_seed"]
+    if "threshold" in rows[0]["outcomes"]:  # issue 33's bar: a learned integration distinguishably above it
+        against = [f"{name} {signed(_paired_success(rows, name, 'threshold'))}" for name in
+                   ("ril", "advantage-weighted", "ril_other_gate") if name in rows[0]["outcomes"]]
+        out += ["", "Minus the Q-threshold, paired on all test maps: " + "; ".join(against) + "."]
     analysis = gate.get("analysis", {})
     if analysis:
         slope = analysis["crowding_slope"]
@@ -87,6 +99,13 @@ def world_table(path: Path) -> list[str]:
     if document.get("switching"):
         out += ["", *_switching_table(document)]
     return out
+
+
+def _paired_success(rows: list[dict], subject: str, other: str) -> dict:
+    """Subject minus other in success over the seeds' rows, paired on their test maps."""
+    comparison = compare_pair(subject, other, [row["outcomes"][subject] for row in rows],
+                              [row["outcomes"][other] for row in rows])
+    return comparison.differences["success_rate"].to_dict()
 
 
 def _parts_table(name: str, gate: dict) -> list[str]:
@@ -142,7 +161,7 @@ def variant_lines(base_path: Path, name: str, path: Path) -> list[str]:
     for key in ("ril_rl_part", "ril_il_part"):
         if [row["outcomes"][key] for row in base["per_seed"]] != [row["outcomes"][key] for row in other["per_seed"]]:
             raise SystemExit(f"{path}: RIL's {key} did not play as in {base_path}: not the same parts")
-    gate = base["gate"]
+    gate = summary(base["per_seed"], base["results"], base["ablations"])
     records = [row["outcomes"]["ril"] for row in other["per_seed"]]
     out = [f"RIL with the {name} gate ({path}), on the same parts:"]
     for against in (gate["best_fixed"], "threshold", "ril"):

@@ -136,6 +136,11 @@ def summary(per_seed: list[dict], results: dict, ablations: dict) -> dict:
                                                          for name in gates if name != ORACLE}}
     if ORACLE in paired and RIL in paired:  # on the oracle's maps: its headroom, and what the learned gate gains
         out |= _headroom(per_seed, paired[ORACLE], RIL, best)
+        # every gate's gain there and share of the headroom (the best integration is judged by it, not only RIL)
+        shares = {name: _headroom(per_seed, paired[ORACLE], name, best) for name in gates if name != ORACLE}
+        out["by_gate_on_oracle_maps"] = {name: {"gained": found["gained_on_oracle_maps"],
+                                                "closed_share": found["closed_share"]}
+                                         for name, found in shares.items()}
     elif ORACLE in paired:
         out |= {"headroom": paired[ORACLE], "gained_on_oracle_maps": None, "closed_share": None}
     analyses = [row["gate_analysis"] for row in per_seed if "gate_analysis" in row]
