@@ -66,10 +66,13 @@ def world_table(path: Path) -> list[str]:
                 + (f" ({found['closed_share']:.0%})" if found["closed_share"] is not None else "")
                 for name, found in by_gate.items()) + ".")
     rows = document["per_seed"]
-    if "threshold" in rows[0]["outcomes"]:  # issue 33's bar: a learned integration distinguishably above it
-        against = [f"{name} {signed(_paired_success(rows, name, 'threshold'))}" for name in
-                   ("ril", "advantage-weighted", "ril_other_gate") if name in rows[0]["outcomes"]]
-        out += ["", "Minus the Q-threshold, paired on all test maps: " + "; ".join(against) + "."]
+    for other, label in (("threshold", "the Q-threshold"), ("dqfd", "DQfD")):  # issue 33's two bars
+        if other not in rows[0]["outcomes"]:
+            continue
+        against = [f"{name} {signed(_paired_success(rows, name, other))}" for name in
+                   ("ril", "advantage-weighted", "threshold", "ril-dqfd", "ril_other_gate")
+                   if name in rows[0]["outcomes"] and name != other]
+        out += ["", f"Minus {label}, paired on all test maps: " + "; ".join(against) + "."]
     analysis = gate.get("analysis", {})
     if analysis:
         slope = analysis["crowding_slope"]
