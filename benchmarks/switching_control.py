@@ -11,13 +11,16 @@ constant w takes RL's action more often there; the learned integrations are judg
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import torch
 
 from rilnav.agents.api import load
 from rilnav.agents.integration.gate import IntegratedPolicy
+from rilnav.agents.registry import integrations_with_parts
 from rilnav.experiments.gate_study import ANALYSIS_MAPS
+from rilnav.experiments.stats import summarise
 from rilnav.experiments.switching import LEVELS, summary, switching
 
 
@@ -43,6 +46,16 @@ def main() -> None:
     slope = table["slope"]
     print(f"over {len(rows)} seeds: {shares}; slope {slope['mean']:+.3f} [{slope['ci_low']:+.3f}, "
           f"{slope['ci_high']:+.3f}]")
+    compared = args.folder / "compare.json"
+    if compared.is_file():  # each integration's slope minus this control's, seed by seed
+        document = json.loads(compared.read_text())
+        for name, found in document.get("switching", {}).items():
+            if name in integrations_with_parts():
+                continue  # (its parts are not RIL's: this control is not its own)
+            difference = summarise([a - b for a, b in zip(found["slope"]["per_seed"],
+                                                         [row["slope"] for row in rows], strict=True)])
+            print(f"{name}: slope minus w = 0.5's, per seed: {difference['mean']:+.3f} "
+                  f"[{difference['ci_low']:+.3f}, {difference['ci_high']:+.3f}]")
 
 
 if __name__ == "__main__":
