@@ -111,6 +111,7 @@ def mlp_run(demos, tmp_path_factory):
     return policy, policy.save(tmp_path_factory.mktemp("mlp") / "run")
 
 
+@pytest.mark.slow
 def test_counterfactual_training_fits_the_mlp_gate_deterministically(mlp_run, demos):
     policy, _ = mlp_run
     rounds = policy.metrics["gate_training"]["rounds"]

@@ -132,6 +132,7 @@ class _Interrupt(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_a_resumed_run_equals_the_uninterrupted_one(demos, tmp_path):
     """Its DQfD part resumes from the checkpoint (pre-training is not redone); the later phases are redone."""
     from rilnav.agents.dqn.training_checkpoint import CHECKPOINT_FILE, Checkpointer, load_checkpoint
