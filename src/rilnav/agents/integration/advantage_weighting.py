@@ -23,9 +23,9 @@ import torch
 
 from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.policies import BCPolicy, DQNPolicy, load_as
-from rilnav.agents.integration.arbitration import candidate_thresholds, choices, saved_parts, trained_parts
-from rilnav.agents.integration.gate import mixture
-from rilnav.rollout import copies, rollout
+from rilnav.agents.integration.arbitration import (candidate_returns, candidate_thresholds, checked_parameter,
+                                                   choices, disagreement_values, saved_parameter, saved_parts,
+                                                   trained_parts)
 from rilnav.worlds import World
 
 
@@ -58,14 +58,6 @@ def swap_points(q_values: torch.Tensor, il_logits: torch.Tensor) -> np.ndarray:
         return np.where(confidence > 0, advantage[rows] / confidence, math.inf)
 
 
-def _checked_lambda(value: float) -> float:
-    """`value` as a float, refused (`ValueError`) if NaN or negative."""
-    number = float(value)
-    if math.isnan(number) or number < 0:
-        raise ValueError(f"temperature={value!r} must be a number >= 0 (0: pure RL, +inf: pure IL)")
-    return number
-
-
 class AdvantageWeightedPolicy:
     """RIL's RL and IL parts in the advantage-weighted mixture (`weighted_actions`), with save/load: one run
     directory holds both networks and lambda."""
@@ -75,7 +67,8 @@ class AdvantageWeightedPolicy:
 
     def __init__(self, rl: DQNPolicy, il: BCPolicy, temperature: float, world: World, algo_config: dict, seed: int,
                  metrics: dict | None = None) -> None:
-        self.rl, self.il, self.temperature = rl, il, _checked_lambda(temperature)
+        self.rl, self.il = rl, il
+        self.temperature = checked_parameter("temperature", temperature, "0: pure RL, +inf: pure IL")
         self.world, self.algo_config, self.seed, self.metrics = world, algo_config, seed, metrics or {}
 
     def act(self, observations: np.ndarray) -> np.ndarray:
@@ -89,11 +82,8 @@ class AdvantageWeightedPolicy:
     def from_run(cls, meta: dict, world: World, tensors: dict, metrics: dict, where: Path,
                  device: str | torch.device) -> AdvantageWeightedPolicy:
         rl, il = trained_parts(meta, world, tensors, where, device)
-        value = tensors.get("temperature")
-        if value is None or tuple(value.shape) != (1,) or value.dtype != torch.float64 or not float(value[0]) >= 0:
-            raise runs.CheckpointError(f"{where}: temperature missing or not a 1-element float64 tensor >= 0 "
-                                       "(+inf allowed)")
-        return cls(rl, il, float(value[0]), world, meta["algo_config"], meta["seed"], metrics)
+        temperature = saved_parameter(tensors, "temperature", where)
+        return cls(rl, il, temperature, world, meta["algo_config"], meta["seed"], metrics)
 
     def save(self, run_dir: str | Path) -> Path:
         tensors = saved_parts(self.rl, self.il) | {"temperature": torch.tensor([self.temperature],
@@ -121,33 +111,10 @@ def fit_temperature(rl, il, mixture_temperature: float, world: World, seeds: np.
     points where the even mixture's parts disagree; ties go to the smallest lambda (the most RL)."""
     start = time.perf_counter()
     seeds = np.asarray(seeds, dtype=np.uint64)
-    points, states = _disagreement_swap_points(rl, il, mixture_temperature, world, seeds)
+    points, states = disagreement_values(rl, il, mixture_temperature, world, seeds, swap_points)
     grid = candidate_thresholds(points[np.isfinite(points)], candidates)  # (0, quantiles, +inf)
-    owner = np.repeat(np.arange(len(grid)), len(seeds))
-
-    def choose(batch, rows: np.ndarray) -> np.ndarray:
-        obs = batch.observations()[rows]
-        return weighted_actions(rl.scores(obs), il.scores(obs), grid[owner[rows]])
-
-    returns = copies(world, seeds, len(grid), choose).returns.reshape(len(grid), len(seeds)).mean(axis=1)
+    returns = candidate_returns(rl, il, world, seeds, grid, rule=weighted_actions)
     best = int(np.argmax(returns))  # (the first of equal maxima)
     return TemperatureFit(candidates=[float(t) for t in grid], returns=[float(r) for r in returns],
                           temperature=float(grid[best]), states=states, disagreements=len(points),
                           episodes_played=len(seeds) * (1 + len(grid)), seconds=time.perf_counter() - start)
-
-
-def _disagreement_swap_points(rl, il, temperature: float, world: World, seeds: np.ndarray) -> tuple[np.ndarray, int]:
-    """The swap points of every state where a_rl != a_il among those RIL's even mixture visits greedily in one
-    episode per map; and how many states it visited."""
-    seen, visited = [], []
-
-    def choose(batch, rows: np.ndarray) -> np.ndarray:
-        obs = batch.observations()[rows]
-        q_values, il_logits = rl.scores(obs), il.scores(obs)
-        seen.append(swap_points(q_values, il_logits))
-        visited.append(len(rows))
-        even = torch.full((len(rows),), 0.5, device=q_values.device)
-        return mixture(even, q_values, il_logits, temperature).argmax(dim=1).cpu().numpy()
-
-    rollout(world, seeds, choose)
-    return np.concatenate(seen), int(sum(visited))

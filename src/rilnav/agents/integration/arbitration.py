@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,12 +45,22 @@ def arbitrate(q_values: torch.Tensor, il_logits: torch.Tensor, thresholds: np.nd
     return np.where(advantage > thresholds, a_rl, a_il)
 
 
-def _checked_threshold(threshold: float) -> float:
-    """`threshold` as a float, refused (`ValueError`) if NaN or negative."""
-    value = float(threshold)
-    if math.isnan(value) or value < 0:
-        raise ValueError(f"threshold={threshold!r} must be a number >= 0 (+inf: pure IL)")
-    return value
+def checked_parameter(name: str, value: float, limits: str) -> float:
+    """An arbitration's one parameter as a float, refused (`ValueError` naming it) if NaN or negative; `limits`
+    says what its ends mean."""
+    number = float(value)
+    if math.isnan(number) or number < 0:
+        raise ValueError(f"{name}={value!r} must be a number >= 0 ({limits})")
+    return number
+
+
+def saved_parameter(tensors: dict, name: str, where: Path) -> float:
+    """The one parameter a run directory holds as a 1-element float64 tensor >= 0 (+inf allowed), or a
+    `CheckpointError` naming it."""
+    value = tensors.get(name)
+    if value is None or tuple(value.shape) != (1,) or value.dtype != torch.float64 or not float(value[0]) >= 0:
+        raise runs.CheckpointError(f"{where}: {name} missing or not a 1-element float64 tensor >= 0 (+inf allowed)")
+    return float(value[0])
 
 
 class ThresholdPolicy:
@@ -61,7 +72,7 @@ class ThresholdPolicy:
 
     def __init__(self, rl: DQNPolicy, il: BCPolicy, threshold: float, world: World, algo_config: dict, seed: int,
                  metrics: dict | None = None) -> None:
-        self.rl, self.il, self.threshold = rl, il, _checked_threshold(threshold)
+        self.rl, self.il, self.threshold = rl, il, checked_parameter("threshold", threshold, "+inf: pure IL")
         self.world, self.algo_config, self.seed, self.metrics = world, algo_config, seed, metrics or {}
 
     def advantages(self, observations: np.ndarray) -> np.ndarray:
@@ -79,12 +90,8 @@ class ThresholdPolicy:
     def from_run(cls, meta: dict, world: World, tensors: dict, metrics: dict, where: Path,
                  device: str | torch.device) -> ThresholdPolicy:
         rl, il = trained_parts(meta, world, tensors, where, device)
-        threshold = tensors.get("threshold")
-        if (threshold is None or tuple(threshold.shape) != (1,) or threshold.dtype != torch.float64
-                or not float(threshold[0]) >= 0):
-            raise runs.CheckpointError(f"{where}: threshold missing or not a 1-element float64 tensor >= 0 "
-                                             "(+inf allowed)")
-        return cls(rl, il, float(threshold[0]), world, meta["algo_config"], meta["seed"], metrics)
+        threshold = saved_parameter(tensors, "threshold", where)
+        return cls(rl, il, threshold, world, meta["algo_config"], meta["seed"], metrics)
 
     def save(self, run_dir: str | Path) -> Path:
         tensors = saved_parts(self.rl, self.il) | {"threshold": torch.tensor([self.threshold], dtype=torch.float64)}
@@ -145,13 +152,23 @@ def fit_threshold(rl, il, temperature: float, world: World, seeds: np.ndarray, c
 def disagreement_advantages(rl, il, temperature: float, world: World, seeds: np.ndarray) -> tuple[np.ndarray, int]:
     """RL's advantage at every state where a_rl != a_il among those RIL's even mixture (`IntegratedPolicy` with
     `fixed_weight=0.5`) visits greedily in one episode per map; and how many states it visited."""
+    def measure(q_values: torch.Tensor, il_logits: torch.Tensor) -> np.ndarray:
+        a_rl, a_il, advantage = choices(q_values, il_logits)
+        return advantage[a_rl != a_il]
+
+    return disagreement_values(rl, il, temperature, world, seeds, measure)
+
+
+def disagreement_values(rl, il, temperature: float, world: World, seeds: np.ndarray,
+                        measure: Callable[[torch.Tensor, torch.Tensor], np.ndarray]) -> tuple[np.ndarray, int]:
+    """`measure(Q-values, IL logits)` (one value per state where the parts disagree) over the states RIL's even
+    mixture visits greedily in one episode per map, concatenated; and how many states it visited."""
     seen, visited = [], []
 
     def choose(batch, rows: np.ndarray) -> np.ndarray:
         obs = batch.observations()[rows]
         q_values, il_logits = rl.scores(obs), il.scores(obs)
-        a_rl, a_il, advantage = choices(q_values, il_logits)
-        seen.append(advantage[a_rl != a_il])
+        seen.append(measure(q_values, il_logits))
         visited.append(len(rows))
         even = torch.full((len(rows),), 0.5, device=q_values.device)
         return mixture(even, q_values, il_logits, temperature).argmax(dim=1).cpu().numpy()
@@ -166,14 +183,20 @@ def candidate_thresholds(advantages: np.ndarray, count: int) -> np.ndarray:
     return np.unique(np.concatenate([[0.0], quantiles, [math.inf]]).astype(np.float64))
 
 
-def candidate_returns(rl, il, world: World, seeds: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
-    """Mean greedy return of each threshold over the maps: every threshold on every map, one batch."""
+Rule = Callable[[torch.Tensor, torch.Tensor, np.ndarray], np.ndarray]
+"""rule(Q-values, IL logits, one parameter per row) -> actions: an arbitration of the two parts."""
+
+
+def candidate_returns(rl, il, world: World, seeds: np.ndarray, thresholds: np.ndarray, rule: Rule = arbitrate
+                      ) -> np.ndarray:
+    """Mean greedy return of each candidate parameter of `rule` (the Q-threshold's by default) over the maps:
+    every candidate on every map, one batch."""
     count, maps = len(thresholds), len(seeds)
     owner = np.repeat(np.arange(count), maps)
 
     def choose(batch, rows: np.ndarray) -> np.ndarray:
         obs = batch.observations()[rows]
-        return arbitrate(rl.scores(obs), il.scores(obs), thresholds[owner[rows]])
+        return rule(rl.scores(obs), il.scores(obs), thresholds[owner[rows]])
 
     returns = copies(world, seeds, count, choose).returns
     return returns.reshape(count, maps).mean(axis=1)
