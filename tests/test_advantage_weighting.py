@@ -12,10 +12,8 @@ import rilnav
 from rilnav import GridNavConfig
 from rilnav.agents import registry
 from rilnav.agents.api import load
-from rilnav.agents.base.networks import QNetwork
-from rilnav.agents.base.policies import BCPolicy, DQNPolicy
 from rilnav.agents.base.run_dir import CheckpointError
-from rilnav.agents.bc.bc import BCConfig, train_bc
+from rilnav.agents.bc.bc import BCConfig
 from rilnav.agents.dqn.dqn import DQNConfig
 from rilnav.agents.integration.advantage_weighting import (AdvantageWeightedPolicy, fit_temperature, swap_points,
                                                            weighted_actions)
@@ -24,7 +22,6 @@ from rilnav.agents.ril.advantage_weighted import AdvantageWeightedConfig
 from rilnav.agents.ril.ril import RILConfig
 from rilnav.env import core
 from rilnav.evaluate import run_episodes
-from rilnav.expert.collect import collect_demonstrations
 from rilnav.seeds import validation_seeds
 from rilnav.worlds import as_world
 
@@ -35,19 +32,6 @@ TINY_RIL = RILConfig(dqn=DQNConfig(episodes=60, learning_starts=100, batch_size=
                      gate=GateConfig(generations=1, population=4, elites=2, train_maps=20, rounds=1, states=40,
                                      rollouts=2, selection_maps=20))
 TINY = AdvantageWeightedConfig(ril=TINY_RIL, candidates=5, train_maps=40, selection_maps=40)
-
-
-@pytest.fixture(scope="module")
-def demos():
-    return collect_demonstrations(SMALL, 150, seed=0)
-
-
-@pytest.fixture(scope="module")
-def good_and_bad(demos):
-    """A behaviour-cloned policy (good) and an untrained Q-network (bad), both with `scores`."""
-    network, _ = train_bc(demos, BCConfig(check_learning=False), seed=0)
-    torch.manual_seed(1)
-    return BCPolicy(network, SMALL, {}, 0), DQNPolicy(QNetwork(SMALL), SMALL, {}, 0)
 
 
 class HandSet:
@@ -162,11 +146,11 @@ def test_a_run_with_a_bad_lambda_is_refused(good_and_bad, tmp_path):
         load(run_dir)
 
 
-def test_the_entry_fits_lambda_over_a_given_ril_run_and_reports_it_on_the_selection_maps(demos):
+def test_the_entry_fits_lambda_over_a_given_ril_run_and_reports_it_on_the_selection_maps(small_demos):
     entry = registry.get("advantage-weighted")
     assert entry.reuses == ("ril",) and not entry.by_default and "advantage-weighted" in registry.learners()
-    ril = rilnav.train("ril", SMALL, demos=demos, seed=0, algo_config=TINY_RIL)
-    policy = rilnav.train("advantage-weighted", SMALL, demos=demos, seed=0, algo_config=TINY, parts={"ril": ril})
+    ril = rilnav.train("ril", SMALL, demos=small_demos, seed=0, algo_config=TINY_RIL)
+    policy = rilnav.train("advantage-weighted", SMALL, demos=small_demos, seed=0, algo_config=TINY, parts={"ril": ril})
     assert policy.rl is ril.rl and policy.il is ril.il and policy.metrics["ril_trained"] is False
     assert policy.temperature in policy.metrics["candidates"]
     assert policy.metrics["episodes_played"] == 40 * (1 + len(policy.metrics["candidates"])) + 40

@@ -12,10 +12,9 @@ import rilnav
 from rilnav import GridNavConfig
 from rilnav.agents import registry
 from rilnav.agents.api import load
-from rilnav.agents.base.networks import POLICY_HIDDEN, Q_HIDDEN, QNetwork
-from rilnav.agents.base.policies import BCPolicy, DQNPolicy
+from rilnav.agents.base.networks import POLICY_HIDDEN, Q_HIDDEN
 from rilnav.agents.base.run_dir import CheckpointError
-from rilnav.agents.bc.bc import BCConfig, train_bc
+from rilnav.agents.bc.bc import BCConfig
 from rilnav.agents.dqn.dqn import DQNConfig
 from rilnav.agents.integration.arbitration import ThresholdPolicy, candidate_thresholds, fit_threshold
 from rilnav.agents.integration.gate import Gate
@@ -24,7 +23,6 @@ from rilnav.agents.ril.ril import RILConfig, RILPolicy
 from rilnav.agents.ril.threshold import ThresholdConfig
 from rilnav.env import core
 from rilnav.evaluate import run_episodes
-from rilnav.expert.collect import collect_demonstrations
 from rilnav.seeds import validation_seeds
 from rilnav.worlds import as_world
 
@@ -35,19 +33,6 @@ TINY_RIL = RILConfig(dqn=TINY_DQN, bc=BCConfig(check_learning=False), fine_tune_
                      dagger_maps=20, gate=GateConfig(generations=1, population=4, elites=2, train_maps=20,
                                                      rounds=1, states=40, rollouts=2, selection_maps=20))
 TINY = ThresholdConfig(ril=TINY_RIL, candidates=5, train_maps=40, selection_maps=40)
-
-
-@pytest.fixture(scope="module")
-def demos():
-    return collect_demonstrations(SMALL, 150, seed=0)
-
-
-@pytest.fixture(scope="module")
-def good_and_bad(demos):
-    """A behaviour-cloned policy (good) and an untrained Q-network (bad), both with `scores`."""
-    network, _ = train_bc(demos, BCConfig(check_learning=False), seed=0)
-    torch.manual_seed(1)
-    return BCPolicy(network, SMALL, {}, 0), DQNPolicy(QNetwork(SMALL), SMALL, {}, 0)
 
 
 def _observations(n=300):
@@ -209,10 +194,10 @@ def test_the_config_names_the_bad_field(fields, name):
         ThresholdConfig(**fields)
 
 
-def test_training_with_a_given_ril_run_arbitrates_its_parts(good_and_bad, demos, tmp_path):
+def test_training_with_a_given_ril_run_arbitrates_its_parts(good_and_bad, small_demos, tmp_path):
     good, bad = good_and_bad
     ril = RILPolicy(bad, good, Gate(Q_HIDDEN[-1] + POLICY_HIDDEN[-1]), SMALL, TINY_RIL.to_dict(), 0)
-    policy = rilnav.train("threshold", SMALL, demos=demos, seed=0, algo_config=TINY, parts={"ril": ril})
+    policy = rilnav.train("threshold", SMALL, demos=small_demos, seed=0, algo_config=TINY, parts={"ril": ril})
     assert isinstance(policy, ThresholdPolicy) and policy.rl is bad and policy.il is good
     metrics = policy.metrics
     assert not metrics["ril_trained"] and "ril_metrics" not in metrics
@@ -220,15 +205,15 @@ def test_training_with_a_given_ril_run_arbitrates_its_parts(good_and_bad, demos,
     assert metrics["candidates"][0] == 0.0 and metrics["candidates"][-1] == math.inf
     assert metrics["selection"]["episodes"] == 40 and 0 <= metrics["selection"]["success_rate"] <= 1
     assert metrics["episodes_played"] == 40 * (1 + len(metrics["candidates"])) + 40
-    again = rilnav.train("threshold", SMALL, demos=demos, seed=0, algo_config=TINY, parts={"ril": ril})
+    again = rilnav.train("threshold", SMALL, demos=small_demos, seed=0, algo_config=TINY, parts={"ril": ril})
     assert again.metrics["returns"] == metrics["returns"] and again.threshold == policy.threshold
     loaded = load(policy.save(tmp_path / "run"))
     obs = _observations(100)
     assert np.array_equal(loaded.act(obs), policy.act(obs))
 
 
-def test_training_without_a_ril_run_trains_one_first(demos):
-    policy = rilnav.train("threshold", SMALL, demos=demos, seed=1, algo_config=TINY)
+def test_training_without_a_ril_run_trains_one_first(small_demos):
+    policy = rilnav.train("threshold", SMALL, demos=small_demos, seed=1, algo_config=TINY)
     assert policy.metrics["ril_trained"] and policy.metrics["ril_metrics"]["dagger_transitions"]
     assert policy.algo_config["ril"] == TINY_RIL.to_dict()
     assert policy.metrics["selection"]["episodes"] == 40

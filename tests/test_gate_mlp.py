@@ -10,16 +10,13 @@ import torch
 
 import rilnav
 from rilnav import GridNavConfig
-from rilnav.agents.base.networks import QNetwork
-from rilnav.agents.base.policies import BCPolicy, DQNPolicy
-from rilnav.agents.bc.bc import BCConfig, train_bc
+from rilnav.agents.bc.bc import BCConfig
 from rilnav.agents.dqn.dqn import DQNConfig
 from rilnav.agents.integration.arbitration import ThresholdPolicy
 from rilnav.agents.integration.gate import Gate, IntegratedPolicy, gate_for, value_inputs
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.ril.ril import RILConfig
 from rilnav.env import core
-from rilnav.expert.collect import collect_demonstrations
 from rilnav.seeds import validation_seeds
 from rilnav.worlds import as_world
 
@@ -29,18 +26,6 @@ MLP_RIL = RILConfig(dqn=DQNConfig(episodes=60, learning_starts=100, batch_size=3
                     bc=BCConfig(check_learning=False), fine_tune_episodes=0, dagger_rounds=1, dagger_maps=20,
                     gate=GateConfig(hidden=(16,), train_maps=60, rounds=2, states=100, rollouts=2,
                                     selection_maps=60))
-
-
-@pytest.fixture(scope="module")
-def demos():
-    return collect_demonstrations(SMALL, 150, seed=0)
-
-
-@pytest.fixture(scope="module")
-def good_and_bad(demos):
-    network, _ = train_bc(demos, BCConfig(check_learning=False), seed=0)
-    torch.manual_seed(1)
-    return BCPolicy(network, SMALL, {}, 0), DQNPolicy(QNetwork(SMALL), SMALL, {}, 0)
 
 
 def _observations(n=300):
@@ -106,18 +91,18 @@ def test_it_can_express_the_q_threshold(good_and_bad):
 
 
 @pytest.fixture(scope="module")
-def mlp_run(demos, tmp_path_factory):
-    policy = rilnav.train("ril", SMALL, demos=demos, seed=0, algo_config=MLP_RIL)
+def mlp_run(small_demos, tmp_path_factory):
+    policy = rilnav.train("ril", SMALL, demos=small_demos, seed=0, algo_config=MLP_RIL)
     return policy, policy.save(tmp_path_factory.mktemp("mlp") / "run")
 
 
 @pytest.mark.slow
-def test_counterfactual_training_fits_the_mlp_gate_deterministically(mlp_run, demos):
+def test_counterfactual_training_fits_the_mlp_gate_deterministically(mlp_run, small_demos):
     policy, _ = mlp_run
     rounds = policy.metrics["gate_training"]["rounds"]
     assert all(r["gate"].startswith("l2=") and 0.0 <= r["decided_right"] <= 1.0 for r in rounds if "gate" in r)
     assert policy.gate.hidden == (16,)
-    again = rilnav.train("ril", SMALL, demos=demos, seed=0, algo_config=MLP_RIL)
+    again = rilnav.train("ril", SMALL, demos=small_demos, seed=0, algo_config=MLP_RIL)
     assert all(torch.equal(a, b) for a, b in zip(policy.gate.state_dict().values(), again.gate.state_dict().values(),
                                                  strict=True))
 
