@@ -94,9 +94,8 @@ def _trained(entry: Algorithm, request: TrainRequest, config: Any) -> Any:
     """The part's policy from its own learner's train function, with the request's demonstrations, seed and (for
     an online part) its progress and checkpoint hooks; the parts it reuses from the comparison, where given."""
     parts = {name: part for name, part in request.parts.items() if name in entry.reuses}
-    online = {"callback": request.callback, "on_step": request.on_step, "run": request.run} if entry.online else {}
-    return entry.train(replace(request, algo_config=config, parts=parts, on_phase=None, snapshots=None,
-                               **{"callback": None, "on_step": None, "run": None, **online}))
+    hooks = {name: getattr(request, name) if entry.online else None for name in ("callback", "on_step", "run")}
+    return entry.train(replace(request, algo_config=config, parts=parts, on_phase=None, snapshots=None, **hooks))
 
 
 class RILPartsPolicy(RILPolicy):

@@ -312,12 +312,11 @@ class RILPolicy(IntegratedPolicy):
                                        f"missing or not a positive number")
         q_network = QNetwork(world, hidden_in(tensors, "rl"))
         policy_network = PolicyNetwork(world, hidden_in(tensors, "il"))
-        hidden = (config.get("gate") or {}).get("hidden", ())  # (absent in runs made before the MLP gate)
-        widths = isinstance(hidden, list | tuple) and all(type(w) is int and w > 0 for w in hidden)
-        if not widths:
-            raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.gate.hidden is not a list "
-                                       "of positive widths")
-        gate = Gate(q_network.encoder.out_features + policy_network.encoder.out_features, tuple(hidden))
+        try:  # (the gate config's own rule; absent in runs made before the MLP gate: the linear gate)
+            hidden = GateConfig(hidden=(config.get("gate") or {}).get("hidden", ())).hidden
+        except ValueError as error:
+            raise runs.CheckpointError(f"{where.parent / runs.CONFIG_FILE}: algo_config.gate.{error}") from None
+        gate = Gate(q_network.encoder.out_features + policy_network.encoder.out_features, hidden)
         runs.load_state_dict_checked(q_network, tensors, "rl", where)
         runs.load_state_dict_checked(policy_network, tensors, "il", where)
         runs.load_state_dict_checked(gate, tensors, "gate", where)
