@@ -14,7 +14,7 @@ from rilnav.agents.base.entry import BUDGETS, DEMONSTRATION_ARGUMENTS, ONLINE_AR
 from rilnav.agents.bc import bc, dagger
 from rilnav.agents.dqn import dqfd, dqn, jsrl, sqil
 from rilnav.agents.dqn.config import DQNConfig, WithDQN
-from rilnav.agents.ril import advantage_weighted, parts, ril, threshold
+from rilnav.agents.ril import advantage_weighted, ibrl_switch, parts, ril, threshold
 from rilnav.agents.tabular import qtable
 
 __all__ = ["ALGORITHMS", "Algorithm", "Role", "TrainRequest", "check_applicable", "default_learners",
@@ -22,7 +22,7 @@ __all__ = ["ALGORITHMS", "Algorithm", "Role", "TrainRequest", "check_applicable"
            "learners", "names", "online_algorithms", "register", "role", "with_role"]
 
 BUILTIN = (dqn.ENTRY, bc.ENTRY, ril.ENTRY, qtable.ENTRY, dqfd.ENTRY, jsrl.ENTRY, sqil.ENTRY, dagger.ENTRY,
-           threshold.ENTRY, advantage_weighted.ENTRY, parts.ENTRY)
+           threshold.ENTRY, advantage_weighted.ENTRY, parts.ENTRY, ibrl_switch.ENTRY)
 """The built-in algorithms in registry order: an algorithm comes after those it reuses."""
 
 ALGORITHMS: dict[str, Algorithm] = {}
