@@ -140,7 +140,7 @@ def test_it_is_an_integration_compare_runs_only_when_named():
     entry = registry.get("ibrl-switch")
     assert entry.role is Role.INTEGRATION and not entry.by_default and entry.reuses == ("il",)
     assert "ibrl-switch" in registry.integrations() and "ibrl-switch" not in registry.default_learners()
-    assert "ibrl-switch" not in registry.integrations_with_parts()  # (no gate: its parts are not RIL's)
+    assert "ibrl-switch" in registry.integrations_with_parts()  # (its parts are its own, not RIL's)
 
 
 def _policy(good_and_bad, confidence):
@@ -154,15 +154,20 @@ def _observations(n=300):
     return core.observe(core.reset(SMALL.config, validation_seeds(n)))
 
 
-def test_compare_plays_it_beside_bc_and_reports_its_choice_by_crowding(tmp_path):
+def test_compare_plays_its_parts_their_oracle_and_its_choice_by_crowding(tmp_path):
     from rilnav.experiments.compare import CompareConfig, run_compare, write_outputs
 
     config = CompareConfig.for_quick(algos=("il", "ibrl-switch"), episodes=40, num_demos=60, test_maps=30,
-                                     workers=1, check_learning=False)
+                                     workers=1, check_learning=False, gate_study=True)
     document = run_compare(SMALL, config, tmp_path)
     row = document["per_seed"][0]
     assert {"il", "ibrl-switch"} <= set(row["metrics"]) and len(row["outcomes"]["ibrl-switch"]["steps"]) == 30
     assert row["seconds"]["ibrl-switch"] > 0 and set(document["switching"]) == {"ibrl-switch"}
     levels = document["switching"]["ibrl-switch"]["rl_share"]
     assert levels and all(0.0 <= level["mean"] <= 1.0 for level in levels.values())
-    assert "IBRL switch takes RL's action at" in write_outputs(document, tmp_path)["markdown"].read_text()
+    parts = {"ibrl-switch_rl_part", "ibrl-switch_il_part", "ibrl-switch_fixed_0.5", "ibrl-switch_oracle"}
+    assert parts <= set(row["ablations"]) and "ibrl-switch_oracle" in row  # its own parts, and the oracle's log
+    gate = document["gates_of_parts"]["ibrl-switch"]
+    assert gate["best_fixed"].startswith("ibrl-switch_") and "headroom" in gate
+    text = write_outputs(document, tmp_path)["markdown"].read_text()
+    assert "IBRL switch takes RL's action at" in text and "IBRL switch against the best fixed policy" in text

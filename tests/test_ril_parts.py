@@ -68,10 +68,10 @@ def test_its_parts_are_their_learners_comparison_configs_and_the_paper_ril_is_un
 
 
 def test_it_is_an_integration_with_parts_that_compare_runs_only_when_named():
-    assert registry.integrations_with_parts() == ("ril-dqfd",)
+    assert registry.integrations_with_parts() == ("ril-dqfd", "ibrl-switch")
     assert "ril-dqfd" in registry.learners() and "ril-dqfd" not in registry.default_learners()
     assert registry.default_learners() == tuple(name for name in registry.learners()
-                                                if name not in ("ril-dqfd", "advantage-weighted"))
+                                                if name not in ("ril-dqfd", "advantage-weighted", "ibrl-switch"))
 
 
 def test_it_trains_its_rl_part_with_dqfd_and_round_trips(run):

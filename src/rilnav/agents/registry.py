@@ -88,11 +88,11 @@ def integrations() -> tuple[str, ...]:
 
 
 def integrations_with_parts() -> tuple[str, ...]:
-    """The integrations other than RIL that hold RL and IL parts of their own and a gate (their policy is a RIL
-    policy: RIL over chosen parts), so a comparison plays their parts and the oracle between them."""
-    ril_policy = ALGORITHMS[role(Role.RIL)].policy_type
+    """The integrations whose RL and IL parts are their own, not RIL's (they do not reuse RIL's run: RIL over
+    chosen parts, the IBRL-style switch), so a comparison plays their parts and the oracle between them."""
+    ril_name = role(Role.RIL)
     return tuple(name for name, entry in ALGORITHMS.items()
-                 if entry.role is Role.INTEGRATION and issubclass(entry.policy_type, ril_policy))
+                 if entry.role is Role.INTEGRATION and ril_name not in entry.reuses)
 
 
 def demonstration_algorithms() -> tuple[str, ...]:

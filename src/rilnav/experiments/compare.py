@@ -266,7 +266,7 @@ def _seed_row(world: World, config: CompareConfig, seed: int, policies: dict[str
     # Every policy's per-map outcomes are kept: the report's paired comparisons use them (the maps are shared).
     episodes = {name: run_episodes(policy, world, maps) for name, policy in {**policies, **extra}.items()}
     gate_details: dict = {}
-    for name in registry.integrations_with_parts():  # RIL over other parts: its parts, w = 0.5, their oracle
+    for name in registry.integrations_with_parts():  # parts of its own: those alone, w = 0.5, their oracle
         if name in policies:
             clock = time.perf_counter()
             studied, details = gate_study.parts_extras(policies[name], name, world, maps, config.gate_study)

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
-from rilnav.agents.integration.gate import IntegratedPolicy, gate_for
+from rilnav.agents.integration.gate import Gate, IntegratedPolicy, gate_for
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.integration.gate_fit import train_gate
 from rilnav.agents.registry import RIL, Role, integrations_with_parts, with_role
@@ -56,10 +56,11 @@ def part_key(name: str, what: str) -> str:
 
 
 def parts_extras(policy: Any, name: str, world: World, maps: np.ndarray, study: bool) -> tuple[dict, dict]:
-    """A RIL over chosen parts on the test maps: its parts alone and at w = 0.5, and with `study` the oracle
-    between its parts on the first `ORACLE_MAPS` (so the headroom of each pair of parts is known); the details
-    for the seed's row (the oracle's log)."""
-    even = IntegratedPolicy(policy.rl, policy.il, policy.gate, policy.temperature, fixed_weight=0.5)
+    """An integration with parts of its own (`registry.integrations_with_parts`) on the test maps: its parts alone
+    and at w = 0.5 (softmax at its `temperature`), and with `study` the oracle between its parts on the first
+    `ORACLE_MAPS` (so the headroom of each pair of parts is known); the details for the seed's row (the oracle's
+    log)."""
+    even = IntegratedPolicy(policy.rl, policy.il, Gate(1), policy.temperature, fixed_weight=0.5)
     episodes = {part_key(name, what): run_episodes(part, world, maps)
                 for what, part in (("rl_part", policy.rl), ("il_part", policy.il), ("fixed_0.5", even))}
     details = {}
@@ -71,8 +72,9 @@ def parts_extras(policy: Any, name: str, world: World, maps: np.ndarray, study: 
 
 
 def parts_summary(per_seed: list[dict], results: dict, ablations: dict, name: str) -> dict:
-    """The gate table of one RIL over chosen parts: its success against the best fixed policy between its own parts,
-    and the oracle's headroom between them and the share of it its gate closes (as `summary` does for RIL)."""
+    """The gate table of one integration with parts of its own: its success against the best fixed policy between
+    its own parts, and the oracle's headroom between them and the share of it it closes (as `summary` does for
+    RIL)."""
     fixed = tuple(part_key(name, what) for what in ("rl_part", "il_part", "fixed_0.5"))
     best = max(fixed, key=lambda key: (ablations[key]["success_rate"]["mean"], -fixed.index(key)))
     oracle = part_key(name, "oracle")

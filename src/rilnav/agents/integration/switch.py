@@ -23,8 +23,11 @@ from rilnav.agents.base import run_dir as runs
 from rilnav.agents.base.networks import PolicyNetwork, QNetwork
 from rilnav.agents.base.policies import BCPolicy, DQNPolicy, hidden_in, load_as
 from rilnav.agents.integration.arbitration import checked_parameter, saved_parameter
+from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.worlds import World
 
+MIXTURE_TEMPERATURE = GateConfig().temperature
+"""RIL's default softmax temperature (`GateConfig.temperature`)."""
 HEAD_PREFIX = "critic"
 """A run directory's head k is saved under `critic.k.` (the IL part under `il.`)."""
 
@@ -66,6 +69,15 @@ class CriticEnsemble:
     def scores(self, observations: np.ndarray) -> torch.Tensor:
         return self.head_scores(observations).mean(dim=0)
 
+    def features_and_scores(self, observations: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every head's features side by side, and `scores` (what a mixture of the parts reads: the comparison's
+        even mixture and the oracle between the switch's parts)."""
+        both = [head.features_and_scores(observations) for head in self.heads]
+        return torch.cat([h for h, _ in both], dim=1), torch.stack([q for _, q in both]).mean(dim=0)
+
+    def features(self, observations: np.ndarray) -> torch.Tensor:
+        return self.features_and_scores(observations)[0]
+
     def act(self, observations: np.ndarray) -> np.ndarray:
         return self.scores(observations).argmax(dim=1).cpu().numpy()
 
@@ -75,6 +87,9 @@ class SwitchPolicy:
     save/load: one run directory holds the heads, the IL network and beta."""
 
     algo = "ibrl-switch"
+    temperature = MIXTURE_TEMPERATURE
+    """The softmax temperature of the even mixture of its parts that a comparison plays beside it, and that the
+    oracle between its parts follows (the switch itself never mixes)."""
 
     def __init__(self, rl: CriticEnsemble, il: BCPolicy, confidence: float, world: World, algo_config: dict,
                  seed: int, metrics: dict | None = None) -> None:
