@@ -387,3 +387,17 @@ def test_learning_commands_take_a_named_world(tmp_path, capsys):
     assert main(["demos", "collect", "--world", "default", "--config", "x.toml", "--episodes", "5", "--out",
                  str(tmp_path / "x.npz")]) == 2
     assert "drop --config" in capsys.readouterr().err
+
+
+def test_the_leaderboard_shows_each_integrations_choice_by_crowding(tmp_path):
+    db = tmp_path / "suite.db"
+    run_suite(SuiteConfig(worlds=("default",), **{**TINY, "algos": ("il", "ibrl-switch")}), db, workers=1)
+    row = next(r for r in ResultsStore(db, create=False).rows() if r["algo"] == "ibrl-switch")
+    table = row["details"]["switching"]
+    assert set(table["rl_share"]) <= {"0", "1", "2+"} and sum(table["disagreements"].values()) > 0
+    board = load_boards(db)[0]
+    assert set(board.crowding) == {"ibrl-switch"}
+    paths = build_leaderboard(db, tmp_path / "board")
+    text = (tmp_path / "board" / "LEADERBOARD.md").read_text()
+    assert "leaderboard_crowding.png" in [p.name for p in paths]
+    assert "## How each integration chooses by crowding" in text and "| default | IBRL switch |" in text

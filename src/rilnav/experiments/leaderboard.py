@@ -1,7 +1,8 @@
 """The leaderboard of a suite database (`rilnav suite`): worlds x learners, success and collision as the mean
 over seeds with a 95% t-interval, the best learner per world in bold, the best against the runner-up paired on the
-shared test maps (`paired.compare_pair`), the headroom below the expert, where RIL is not the best, and learners
-that stayed at chance on a seed. A heatmap figure per metric; LEADERBOARD.md is written last, atomically.
+shared test maps (`paired.compare_pair`), the headroom below the expert, where RIL is not the best, learners
+that stayed at chance on a seed, and how each integration chooses between its parts by crowding (`switching`). A
+heatmap figure per metric, the crowding curves; LEADERBOARD.md is written last, atomically.
 """
 
 from __future__ import annotations
@@ -17,10 +18,12 @@ import numpy as np
 from rilnav.agents import registry
 from rilnav.agents.registry import RIL
 from rilnav.atomic import atomic_write, check_writable
+from rilnav.experiments import switching
 from rilnav.experiments.compare_report import format_cell, label, markdown_rows, save_figure
 from rilnav.experiments.paired import BETTER, compare_pair
 from rilnav.experiments.stats import Summary, metric_bounds, summarise
 from rilnav.experiments.store import ResultsStore
+from rilnav.experiments.gate_study import ANALYSIS_MAPS
 from rilnav.experiments.suite import PREFIX, REFERENCES, suite_worlds
 from rilnav.worlds import catalog
 
@@ -43,6 +46,8 @@ class WorldBoard:
     outcomes: dict[str, dict[int, dict]]
     """learner -> seed -> per-map record."""
     at_chance: dict[str, list[int]]
+    crowding: dict[str, dict] | None = None
+    """integration -> its choice by crowding over seeds (`switching.summary`), where the rows hold it (GridNav)."""
 
     @property
     def ranked(self) -> list[str]:
@@ -105,8 +110,11 @@ def load_boards(db_path: str | Path) -> list[WorldBoard]:
             low = [r["seed"] for r in found if r["success_rate"] <= chance]
             if low:
                 at_chance[algo] = low
+        crowding = {algo: switching.summary(tables) for algo in registry.integrations()
+                    if (tables := [r["details"]["switching"] for r in by_algo.get(algo, [])
+                                   if "switching" in r["details"]])}
         boards.append(WorldBoard(name, configs[name].get("description", ""), learners, references, outcomes,
-                                 at_chance))
+                                 at_chance, crowding))
     return boards
 
 
@@ -153,10 +161,54 @@ def leaderboard_markdown(boards: list[WorldBoard], algos: list[str], command: st
     if flagged:
         lines += [f"At chance (success within {CHANCE_MARGIN} of the random policy's): " + "; ".join(flagged) + ".",
                   ""]
+    lines += crowding_section(boards)
     lines += ["The suite trains each learner at one budget, so it has no learning curves; the curves over training "
               "episodes, updates and demonstrations are those of `rilnav reproduce` (docs/sweeps.md).", ""]
     lines += ["## Worlds", "", *[f"- **{b.name}**: {b.description}" for b in boards], ""]
     return "\n".join(lines)
+
+
+def crowding_section(boards: list[WorldBoard]) -> list[str]:
+    """The integrations' share of RL's action where their parts disagree, by movers within distance 2, and the
+    slope per mover, over seeds (none where no row holds the table)."""
+    rows = []
+    for board in boards:
+        for algo, table in (board.crowding or {}).items():
+            levels = [level for level in switching.LEVELS if level in table["rl_share"]]
+            shares = " / ".join(f"{table['rl_share'][level]['mean']:.2f}" for level in levels)
+            slope = table["slope"]
+            interval = "" if slope["ci_low"] is None else f" [{slope['ci_low']:+.3f}, {slope['ci_high']:+.3f}]"
+            states = " / ".join(str(table["disagreements"][level]) for level in levels)
+            rows.append([board.name, label(algo), f"{shares} ({' / '.join(levels)})",
+                         "-" if slope["mean"] is None else f"{slope['mean']:+.3f}{interval}", states])
+    if not rows:
+        return []
+    return ["## How each integration chooses by crowding", "",
+            "Where an integration's RL and IL parts disagree, the share of those states in which it took RL's "
+            "action, by the number of moving agents within distance 2 of the agent (mean over seeds), on one "
+            f"greedy episode of each of the first {ANALYSIS_MAPS} test maps (all, where fewer); the slope of taking "
+            "RL's action per extra mover near, mean over seeds [95% t-interval]. The paper's claim is a slope above "
+            "0. The oracle between each pair of parts is `rilnav compare --gate-study`'s (docs/results.md); the "
+            "suite does not play it.", "",
+            markdown_rows(["world", "integration", "RL's share (movers near)", "slope per mover",
+                           "disagreement states"], rows), "", "![crowding](leaderboard_crowding.png)", ""]
+
+
+def crowding_figure(path: Path, boards: list[WorldBoard]) -> Path:
+    """One panel per world with crowding tables: each integration's share of RL's action against movers near."""
+    matplotlib.use("Agg")
+    shown = [board for board in boards if board.crowding]
+    figure, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown) + 1, 3.2), squeeze=False)
+    for axis, board in zip(axes[0], shown, strict=True):
+        for algo, table in board.crowding.items():
+            levels = [level for level in switching.LEVELS if level in table["rl_share"]]
+            means = [table["rl_share"][level]["mean"] for level in levels]
+            axis.plot([switching.LEVELS.index(level) for level in levels], means, marker="o", label=label(algo))
+        axis.set_xticks(range(len(switching.LEVELS)), switching.LEVELS)
+        axis.set(title=board.name, xlabel="movers within distance 2", ylim=(0, 1))
+    axes[0][0].set_ylabel("RL's share where parts disagree")
+    axes[0][-1].legend(fontsize=7)
+    return save_figure(figure, path)
 
 
 def heatmap(path: Path, boards: list[WorldBoard], algos: list[str], metric: str) -> Path:
@@ -187,6 +239,8 @@ def build_leaderboard(db_path: str | Path, out_dir: str | Path, command: str | N
     target = check_writable(out / NAME)
     algos = [a for a in registry.learners() if any(a in b.learners for b in boards)]
     written = [heatmap(out / f"leaderboard_{metric}.png", boards, algos, metric) for metric in METRICS]
+    if any(board.crowding for board in boards):
+        written.append(crowding_figure(out / "leaderboard_crowding.png", boards))
     with atomic_write(target) as file:
         file.write(leaderboard_markdown(boards, algos, command).encode("utf-8"))
     return [*written, target]

@@ -30,7 +30,9 @@ from rilnav.agents.registry import RIL
 from rilnav.checks import require_bools, require_ints
 from rilnav.evaluate import run_episodes
 from rilnav.experiments.backends import run_tasks
+from rilnav.experiments import switching
 from rilnav.experiments.compare import CompareConfig, algorithms, ril_config, train_learners, warm_up
+from rilnav.experiments.gate_study import ANALYSIS_MAPS
 from rilnav.experiments.store import ResultsStore, StoreError
 from rilnav.expert.collect import file_demonstrations
 from rilnav.policy import RandomPolicy
@@ -177,7 +179,8 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seeds: tuple
     """Train the learners missing in any world of `group` (which all train in the same environment) for each of
     `seeds` (a learner's seeds together where it can: `compare.train_learners`), and test each in every world of
     the group that misses it. The learners without demonstrations are trained once for the group; the others once
-    per demonstrator. Rows without `config_hash` (the coordinator adds it)."""
+    per demonstrator. An integration's row also holds its choice by crowding (`switching`, GridNav). Rows without
+    `config_hash` (the coordinator adds it)."""
     started = _now()
     wanted = _closure(sorted({name for names in missing.values() for name in names}))
     shared = _demonstration_free(wanted)
@@ -194,6 +197,7 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seeds: tuple
                                           given={seed: {name: policies[seed][name] for name in shared if name in algos}
                                                  for seed in seeds})
     sharing = len(trained) > 1  # several demonstrators: the shared learners' rows say so
+    integrations = registry.integrations()
     rows = []
     for named in group:
         own, own_seconds = trained[json.dumps(named.world.to_dict(), sort_keys=True)]
@@ -207,6 +211,10 @@ def run_training_task(group: list[NamedWorld], config: SuiteConfig, seeds: tuple
                 details = {"train_seconds": round(train_seconds, 3)}
                 if sharing and name in shared:
                     details["shared"] = True
+                if name in integrations:  # its choice where its parts disagree, by movers near (GridNav only)
+                    found = switching.switching(own[seed][name], named.test_world, maps[:ANALYSIS_MAPS])
+                    if found is not None:
+                        details["switching"] = found.to_dict()
                 if named.reference is not None:  # the same policy on the reference env (MiniGrid's own)
                     details["reference"] = run_episodes(own[seed][name], named.reference,
                                                         named.reference.seeds.test(config.test_maps)).summary().to_dict()
