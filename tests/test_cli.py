@@ -180,7 +180,7 @@ def test_train_il_from_a_demonstrations_file(tmp_path, capsys):
         (["train", "il", "--out", "r", "--num-demos", "0"], "--num-demos 0"),
         (["train", "il", "--out", "r", "--demos", "missing.npz"], "does not exist"),
         (["train", "il", "--out", "r", "--demos", "bad.toml"], "not a readable demonstrations file"),
-        (["train", "rl", "--out", "r", "--demos", "bad.toml"], "does not apply to rl (only to il, ril, dqfd, jsrl, sqil, dagger, threshold, advantage-weighted and ril-dqfd)"),
+        (["train", "rl", "--out", "r", "--demos", "bad.toml"], "does not apply to rl (only to il, ril, dqfd, jsrl, sqil, dagger, threshold, advantage-weighted, ril-dqfd and ibrl-switch)"),
         (["train", "qtable", "--out", "r"], "fixed text map"),
         (["train", "rl", "--out", "no/such/dir/r"], "does not exist"),
         (["train", "rl", "--out", "r", "--config", "bad.toml"], "n_obstacles=500"),

@@ -109,5 +109,4 @@ ENTRY = Algorithm(name="ibrl-switch", label="IBRL switch",
                   summary="IBRL-style switch (after Hu et al. 2023): BC's action unless the lower confidence bound of "
                   "a critic ensemble's advantage, trained by TD through the switch, favours RL's",
                   config_type=SwitchConfig, train=train, policy_type=SwitchPolicy, budgets=("episodes", "iterations"),
-                  demonstrations=True, reuses=("il",), sweep_axes=("episodes", "iterations", "demos"),
-                  role=Role.INTEGRATION, by_default=False)
+                  demonstrations=True, reuses=("il",), role=Role.INTEGRATION, by_default=False)
