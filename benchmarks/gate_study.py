@@ -28,7 +28,7 @@ ROWS = (("ril_rl_part", "RL alone (RIL's part)"), ("ril_il_part", "IL alone (RIL
         ("threshold", "Q-threshold"), ("advantage-weighted", "advantage-weighted mixture"),
         ("ril_oracle", "oracle (first 100 maps)"))
 PART_ROWS = (("rl_part", "RL alone (its part)"), ("il_part", "IL alone (its part)"), ("fixed_0.5", "w = 0.5"),
-             ("", "counterfactual gate"), ("oracle", "oracle (first 100 maps)"))
+             ("", "the integration itself"), ("oracle", "oracle (first 100 maps)"))
 
 
 def cell(summary: dict) -> str:
@@ -112,7 +112,7 @@ def _paired_success(rows: list[dict], subject: str, other: str) -> dict:
 
 
 def _parts_table(name: str, gate: dict) -> list[str]:
-    """The gate table of a RIL over other parts: its parts, its gate and the oracle between its parts."""
+    """The gate table of an integration with parts of its own: its parts, itself and the oracle between its parts."""
     out = [f"{name}, between its own parts:", "",
            "| policy | success [95% CI over seeds] | minus the best fixed, paired |", "|---|---:|---:|"]
     for what, label in PART_ROWS:
@@ -123,7 +123,7 @@ def _parts_table(name: str, gate: dict) -> list[str]:
         paired = signed(difference) if difference else ("(best fixed)" if key == gate["best_fixed"] else "")
         out.append(f"| {label} | {cell(gate['success'][key])} | {paired} |")
     if "headroom" in gate:
-        out += ["", f"Oracle headroom over {gate['best_fixed']}: {signed(gate['headroom'])}; its gate gains "
+        out += ["", f"Oracle headroom over {gate['best_fixed']}: {signed(gate['headroom'])}; {name} gains "
                     f"{gate['gained_on_oracle_maps']:+.3f} there"
                     + (f" ({gate['closed_share']:.0%} of it)." if gate.get("closed_share") is not None else ".")]
     return out

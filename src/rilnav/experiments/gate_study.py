@@ -198,7 +198,7 @@ def parts_lines(name: str, label: str, gate: dict) -> list[str]:
 
 
 def _headroom_line(gate: dict) -> str:
-    """The oracle's headroom over the best fixed policy, and the share of it the learned gate closes."""
+    """The oracle's headroom over the best fixed policy, and the share of it the learned gate (or switch) closes."""
     headroom, maps = gate["headroom"]["difference"], gate["headroom"]["maps"]
     if headroom is not None and headroom < 0.01:
         return (f"The oracle's headroom is {headroom:+.3f}: under 1 point, so no gate between these two policies can "
@@ -207,7 +207,7 @@ def _headroom_line(gate: dict) -> str:
         low, high = gate["headroom"]["ci_low"], gate["headroom"]["ci_high"]
         return (f"The oracle's headroom is {_signed(headroom)} [{_signed(low)}, {_signed(high)}] on its {maps} maps: "
                 "not distinguishable from 0, so no share of it is given.")
-    return (f"The oracle's headroom is {headroom:+.3f} on its {maps} maps; the learned gate gains "
+    return (f"The oracle's headroom is {headroom:+.3f} on its {maps} maps; the learned integration gains "
             f"{gate['gained_on_oracle_maps']:+.3f} there, {gate['closed_share']:.0%} of it.")
 
 
