@@ -3,6 +3,7 @@ target bootstrapping through the switch (not RL's argmax), a whole run (determin
 the demonstrations in replay), the run directory, bad input and the registry entry."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,7 +16,8 @@ from rilnav.agents.base.policies import BCPolicy, DQNPolicy
 from rilnav.agents.base.run_dir import CheckpointError
 from rilnav.agents.bc.bc import BCConfig
 from rilnav.agents.dqn.dqn import DQNConfig
-from rilnav.agents.dqn.ensemble_critic import critic_update, train_critic_ensemble
+from rilnav.agents.dqn.ensemble_critic import (CriticMember, critic_update, train_critic_ensemble,
+                                               train_critic_ensembles)
 from rilnav.agents.dqn.learner import initial_network, make_learner
 from rilnav.agents.dqn.replay import ReplayBuffer
 from rilnav.agents.integration.switch import CriticEnsemble, SwitchPolicy, advantage_bounds, switch_actions
@@ -71,9 +73,25 @@ def test_the_critics_target_bootstraps_through_the_switch_not_rls_argmax():
         q = [net(torch.as_tensor(obs[:1]))[0, 2] for net in networks]
         targets = [0.5 + 0.9 * net(torch.as_tensor(obs[1:]))[0, 3] for net in networks]
     expected = np.mean([torch.nn.functional.smooth_l1_loss(q_k, t_k).item() for q_k, t_k in zip(q, targets)])
-    loss = critic_update(learner, buffer, CRITIC, 2, choose, np.random.default_rng(0), None, None)
-    assert loss == pytest.approx(expected, rel=1e-5)
+    run = SimpleNamespace(buffer=buffer, rng=np.random.default_rng(0), member=CriticMember(0, choose))
+    loss = critic_update(learner, [run], np.array([True]), CRITIC, 2, None, None)
+    assert loss[0] == pytest.approx(expected, rel=1e-5)
     assert seen == [torch.Size([2, CRITIC.batch_size, SMALL.n_actions])]  # every head's values at the batch's s'
+
+
+def test_seeds_trained_together_are_each_what_they_are_alone():
+    """Three seeds' critics in one batched learner: each seed's heads and log equal its run alone (the budget in
+    episodes, so the seeds stop at different steps and the group's masks are exercised)."""
+    def choose(q, obs):
+        return q.mean(dim=0).argmax(dim=1).numpy()
+
+    together = train_critic_ensembles(SMALL, CRITIC, 2, [CriticMember(seed, choose) for seed in (0, 1, 2)])
+    for seed, (heads, log) in zip((0, 1, 2), together, strict=True):
+        alone, alone_log = train_critic_ensemble(SMALL, CRITIC, 2, seed, choose)
+        assert (log.episodes, log.transitions, log.updates) == (alone_log.episodes, alone_log.transitions,
+                                                                alone_log.updates)
+        for a, b in zip(heads, alone, strict=True):
+            assert all(torch.equal(a.state_dict()[k], b.state_dict()[k]) for k in a.state_dict())
 
 
 def test_a_run_is_deterministic_with_distinct_heads_and_stops_at_its_budget(small_demos):

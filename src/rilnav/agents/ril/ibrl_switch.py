@@ -16,7 +16,7 @@ from rilnav.agents.base.quality import check_beats_random
 from rilnav.agents.bc.bc import BCConfig, bc_needs, train_bc
 from rilnav.agents.dqn.config import DQNConfig, demonstration_replay_need, dqn_needs
 from rilnav.agents.dqn.dqn import dqn_metrics
-from rilnav.agents.dqn.ensemble_critic import train_critic_ensemble
+from rilnav.agents.dqn.ensemble_critic import CriticMember, train_critic_ensembles
 from rilnav.agents.dqn.replay import demonstration_metrics, demonstration_transitions
 from rilnav.agents.integration.switch import CriticEnsemble, SwitchPolicy, switch_actions
 from rilnav.checks import require_bools, require_ints
@@ -78,35 +78,55 @@ class SwitchConfig(LearnerConfig):
 
 
 def train(request: TrainRequest) -> SwitchPolicy:
-    """The registry's train function: the IL part (reused, or behaviour cloning here), then the critic ensemble
-    trained on the switch's experience, then the learning check."""
-    config: SwitchConfig = request.algo_config
-    world, device, seed = request.world, request.device, request.seed
-    il = request.parts.get("il")
-    if il is None:
-        network, _ = train_bc(request.demos, config.bc, seed=seed, device=device)
-        il = BCPolicy(network, world, config.bc.to_dict(), seed, device=device)
+    """The registry's train function (a group of one: `train_group`)."""
+    return train_group([request])[0]
 
+
+def train_group(requests: list[TrainRequest]) -> list[SwitchPolicy]:
+    """The requests' seeds (one world, one config) trained together, each as it would be alone: its IL part
+    (reused, or behaviour cloning here), then every seed's critic ensemble trained on its own switch's experience
+    in one batched learner (`ensemble_critic.train_critic_ensembles`), then each seed's learning check."""
+    first = requests[0]
+    config: SwitchConfig = first.algo_config
+    world, device = first.world, first.device
+    members, parts = [], []
+    for request in requests:
+        il = request.parts.get("il")
+        if il is None:
+            network, _ = train_bc(request.demos, config.bc, seed=request.seed, device=device)
+            il = BCPolicy(network, world, config.bc.to_dict(), request.seed, device=device)
+        prefill = None
+        if config.demonstrations_in_replay:
+            prefill = demonstration_transitions(request.demos, config.dqn.n_step, config.dqn.gamma)
+        members.append(CriticMember(request.seed, _choosing(il, config.confidence), prefill))
+        parts.append(il)
+    trained = train_critic_ensembles(world, config.dqn, config.heads, members, device)
+    policies = []
+    for request, il, member, (networks, log) in zip(requests, parts, members, trained, strict=True):
+        heads = [DQNPolicy(network, world, config.dqn.to_dict(), request.seed, device=device) for network in networks]
+        metrics = {**dqn_metrics(log), "il_reused": "il" in request.parts, "demonstrations": request.demos.n_episodes}
+        if member.prefill is not None:
+            metrics |= demonstration_metrics(request.demos, member.prefill)
+        policy = SwitchPolicy(CriticEnsemble(heads), il, config.confidence, world, config.to_dict(), request.seed,
+                              metrics)
+        if config.dqn.check_learning:
+            check_beats_random(policy, world, request.seed, f"the IBRL-style switch ({log.episodes} episodes, "
+                               f"{log.updates} updates)", "train longer (episodes, iterations) or check the IL part")
+        policies.append(policy)
+    return policies
+
+
+def _choosing(il: BCPolicy, confidence: float):
+    """The switch's `choose` for one seed's critic: its heads' values and its IL part's logits."""
     def choose(head_q, obs):
-        return switch_actions(head_q, il.scores(obs), config.confidence)
+        return switch_actions(head_q, il.scores(obs), confidence)
 
-    prefill = None
-    if config.demonstrations_in_replay:
-        prefill = demonstration_transitions(request.demos, config.dqn.n_step, config.dqn.gamma)
-    networks, log = train_critic_ensemble(world, config.dqn, config.heads, seed, choose, device, prefill)
-    heads = [DQNPolicy(network, world, config.dqn.to_dict(), seed, device=device) for network in networks]
-    metrics = {**dqn_metrics(log), "il_reused": "il" in request.parts, "demonstrations": request.demos.n_episodes}
-    if prefill is not None:
-        metrics |= demonstration_metrics(request.demos, prefill)
-    policy = SwitchPolicy(CriticEnsemble(heads), il, config.confidence, world, config.to_dict(), seed, metrics)
-    if config.dqn.check_learning:
-        check_beats_random(policy, world, seed, f"the IBRL-style switch ({log.episodes} episodes, {log.updates} "
-                           "updates)", "train longer (episodes, iterations) or check the IL part")
-    return policy
+    return choose
 
 
 ENTRY = Algorithm(name="ibrl-switch", label="IBRL switch",
                   summary="IBRL-style switch (after Hu et al. 2023): BC's action unless the lower confidence bound of "
                   "a critic ensemble's advantage, trained by TD through the switch, favours RL's",
-                  config_type=SwitchConfig, train=train, policy_type=SwitchPolicy, budgets=("episodes", "iterations"),
-                  demonstrations=True, reuses=("il",), role=Role.INTEGRATION, by_default=False)
+                  config_type=SwitchConfig, train=train, train_group=train_group, policy_type=SwitchPolicy,
+                  budgets=("episodes", "iterations"), demonstrations=True, reuses=("il",), role=Role.INTEGRATION,
+                  by_default=False)
