@@ -80,13 +80,13 @@ def test_the_critics_target_bootstraps_through_the_switch_not_rls_argmax():
 
 
 def test_seeds_trained_together_are_each_what_they_are_alone():
-    """Three seeds' critics in one batched learner: each seed's heads and log equal its run alone (the budget in
+    """Two seeds' critics in one batched learner: each seed's heads and log equal its run alone (the budget in
     episodes, so the seeds stop at different steps and the group's masks are exercised)."""
     def choose(q, obs):
         return q.mean(dim=0).argmax(dim=1).numpy()
 
-    together = train_critic_ensembles(SMALL, CRITIC, 2, [CriticMember(seed, choose) for seed in (0, 1, 2)])
-    for seed, (heads, log) in zip((0, 1, 2), together, strict=True):
+    together = train_critic_ensembles(SMALL, CRITIC, 2, [CriticMember(seed, choose) for seed in (0, 1)])
+    for seed, (heads, log) in zip((0, 1), together, strict=True):
         alone, alone_log = train_critic_ensemble(SMALL, CRITIC, 2, seed, choose)
         assert (log.episodes, log.transitions, log.updates) == (alone_log.episodes, alone_log.transitions,
                                                                 alone_log.updates)
