@@ -167,7 +167,7 @@ def _for_heads(obs: np.ndarray | torch.Tensor, heads: int, device: torch.device)
     return torch.as_tensor(obs, device=device).repeat_interleave(heads, dim=0)
 
 
-def critic_update(learner: Learner, runs: list, active: np.ndarray, config: DQNConfig, heads: int,
+def critic_update(learner: Learner, runs: list[_Run], active: np.ndarray, config: DQNConfig, heads: int,
                   mirrors: Mirrors | None, symmetries) -> np.ndarray:
     """One gradient step of every head of each active seed on one batch from that seed's replay buffer (drawn from
     its generator, then put in a random mirrored frame where the world has symmetries): Huber loss of Q_k(s, a)
