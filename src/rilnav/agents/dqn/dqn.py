@@ -321,9 +321,17 @@ def _collect(run: DQNRun, actions: np.ndarray, config: DQNConfig, guidance: Guid
         actions[guided] = np.asarray(guidance.policy.act(run.obs))[guided]
     if behaviour is not None:
         behaviour(run, actions)
+    real = step_and_store(run, actions)
+    run.episode_steps = np.where(real, run.episode_steps + 1, 0)  # a reset step starts the next episode
+
+
+def step_and_store(run: Any, actions: np.ndarray) -> np.ndarray:
+    """Step a run's vector env (`run.envs`, NEXT_STEP autoreset) with `actions`, push the real steps (not the
+    reset after a done) through `run.n_step` into `run.buffer`, count them in `run.log`, and move `run.obs` and
+    `run.resetting` on; returns which envs took a real step. Any run with those fields (a DQN run, a critic's)."""
+    log = run.log
     next_obs, rewards, terminated, truncated, info = run.envs.step(actions)
     real = ~run.resetting
-    run.episode_steps = np.where(real, run.episode_steps + 1, 0)  # a reset step starts the next episode
     done = (terminated | truncated) & real
     finished = run.n_step.push(run.obs[real], actions[real], rewards[real], next_obs[real], terminated[real],
                                done[real], np.flatnonzero(real))
@@ -335,6 +343,7 @@ def _collect(run: DQNRun, actions: np.ndarray, config: DQNConfig, guidance: Guid
         log.successes += int(np.asarray(info["success"])[real].sum())
     run.resetting = done
     run.obs = next_obs
+    return real
 
 
 class Clock:

@@ -27,7 +27,7 @@ from torch import nn
 
 from rilnav.agents.base.networks import QNetwork
 from rilnav.agents.dqn.config import DQNConfig
-from rilnav.agents.dqn.dqn import Mirrors, TrainingLog, epsilon_at, finished_budget
+from rilnav.agents.dqn.dqn import Mirrors, TrainingLog, epsilon_at, finished_budget, step_and_store
 from rilnav.agents.dqn.learner import Learner, initial_network, make_learner
 from rilnav.agents.dqn.replay import NStepReturns, ReplayBuffer
 from rilnav.worlds import World
@@ -57,7 +57,7 @@ class _Run:
     member: CriticMember
     rng: np.random.Generator
     buffer: ReplayBuffer
-    returns: NStepReturns
+    n_step: NStepReturns
     envs: Any
     obs: np.ndarray
     resetting: np.ndarray
@@ -116,23 +116,12 @@ def _start(world: World, config: DQNConfig, member: CriticMember) -> _Run:
 
 def _collect(run: _Run, values: torch.Tensor, config: DQNConfig, n_actions: int) -> None:
     """One step of a seed's envs: its policy's actions (from its heads' `values`), epsilon-greedy; the transitions
-    stored."""
+    stored (`dqn.step_and_store`)."""
     log = run.log
     actions = np.array(run.member.choose(values, run.obs), dtype=np.int64)
     explore = run.rng.random(config.num_envs) < epsilon_at(config, log.transitions)
     actions[explore] = run.rng.integers(0, n_actions, size=int(explore.sum()))
-    next_obs, rewards, terminated, truncated, info = run.envs.step(actions)
-    real = ~run.resetting
-    done = (terminated | truncated) & real
-    finished = run.returns.push(run.obs[real], actions[real], rewards[real], next_obs[real], terminated[real],
-                                done[real], np.flatnonzero(real))
-    if finished is not None:
-        run.buffer.add(*finished)
-    log.transitions += int(real.sum())
-    log.episodes += int(done.sum())
-    if "success" in info:
-        log.successes += int(np.asarray(info["success"])[real].sum())
-    run.resetting, run.obs = done, next_obs
+    step_and_store(run, actions)
 
 
 def _learn(learner: Learner, runs: list[_Run], playing: np.ndarray, config: DQNConfig, heads: int,
