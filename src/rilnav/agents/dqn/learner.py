@@ -17,6 +17,7 @@ stands still). Two layouts:
 from __future__ import annotations
 
 import copy
+import warnings
 
 import numpy as np
 import torch
@@ -35,9 +36,10 @@ def _active_mask(active: np.ndarray, device: torch.device) -> torch.Tensor:
 
 class StackedLearner:
     """S seeds' MLP Q-networks as stacked tensors: layer k's weights (S, in, out) and biases (S, 1, out), for the
-    online and the target network. All of a network's tensors are views into one flat buffer (the gradients, and
-    Adam's moments, into buffers laid out alike), so that clipping and Adam are a handful of operations on whole
-    buffers, whatever the number of layers; each seed has its own Adam step count."""
+    online and the target network. Every tensor is a view into one (S, P) buffer, a seed's P parameters to a row
+    (the gradients, and Adam's moments, in buffers laid out alike), so that clipping and Adam are a handful of
+    operations on whole buffers whatever the number of layers, and a per-seed factor (clipping, step size, the
+    active mask) is a broadcast over rows; each seed has its own Adam step count."""
 
     def __init__(self, networks: list[QNetwork], learning_rate: float, device: torch.device) -> None:
         self.world_hidden = networks[0].hidden
@@ -46,32 +48,29 @@ class StackedLearner:
         self.input_scale = encoder.input_scale.to(device) if encoder.scaled else None
         layers = [_linears(network) for network in networks]
         shapes = [(layer.in_features, layer.out_features) for layer in layers[0]]
-        chunks = [((inputs, outputs), (1, outputs)) for inputs, outputs in shapes]
-        sizes = [self.seeds * a * b for pair in chunks for a, b in pair]
-        total = sum(sizes)
-        self.storage = torch.zeros(total, device=device)
-        self.target_storage = torch.zeros(total, device=device)
-        self.grad = torch.zeros(total, device=device)
-        self.exp_avg = torch.zeros(total, device=device)
-        self.exp_avg_sq = torch.zeros(total, device=device)
+        tensor_shapes = [shape for inputs, outputs in shapes for shape in ((inputs, outputs), (1, outputs))]
+        per_seed = sum(a * b for a, b in tensor_shapes)
+        buffer = (self.seeds, per_seed)
+        self.storage = torch.zeros(buffer, device=device)
+        self.target_storage = torch.zeros(buffer, device=device)
+        self.grad = torch.zeros(buffer, device=device)
+        self.exp_avg = torch.zeros(buffer, device=device)
+        self.exp_avg_sq = torch.zeros(buffer, device=device)
         self.steps = torch.zeros(self.seeds, dtype=torch.float64, device=device)
         self.weights, self.biases, self.target_weights, self.target_biases = [], [], [], []
-        self._chunks: list[tuple[int, int]] = []  # (offset, size) of each tensor, weight then bias per layer
-        self.seed_of = torch.empty(total, dtype=torch.long, device=device)
+        self._columns: list[tuple[int, int]] = []  # (offset, size) of each tensor in a row, weight then bias per layer
         offset = 0
-        for (weight_shape, bias_shape) in chunks:
-            for shape, online, target in ((weight_shape, self.weights, self.target_weights),
-                                          (bias_shape, self.biases, self.target_biases)):
-                size = self.seeds * shape[0] * shape[1]
-                view = self.storage[offset:offset + size].view(self.seeds, *shape)
-                view.requires_grad_(True)
-                view.grad = self.grad[offset:offset + size].view(self.seeds, *shape)
-                online.append(view)
-                target.append(self.target_storage[offset:offset + size].view(self.seeds, *shape))
-                self.seed_of[offset:offset + size] = torch.arange(self.seeds, device=device).repeat_interleave(
-                    shape[0] * shape[1])
-                self._chunks.append((offset, size))
-                offset += size
+        for index, shape in enumerate(tensor_shapes):
+            size = shape[0] * shape[1]
+            online, target = ((self.weights, self.target_weights) if index % 2 == 0
+                              else (self.biases, self.target_biases))
+            view = self.storage[:, offset:offset + size].view(self.seeds, *shape)
+            view.requires_grad_(True)
+            view.grad = self.grad[:, offset:offset + size].view(self.seeds, *shape)
+            online.append(view)
+            target.append(self.target_storage[:, offset:offset + size].view(self.seeds, *shape))
+            self._columns.append((offset, size))
+            offset += size
         with torch.no_grad():
             for index, seed_layers in enumerate(layers):
                 for weight, bias, layer in zip(self.weights, self.biases, seed_layers, strict=True):
@@ -110,42 +109,37 @@ class StackedLearner:
         every = bool(np.all(active))
         mask = _active_mask(active, self.device)
         self.grad.zero_()
-        (losses if every else torch.where(mask, losses, torch.zeros_like(losses))).sum().backward()
+        with warnings.catch_warnings():  # the gradients land in row views of `self.grad`, laid out as the weights
+            warnings.filterwarnings("ignore", message="grad and param do not obey the gradient layout contract")
+            (losses if every else torch.where(mask, losses, torch.zeros_like(losses))).sum().backward()
         with torch.no_grad():
-            seeds, beta1, beta2 = self.seeds, *ADAM_BETAS
+            beta1, beta2 = ADAM_BETAS
             norms = torch.linalg.vector_norm(torch.stack([
-                torch.linalg.vector_norm(self.grad[offset:offset + size].view(seeds, -1), dim=1)
-                for offset, size in self._chunks]), dim=0)
+                torch.linalg.vector_norm(self.grad[:, offset:offset + size], dim=1)
+                for offset, size in self._columns]), dim=0)
             clip = (max_grad_norm / (norms + 1e-6)).clamp(max=1.0)
             self.steps += mask
             steps = self.steps.clamp(min=1.0)
-            step_size = (self.learning_rate / (1 - beta1 ** steps)).float()
-            correction2 = torch.sqrt(1 - beta2 ** steps).float()
-            # Per-seed factors spread over each seed's elements (`index_select`: several times faster than indexing;
-            # one seed's factors broadcast as they are, the same values without the copy). Every element sees the
-            # same arithmetic whichever path: a seed's step must not depend on its group.
-            spread = self._spread
-            grad = self.grad * spread(clip)
-            correction2 = spread(correction2)
-            step_size = spread(step_size)
+            step_size = (self.learning_rate / (1 - beta1 ** steps)).float()[:, None]
+            correction2 = torch.sqrt(1 - beta2 ** steps).float()[:, None]
+            # Per-seed factors broadcast over their seed's row. Each element sees the same arithmetic, the
+            # seed alone or in any group: a seed's step must not depend on its group. The operations work in
+            # place where the value is the same (the gradient buffer is zeroed before the next backward).
+            grad = self.grad.mul_(clip[:, None])
             if every:
                 self.exp_avg.lerp_(grad, 1 - beta1)
                 self.exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-                denom = (self.exp_avg_sq.sqrt() / correction2).add_(ADAM_EPS)
-                self.storage.sub_(step_size * self.exp_avg / denom)
+                denom = self.exp_avg_sq.sqrt().div_(correction2).add_(ADAM_EPS)
+                self.storage.sub_(self.exp_avg.mul(step_size).div_(denom))
                 return
-            where = mask.index_select(0, self.seed_of)
+            where = mask[:, None]
             exp_avg = torch.where(where, self.exp_avg.lerp(grad, 1 - beta1), self.exp_avg)
             exp_avg_sq = torch.where(where, self.exp_avg_sq.mul(beta2).addcmul_(grad, grad, value=1 - beta2),
                                      self.exp_avg_sq)
-            denom = (exp_avg_sq.sqrt() / correction2).add_(ADAM_EPS)
-            self.storage.copy_(torch.where(where, self.storage - step_size * exp_avg / denom, self.storage))
+            denom = exp_avg_sq.sqrt().div_(correction2).add_(ADAM_EPS)
+            self.storage.copy_(torch.where(where, self.storage - exp_avg.mul(step_size).div_(denom), self.storage))
             self.exp_avg.copy_(exp_avg)
             self.exp_avg_sq.copy_(exp_avg_sq)
-
-    def _spread(self, factors: torch.Tensor) -> torch.Tensor:
-        """(S,) per-seed factors as a tensor that multiplies the flat parameter buffers element by element."""
-        return factors if self.seeds == 1 else factors.index_select(0, self.seed_of)
 
     def copy_to_target(self, which: np.ndarray) -> None:
         """Hard target updates of the seeds in `which`."""
@@ -153,14 +147,14 @@ class StackedLearner:
             if np.all(which):
                 self.target_storage.copy_(self.storage)
                 return
-            where = _active_mask(which, self.device).index_select(0, self.seed_of)
+            where = _active_mask(which, self.device)[:, None]
             self.target_storage.copy_(torch.where(where, self.storage, self.target_storage))
 
     def soften_target(self, which: np.ndarray, tau: float) -> None:
         """Polyak target updates (by `tau`) of the seeds in `which`."""
         with torch.no_grad():
             moved = self.target_storage.lerp(self.storage, tau)
-            where = _active_mask(which, self.device).index_select(0, self.seed_of)
+            where = _active_mask(which, self.device)[:, None]
             self.target_storage.copy_(torch.where(where, moved, self.target_storage))
 
     def network(self, seed: int, world: World, target: bool = False) -> QNetwork:
@@ -174,8 +168,8 @@ class StackedLearner:
         return network.to(self.device)
 
     def _moments(self, store: torch.Tensor) -> list[torch.Tensor]:
-        return [store[offset:offset + size].view(self.seeds, *tensor.shape[1:])
-                for (offset, size), tensor in zip(self._chunks, self._tensors(), strict=True)]
+        return [store[:, offset:offset + size].view(self.seeds, *tensor.shape[1:])
+                for (offset, size), tensor in zip(self._columns, self._tensors(), strict=True)]
 
     def _tensors(self) -> list[torch.Tensor]:
         """The online tensors in `QNetwork.parameters()` order: each layer's weight then bias."""
@@ -246,10 +240,6 @@ class LoopedLearner:
         for seed in chosen:
             nn.utils.clip_grad_norm_(self.nets[seed].parameters(), max_grad_norm)
             self.optimizers[seed].step()
-
-    def _spread(self, factors: torch.Tensor) -> torch.Tensor:
-        """(S,) per-seed factors as a tensor that multiplies the flat parameter buffers element by element."""
-        return factors if self.seeds == 1 else factors.index_select(0, self.seed_of)
 
     def copy_to_target(self, which: np.ndarray) -> None:
         for seed in np.flatnonzero(which):

@@ -69,8 +69,8 @@ class ReplayBuffer:
         self.size = min(self.size + n, self.capacity)
 
     def rows(self, rows: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The transitions at `rows`, one array per column."""
-        return tuple(getattr(self, name)[rows] for name in self.columns)
+        """The transitions at `rows`, one array per column (`take`: the same rows as indexing, in less time)."""
+        return tuple(getattr(self, name).take(rows, axis=0) for name in self.columns)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         return self.rows(rng.integers(0, self.size, size=batch_size))
