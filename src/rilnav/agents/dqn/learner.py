@@ -83,7 +83,7 @@ class StackedLearner:
         for index, (weight, bias) in enumerate(zip(weights, biases, strict=True)):
             x = torch.baddbmm(bias, x, weight)
             if index < len(weights) - 1:
-                x = torch.relu(x)
+                x = x.relu_()  # in place: baddbmm keeps its inputs for the backward pass, not its output
         return x
 
     def _inputs(self, obs: torch.Tensor) -> torch.Tensor:
