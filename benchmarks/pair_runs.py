@@ -33,6 +33,11 @@ def side(spec: str) -> tuple[dict, str, str]:
     return document, algo, f"{algo} ({document['config']['compare']['episodes']} episodes, {Path(path).parent.name})"
 
 
+def _summary(document: dict, algo: str) -> dict:
+    """A policy's summary metrics: a learner's (`results`) or one of RIL's ablations' (`ablations`: its parts)."""
+    return document["results"][algo] if algo in document["results"] else document["ablations"][algo]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("subject", help="FILE:ALGO, e.g. out/compare-half/compare.json:dqfd")
@@ -49,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
             sys.exit(f"{args.subject} and {spec} differ in seeds or test maps")
         pair = compare_pair(algo, other, [row["outcomes"][algo] for row in first["per_seed"]],
                             [row["outcomes"][other] for row in second["per_seed"]])
-        means = {name: document["results"][key]["success_rate"]["mean"]
+        means = {name: _summary(document, key)["success_rate"]["mean"]
                  for name, document, key in (("first", first, algo), ("second", second, other))}
         print(f"{label} (success {means['first']:.3f}) vs {other_label} (success {means['second']:.3f}):")
         for metric in METRICS:
