@@ -71,6 +71,18 @@ def test_worlds_that_differ_in_budget_or_hyper_parameters_do_not_share_training(
     assert len(keys) == 3 and training_key(again) == training_key(plain)
 
 
+def test_the_suite_plans_the_worlds_with_the_largest_budgets_first(tmp_path):
+    from rilnav.experiments.store import ResultsStore
+    from rilnav.experiments.suite import plan, run_training_task
+
+    worlds = [named(tmp_path, WORLD.replace("a small world", name) + (f"\n[budget]\nenv_steps = {steps}\n"
+                                                                        if steps else ""), name)
+              for name, steps in (("none", None), ("small", 5000), ("big", 40000), ("mid", 20000))]
+    tasks = plan(SuiteConfig(algos=("rl",), seeds=1), worlds, ResultsStore(tmp_path / "p.db"))
+    assert [arguments[0][0].name for function, arguments in tasks if function is run_training_task] == \
+        ["big", "mid", "small", "none"]
+
+
 def test_an_env_step_budget_stops_every_dqn_there():
     world = catalog.get("default").world
     config = CompareConfig(seeds=1, episodes=None, env_steps=1_200, num_demos=20, test_maps=10, algos=("rl",),

@@ -277,10 +277,11 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
     return tasks
 
 
-def _expected_cost(group: list[NamedWorld]) -> tuple[bool, int]:
+def _expected_cost(group: list[NamedWorld]) -> tuple[bool, int, int]:
     """A group's rank by cost: worlds stepped in Python (a Gymnasium env's, about 100 times GridNav's cost a step)
-    first, then groups training more learners (more worlds)."""
-    return isinstance(group[0].world, GymWorld), len(group)
+    first, then the env steps its worlds' `[budget]`s give their DQNs (a world without one counts none), then
+    groups training more learners (more worlds)."""
+    return isinstance(group[0].world, GymWorld), sum(named.budget.env_steps or 0 for named in group), len(group)
 
 
 def _call(function: Callable, arguments: tuple) -> list[dict]:
