@@ -9,7 +9,7 @@ steps; DQfD's pre-training updates and JSRL's curriculum episodes on validation 
     .venv/bin/python benchmarks/world_budgets.py --worlds default rooms [--learners rl dqfd sqil jsrl]
         [--seeds 0 1 2] [--start 5000] [--cap 500000] [--maps 300] [--set FIELD=VALUE ...] [--workers 2]
         [--json OUT] [--plot OUT.png]
-    .venv/bin/python benchmarks/world_budgets.py --replot RUN.json --plot OUT.png   # the figure of an earlier run
+    .venv/bin/python benchmarks/world_budgets.py --reread RUN.json [--plot OUT.png]  # an earlier run's tables again
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from rilnav.experiments.budget_curves import (CAP, DQN_FAMILY, TOLERANCE, chance_success, choose_budget, doubling,
-                                              learner_curves, mean_curve)
+                                              first_learning, learner_curves, lowest_curve, mean_curve, world_budget)
 from rilnav.worlds import catalog
 
 
@@ -35,7 +35,10 @@ def run_task(world: str, learner: str, seeds: tuple[int, ...], checkpoints: tupl
 def report(world: str, curves: dict[str, dict], checkpoints: tuple[int, ...], cap: int, chance: float) -> dict:
     """One world's table (printed): mean success per learner and checkpoint, and the budget chosen."""
     means = {learner: mean_curve(runs) for learner, runs in curves.items()}
-    choice = choose_budget(checkpoints, means, TOLERANCE, cap, chance)
+    lowest = {learner: lowest_curve(runs) for learner, runs in curves.items()}
+    plateau = choose_budget(checkpoints, means, TOLERANCE, cap, chance)
+    learning = first_learning(checkpoints, lowest, chance)
+    choice = world_budget(checkpoints, means, lowest, TOLERANCE, cap, chance)
     learners = [name for name in DQN_FAMILY if name in means]
     print(f"\n### {world} (mean success over seeds on validation maps; random actions: {chance:.3f})\n")
     print("| env steps | " + " | ".join(learners) + " |")
@@ -48,12 +51,16 @@ def report(world: str, curves: dict[str, dict], checkpoints: tuple[int, ...], ca
                 for key in ("pretrain_updates", "curriculum_episodes") if any(extra[key] for extra in extras)]
         if used:
             print(f"- {learner} also used, per seed: {'; '.join(used)}")
-    budget = "none yet" if choice.env_steps is None else f"{choice.env_steps:,} env steps"
-    print(f"- budget: {budget} ({choice.learner} {choice.success:.3f}; {choice.reason})")
+    steps = {"plateau": plateau.env_steps, "learning": learning, "budget": choice.env_steps}
+    named = {key: "none yet" if value is None else f"{value:,} env steps" for key, value in steps.items()}
+    print(f"- the best learner's plateau: {named['plateau']}; every learner above chance on every seed first at: "
+          f"{'never' if learning is None else named['learning']}")
+    print(f"- budget: {named['budget']} ({choice.learner} {choice.success:.3f}; {choice.reason})")
     if choice.env_steps is not None:
         print(f"  [budget]\n  env_steps = {choice.env_steps}")
-    return {"mean_success": means, "chance": chance, "budget": choice.env_steps, "learner": choice.learner,
-            "success": choice.success, "reason": choice.reason, "curves": curves}
+    return {"mean_success": means, "lowest_success": lowest, "chance": chance, "plateau": plateau.env_steps,
+            "learning": learning, "budget": choice.env_steps, "learner": choice.learner, "success": choice.success,
+            "reason": choice.reason, "curves": curves}
 
 
 def plot(document: dict, path: str) -> None:
@@ -103,11 +110,16 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", help="write every curve and the budgets here")
     parser.add_argument("--plot", help="draw the learning curves here (PNG)")
-    parser.add_argument("--replot", metavar="RUN.json", help="no runs: draw --plot from this earlier --json")
+    parser.add_argument("--reread", metavar="RUN.json",
+                        help="no runs: the tables and budgets of this earlier --json again (and --plot, --json)")
     args = parser.parse_args()
-    if args.replot:
-        with open(args.replot) as source:
-            plot(json.load(source), args.plot)
+    if args.reread:
+        with open(args.reread) as source:
+            earlier = json.load(source)
+        steps, cap = tuple(earlier["checkpoints"]), earlier["args"]["cap"]
+        earlier["worlds"] = {world: report(world, figures["curves"], steps, cap, figures["chance"])
+                             for world, figures in earlier["worlds"].items()}
+        write(earlier, args)
         return
     checkpoints = doubling(args.start, args.cap)
     settings = tuple(f"dqn.{setting}" for setting in args.set)
@@ -128,6 +140,10 @@ def main() -> None:
                                          chance_success(catalog.get(world), tuple(args.seeds), args.maps))
                            for world in args.worlds}}
     print(f"\n{time.perf_counter() - clock:.0f} s in all")
+    write(document, args)
+
+
+def write(document: dict, args: argparse.Namespace) -> None:
     if args.json:
         with open(args.json, "w") as out:
             json.dump(document, out)

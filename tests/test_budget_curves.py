@@ -6,7 +6,8 @@ import torch
 from rilnav import GridNavConfig
 from rilnav.agents.api import train_group
 from rilnav.agents.dqn.dqn import Snapshots
-from rilnav.experiments.budget_curves import choose_budget, curve_config, doubling, learner_curves
+from rilnav.experiments.budget_curves import (choose_budget, curve_config, doubling, first_learning, learner_curves,
+                                              world_budget)
 from rilnav.worlds import as_world, catalog
 
 torch.set_num_threads(1)
@@ -50,6 +51,25 @@ def test_a_curve_rising_to_the_end_gives_the_cap_or_asks_for_more():
     assert short.env_steps is None and "measure further" in short.reason
     with pytest.raises(ValueError, match="every checkpoint"):
         choose_budget(STEPS, {"rl": [0.1]})
+
+
+def test_the_worlds_budget_waits_until_every_learner_learns_on_every_seed():
+    # MiniGrid 8x8's shape: DQfD at its plateau from the first checkpoint, RL at chance on a seed until 20,000
+    means = {"dqfd": [0.995, 1.0, 1.0, 1.0, 1.0], "rl": [0.0, 0.013, 0.804, 0.97, 1.0]}
+    lowest = {"dqfd": [0.98, 1.0, 1.0, 1.0, 1.0], "rl": [0.0, 0.0, 0.61, 0.95, 1.0]}
+    assert choose_budget(STEPS, means).env_steps == 5_000
+    assert first_learning(STEPS, lowest) == 20_000
+    choice = world_budget(STEPS, means, lowest)
+    assert (choice.env_steps, choice.learner) == (20_000, "dqfd") and choice.reason.startswith("raised from 5,000")
+    # the first checkpoint at which every seed of every learner is above chance (0.1 is within 0.02 of 0.09)
+    assert first_learning(STEPS, {"rl": [0.0, 0.3, 0.0, 0.4, 0.5]}) == 10_000
+    assert first_learning(STEPS, {"rl": [0.0, 0.1, 0.12, 0.4, 0.5]}, chance=0.09) == 20_000
+    # a learner at chance on some seed at every checkpoint does not hold the budget back, and is named
+    stuck = world_budget(STEPS, means, {**lowest, "jsrl": [0.0, 0.0, 0.0, 0.0, 0.01]})
+    assert stuck.env_steps == 20_000 and stuck.reason.endswith("jsrl at chance on some seed at every checkpoint")
+    assert world_budget(STEPS, means, {"jsrl": [0.0] * 5}).env_steps == 5_000  # no learner learns: the plateau
+    # a plateau that comes after every learner learns is the budget as it was
+    assert world_budget(STEPS, means, {"dqfd": lowest["dqfd"]}) == choose_budget(STEPS, means)
 
 
 def test_snapshots_through_the_registry_are_the_dqn_familys_networks_on_the_way():

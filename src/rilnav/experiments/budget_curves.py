@@ -5,7 +5,9 @@ The rule: on doubling env-step checkpoints, the budget is the first checkpoint f
 success over seeds rises less than `TOLERANCE` (one point) to every later checkpoint, once it is more than that
 above chance (uniform-random actions on the same maps: a curve at chance has not started rising), or the cap
 (500,000 env steps) where it never stops rising. Every later checkpoint, not just the next doubling: RL in
-`rooms` gains 0.007 from 10,000 to 20,000 env steps and then rises to 0.64.
+`rooms` gains 0.007 from 10,000 to 20,000 env steps and then rises to 0.64. The world's budget is that, raised
+to the first checkpoint at which every learner learns on every seed (`world_budget`): the best learner's plateau
+can come before the others leave chance (DQfD is at 0.99 in MiniGrid 8x8 at 5,000 env steps, RL at 0.00).
 
 A curve is one run per learner and seed to the last checkpoint, its network copied at each checkpoint on the way
 (`Snapshots` on env steps: each copy is the run stopped there), scored on the seed's model-selection validation
@@ -29,6 +31,7 @@ from rilnav.agents.base.validation_maps import SELECTION
 from rilnav.agents.dqn.config import DQNConfig
 from rilnav.agents.dqn.dqn import Snapshots
 from rilnav.evaluate import run_episodes
+from rilnav.experiments.leaderboard import CHANCE_MARGIN
 from rilnav.expert.collect import collect
 from rilnav.policy import RandomPolicy
 from rilnav.worlds.catalog import NamedWorld
@@ -134,6 +137,52 @@ def chance_success(named: NamedWorld, seeds: tuple[int, ...], maps: int = 300) -
     world = named.world
     return float(np.mean([run_episodes(RandomPolicy(seed, world.n_actions), world,
                                        SELECTION.maps(world, seed, maps)).success.mean() for seed in seeds]))
+
+
+def never_learning(lowest: dict[str, list[float]], chance: float = 0.0, margin: float = CHANCE_MARGIN) -> list[str]:
+    """The learners at chance on some seed at every checkpoint (`lowest`: each learner's lowest success over
+    seeds at each checkpoint; at chance: within `margin` of it, the leaderboard's flag)."""
+    return sorted(name for name, curve in lowest.items() if max(curve) <= chance + margin)
+
+
+def first_learning(checkpoints: tuple[int, ...], lowest: dict[str, list[float]], chance: float = 0.0,
+                   margin: float = CHANCE_MARGIN) -> int | None:
+    """The first checkpoint at which every learner learns on every seed (its worst seed more than `margin` above
+    chance), leaving out those that never do (`never_learning`); None: no checkpoint has them all."""
+    stuck = never_learning(lowest, chance, margin)
+    learners = [curve for name, curve in lowest.items() if name not in stuck]
+    if not learners:
+        return None
+    floor = np.min(np.asarray(learners, dtype=np.float64), axis=0)
+    above = np.flatnonzero(floor > chance + margin)
+    return checkpoints[int(above[0])] if above.size else None
+
+
+def world_budget(checkpoints: tuple[int, ...], means: dict[str, list[float]], lowest: dict[str, list[float]],
+                 tolerance: float = TOLERANCE, cap: int = CAP, chance: float = 0.0) -> BudgetChoice:
+    """A world's budget: the rule's (`choose_budget`, the best learner's plateau), raised to `first_learning`, the
+    first checkpoint at which every learner learns on every seed, so that no learner is ranked where it has not
+    left chance yet. A learner at chance on some seed at every checkpoint is named in the reason (the
+    leaderboard must say why) and does not raise the budget."""
+    plateau = choose_budget(checkpoints, means, tolerance, cap, chance)
+    if plateau.env_steps is None:
+        return plateau
+    stuck = never_learning(lowest, chance)
+    note = f"; {', '.join(stuck)} at chance on some seed at every checkpoint" if stuck else ""
+    learning = first_learning(checkpoints, lowest, chance)
+    if learning is None or learning <= plateau.env_steps:
+        return replace(plateau, reason=plateau.reason + note)
+    k = checkpoints.index(learning)
+    leader = max(means, key=lambda name: means[name][k])
+    return BudgetChoice(learning, leader, float(means[leader][k]),
+                        f"raised from {plateau.env_steps:,} env steps (the best learner's plateau) to the first "
+                        f"checkpoint where every learner is above chance on every seed{note}")
+
+
+def lowest_curve(runs: dict) -> list[float]:
+    """The lowest success over the seeds at each checkpoint."""
+    return [float(np.min([run["points"][k]["success"] for run in runs.values()]))
+            for k in range(len(next(iter(runs.values()))["points"]))]
 
 
 def mean_curve(runs: dict) -> list[float]:
