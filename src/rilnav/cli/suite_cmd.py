@@ -28,7 +28,8 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
     suite.add_argument("--worlds", nargs="+", metavar="WORLD",
                        help="named worlds or world files (default: all; --quick: default crowded rooms-blind "
                             "transfer)")
-    suite.add_argument("--algos", nargs="+", metavar="ALGO", help="learners (default: all of the registry)")
+    suite.add_argument("--algos", nargs="+", metavar="ALGO",
+                       help="learners (default: the registry's default learners, those rilnav compare runs)")
     suite.add_argument("--seeds", type=int, help="training seeds per world (default 5; --quick: 1)")
     suite.add_argument("--test-maps", type=int, help="fixed test maps per world (default 500; --quick: 200)")
     suite.add_argument("--episodes", type=int, help="DQN training episodes (default 1000; --quick: 150)")
