@@ -2,8 +2,9 @@
 the DQN's (`train_dqn_group`) with the same seeds and budget, measured side by side in one run on one core.
 
 Each case trains `--updates` gradient updates per seed on the default world (egocentric observations, the DQN's
-defaults: 128-128, batch 128, replay ratio 2, mirror augmentation), from the first step: collection, sampling, the
-updates and target copies, everything a run spends. The switch's critic has 5 heads and its replay starts with
+defaults: 128-128, batch 128, mirror augmentation; replay ratio 2, the default before 2026-12-25, pinned), from
+the first step: collection, sampling, the updates and target copies, everything a run spends. The switch's critic
+has 5 heads and its replay starts with
 200 expert demonstrations; its IL part is one BC trained once beforehand (not timed). Every case is repeated
 `--repeats` times, interleaved so that drifting machine load hits them alike; the median is printed, with its ratio
 to the DQN's seeds trained together.
@@ -40,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     world = catalog.get("default").world
-    config = DQNConfig(episodes=None, iterations=args.updates, check_learning=False)
+    config = DQNConfig(episodes=None, iterations=args.updates, replay_ratio=2.0, check_learning=False)
     demos = collect_demonstrations(world, 200, seed=0)
     network, _ = train_bc(demos, BCConfig(check_learning=False), seed=0)
     il = BCPolicy(network, world, {}, 0)

@@ -3,8 +3,9 @@
 with several seeds batched, at several widths, measured side by side in one run on one core.
 
 Each case trains `--updates` gradient updates (after the replay buffer's first `learning_starts` transitions) on
-the default world with egocentric observations, DQN's other defaults (batch 128, replay ratio 2, mirror
-augmentation, Double-DQN targets), and is timed as a whole: collection, replay sampling, augmentation, the updates
+the default world with egocentric observations, replay ratio 2 (the default
+before 2026-12-25, which the recorded figures used) and DQN's other defaults (batch 128, mirror augmentation,
+Double-DQN targets), and is timed as a whole: collection, replay sampling, augmentation, the updates
 and target copies, everything a training run spends. Its cost is the wall time divided by updates x seeds. The old
 path runs in a subprocess on a git worktree of `OLD_COMMIT` (made here, removed afterwards); every case is
 repeated `--repeats` times, interleaved so that drifting machine load hits them alike, and the median is printed
@@ -62,7 +63,8 @@ def old_seconds(worktree: Path, updates: int) -> float:
 
 def new_seconds(hidden: tuple[int, ...], seeds: int, updates: int, device: str) -> float:
     world = as_world(GridNavConfig(obs_mode="egocentric"))
-    config = DQNConfig(episodes=None, iterations=updates, hidden=hidden, check_learning=False)
+    config = DQNConfig(episodes=None, iterations=updates, hidden=hidden, replay_ratio=2.0,
+                       check_learning=False)
     start = time.perf_counter()
     train_dqn_group(world, config, [Member(seed) for seed in range(seeds)], device)
     return time.perf_counter() - start

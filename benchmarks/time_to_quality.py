@@ -10,7 +10,7 @@ within the limit) and SB3's success at rilnav's time; then the medians and the r
 
 SB3's hyper-parameters are `SB3_CONFIGS[--sb3-config]`; `--tune` runs every named configuration on the
 given seeds first and prints how each did (that is how the default was chosen: docs/BENCHMARKS.md).
-rilnav runs its defaults (`DQNConfig()`: 16 envs, replay ratio 2, Double DQN, mirror augmentation where the
+rilnav runs its defaults (`DQNConfig()`: 16 envs, replay ratio 0.5, Double DQN, mirror augmentation where the
 world has mirrors) with the world file's `[algorithm]` settings and, as `RILNAV_CONFIGS` names, the same at SB3's
 replay ratio 0.25; the ratio is printed for each. SB3 plays the world's own env (`sb3_reference.WorldVecEnv`:
 one env started on the seed's first training map; its 16-env configuration only in `default`).
@@ -76,7 +76,7 @@ SB3_CONFIGS: dict[str, dict] = {
 DEFAULT_SB3 = "rilnav-like"
 
 RILNAV_CONFIGS: dict[str, dict] = {
-    "default": {},  # DQNConfig() as shipped: replay ratio 2
+    "default": {},  # DQNConfig() as shipped: replay ratio 0.5 since 2026-12-25 (2 before)
     "ratio0.25": dict(replay_ratio=0.25),  # SB3's replay ratio (train_freq 4, gradient_steps 1)
 }
 

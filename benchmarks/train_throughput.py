@@ -8,7 +8,7 @@ batched core), the same network (MLP obs->256->256->4), batch 128, 0.25 updates 
 learning rate, gamma, epsilon schedule (linear 1.0 -> 0.05 over 5,000 steps) and target-update period
 (every 100 updates). rilnav's targets are Double DQN, one forward pass per update more than SB3's plain DQN
 (rilnav has no switch for plain targets). Only the steps after learning starts are timed. rilnav collects
-with its default 16 envs stepped together (SB3 with one env); rows with one env and with the default
+with its default 16 envs stepped together (SB3 with one env); rows with one env and with the old default
 replay_ratio 2.0 are printed for information. Each trainer's gradient-update calls are timed too (rilnav's
 `rl._update`, SB3's `DQN.train`), which splits its time per env step into the updates and everything else
 (collection, replay, bookkeeping). The "arithmetic floor" is the time of one update's matrix products alone
@@ -334,7 +334,7 @@ def main() -> None:
         rilnav_name: lambda: rilnav_dqn(ls, steps, 0.25, 16, seed),
         sb3_name: lambda: sb3_dqn(ls, steps, seed),
         "rilnav train_dqn replay_ratio=0.25 num_envs=1": lambda: rilnav_dqn(ls, steps, 0.25, 1, seed),
-        "rilnav train_dqn replay_ratio=2.0 (default)": lambda: rilnav_dqn(ls, steps, 2.0, 16, seed),
+        "rilnav train_dqn replay_ratio=2.0 (the old default)": lambda: rilnav_dqn(ls, steps, 2.0, 16, seed),
     }
     dqn = _table(f"DQN training, env steps/s after {ls:,} learning-starts steps ({steps:,} timed steps, "
                  f"batch {DQN_BATCH}, MLP 256-256), median of {args.repeats}", "steps/s", "upd/step",

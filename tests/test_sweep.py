@@ -272,13 +272,13 @@ def test_an_algorithm_is_refused_on_a_sweep_its_entry_does_not_list():
 def test_the_default_sweeps_config_hashes_are_unchanged_by_the_algos_field():
     """The hashes of the paper's sweeps (and --quick's), which naming the paper's algorithms must not change: a
     database of a default sweep must stay resumable. (They change where the rows do: with RIL's default gate fit,
-    with the networks' width as a config field and seeds trained together, and with DQN's env-step budget, so an
-    older database is rightly refused; and with DQN's `double_q` switch and `exploration_fraction`, whose defaults keep
-    the rows, and the gate's `hidden` widths, whose default is the paper's linear gate, in the same unreleased
-    version.)"""
+    with the networks' width as a config field and seeds trained together, with DQN's env-step budget, and with
+    DQN's defaults of 2026-12-25 (replay ratio 0.5, gamma 0.97), so an older database is rightly refused; and
+    with DQN's `double_q` switch and `exploration_fraction`, whose defaults keep the rows, and the gate's `hidden`
+    widths, whose default is the paper's linear gate, in the same unreleased version.)"""
     world = GridNavConfig()
-    before = {"episodes": ("4115962bed144db7", "7dd0f73c7bf0d6d9"),
-              "iterations": ("88918034b8b290dc", "6f16ea586200a7bb"), "demos": ("33776c3b754da1e9", "ff116e02074b54bc")}
+    before = {"episodes": ("f844e5548346e68d", "9d2bb18d4828927b"),
+              "iterations": ("aa45f7053343ea41", "13c33c54be25b604"), "demos": ("b387d2e9b26015e8", "09dffa0f3ce79a86")}
     for sweep, (paper, quick) in before.items():
         assert "algos" not in SweepConfig(sweep).identity(world)
         assert SweepConfig(sweep).config_hash(world) == paper

@@ -33,8 +33,9 @@ class DQNConfig(LearnerConfig):
     whatever its replay ratio."""
     num_envs: int = 16
     """Environments stepped together to collect experience."""
-    replay_ratio: float = 2.0
-    """Gradient updates per collected transition."""
+    replay_ratio: float = 0.5
+    """Gradient updates per collected transition (0.5 chosen across 7 worlds at their budgets, at a quarter of
+    ratio 2's compute; docs/algorithms.md, "The DQN defaults")."""
     batch_size: int = 128
     """Transitions per gradient update."""
     buffer_size: int = 50_000
@@ -43,8 +44,9 @@ class DQNConfig(LearnerConfig):
     """Transitions collected before the first update."""
     learning_rate: float = 1e-3
     """Adam step size."""
-    gamma: float = 0.9
-    """Discount (0.9 measured best: longer horizons made the greedy policy stall more; docs/algorithms.md)."""
+    gamma: float = 0.97
+    """Discount (0.97 chosen across 7 worlds: 0.9's horizon of about 10 steps left RL at chance in `rooms`;
+    docs/algorithms.md, "The DQN defaults")."""
     n_step: int = 1
     """Steps of real reward in each target before bootstrapping (n-step returns)."""
     target_update_interval: int = 100
