@@ -22,7 +22,7 @@ pytest.importorskip("ray")
 pytestmark = pytest.mark.slow
 
 SUITE = ["--worlds", "default", "crowded", "--algos", "rl", "il", "--seeds", "2", "--test-maps", "20",
-         "--episodes", "80", "--num-demos", "40"]
+         "--episodes", "80", "--num-demos", "40", "--ignore-world-budgets"]
 METRICS = ("success_rate", "collision_rate", "average_reward", "time_to_goal_steps", "timeout_rate", "episodes")
 
 

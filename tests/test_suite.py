@@ -203,7 +203,7 @@ def test_an_unknown_world_names_the_choices():
 # ------------------------------------------------------------------------------------------------ suite
 
 
-TINY = {"seeds": 1, "test_maps": 12, "episodes": 12, "num_demos": 12, "algos": ("rl", "il")}
+TINY = {"seeds": 1, "test_maps": 12, "episodes": 12, "num_demos": 12, "algos": ("rl", "il"), "world_budgets": False}
 
 
 @pytest.fixture(scope="module")
@@ -315,6 +315,18 @@ def test_the_leaderboard_ranks_learners_per_world_and_says_where_ril_is_absent(t
     assert [p.name for p in paths] == ["leaderboard_success_rate.png", "leaderboard_collision_rate.png",
                                        "LEADERBOARD.md"]
     assert "| blind-demos |" in text and "**" in text and "expert − best" in text
+    # the tiny run ignored the worlds' budgets: its table says what it trained for instead
+    assert board.budget == ("12 episodes or 8,000 updates, whichever first", "12", "ratio 0.5, gamma 0.97")
+    assert "| blind-demos | 12 episodes or 8,000 updates, whichever first | 12 | ratio 0.5, gamma 0.97 |" in text
+
+
+def test_the_leaderboard_gives_a_worlds_env_step_budget():
+    from rilnav.experiments.leaderboard import budget_cells
+
+    config = {"num_demos": 2000, "ril": {"dqn": {"env_steps": 40000, "episodes": None, "iterations": None,
+                                                 "replay_ratio": 0.5, "gamma": 0.97}}}
+    assert budget_cells(config) == ("40,000 env steps", "2,000", "ratio 0.5, gamma 0.97")
+    assert budget_cells({}) == ("-", "-", "-")
 
 
 # ------------------------------------------------------------------------------------------------ CLI
@@ -323,8 +335,8 @@ def test_the_leaderboard_ranks_learners_per_world_and_says_where_ril_is_absent(t
 def test_the_update_cap_stops_every_dqn_learner_at_the_same_compute():
     from rilnav.experiments.compare import train_learners
 
-    config = SuiteConfig(worlds=("default",), episodes=1000, updates=120, num_demos=20, test_maps=5,
-                         algos=("rl", "sqil"))
+    config = SuiteConfig(worlds=("default",), episodes=1000, updates=120, world_budgets=False, num_demos=20,
+                         test_maps=5, algos=("rl", "sqil"))
     named = catalog.get("default")
     policies, _ = train_learners(named.world, config.compare_config(named, ("rl", "sqil")), (0,))
     policies = policies[0]
@@ -368,7 +380,7 @@ def test_rilnav_report_on_a_suite_database_writes_the_leaderboard(tiny_db, tmp_p
 def test_rilnav_suite_runs_from_the_command_line_and_resumes(tmp_path, capsys):
     db = tmp_path / "cli.db"
     argv = ["suite", "--worlds", "crowded", "--algos", "rl", "--seeds", "1", "--test-maps", "10", "--episodes",
-            "10", "--num-demos", "10", "--workers", "1", "--db", str(db)]
+            "10", "--num-demos", "10", "--ignore-world-budgets", "--workers", "1", "--db", str(db)]
     assert main(argv) == 0
     assert "wrote 3 row(s)" in capsys.readouterr().err  # rl, the expert and random
     rl = next(row for row in ResultsStore(db, create=False).rows(PREFIX + "crowded") if row["algo"] == "rl")

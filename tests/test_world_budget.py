@@ -81,6 +81,11 @@ def test_the_suite_plans_the_worlds_with_the_largest_budgets_first(tmp_path):
     tasks = plan(SuiteConfig(algos=("rl",), seeds=1), worlds, ResultsStore(tmp_path / "p.db"))
     assert [arguments[0][0].name for function, arguments in tasks if function is run_training_task] == \
         ["big", "mid", "small", "none"]
+    from rilnav.experiments.suite import _expected_cost
+
+    big = [world for world in worlds if world.name == "big"]
+    assert _expected_cost(big, SuiteConfig())[1] == 40000
+    assert _expected_cost(big, SuiteConfig(world_budgets=False))[1] == 0  # a budget not used is not a cost
 
 
 def test_an_env_step_budget_stops_every_dqn_there():
@@ -114,3 +119,14 @@ def test_compare_takes_an_env_step_budget_from_the_command_line(tmp_path, cli):
     result = cli("compare", "--env-steps", "0", "--out", "out", cwd=tmp_path)
     assert result.returncode == 2 and "--env-steps 0 must be >= 1" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_every_shipped_world_has_a_budget_and_ignoring_them_gives_the_suites_own(tmp_path):
+    for name in catalog.names():
+        assert catalog.get(name).budget.env_steps, name
+    rooms = catalog.get("rooms")
+    assert SuiteConfig().compare_config(rooms, ("rl",)).env_steps == rooms.budget.env_steps
+    ignored = SuiteConfig(world_budgets=False)
+    compare = ignored.compare_config(rooms, ("rl",))
+    assert (compare.episodes, compare.updates, compare.env_steps) == (1000, 8000, None)
+    assert ignored.config_hash(rooms) != SuiteConfig().config_hash(rooms)  # a resume never mixes the two

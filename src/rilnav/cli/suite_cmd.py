@@ -32,11 +32,15 @@ def add_parsers(subparsers: argparse._SubParsersAction) -> None:
                        help="learners (default: the registry's default learners, those rilnav compare runs)")
     suite.add_argument("--seeds", type=int, help="training seeds per world (default 5; --quick: 1)")
     suite.add_argument("--test-maps", type=int, help="fixed test maps per world (default 500; --quick: 200)")
-    suite.add_argument("--episodes", type=int, help="DQN training episodes (default 1000; --quick: 150)")
+    suite.add_argument("--episodes", type=int,
+                       help="DQN training episodes in worlds without a [budget] (default 1000; --quick: 150)")
     suite.add_argument("--updates", type=int,
-                       help="cap on every DQN's gradient updates, whichever of it and --episodes comes first "
-                            "(default 8000; --quick: none)")
+                       help="in worlds without a [budget]: a cap on every DQN's gradient updates, whichever of it "
+                            "and --episodes comes first (default 8000; --quick: none)")
     suite.add_argument("--num-demos", type=int, help="demonstrations per seed (default 2000; --quick: 300)")
+    suite.add_argument("--ignore-world-budgets", action="store_true",
+                       help="--episodes, --updates and --num-demos in every world, not the env steps a world's "
+                            "[budget] sets (every shipped world has one)")
     suite.add_argument("--quick", action="store_true",
                        help="1 seed, 200 test maps, compare --quick's budgets, 4 worlds (a smoke run)")
     suite.add_argument("--db", default=DEFAULT_DB, metavar="FILE", help=f"results database (default {DEFAULT_DB})")
@@ -62,7 +66,8 @@ def run_suite_command(args: argparse.Namespace) -> int:
     for name, value in given.items():
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')} {value} must be >= 1")
-    extra = {"worlds": tuple(args.worlds or ()), "algos": tuple(args.algos or ()), **given}
+    extra = {"worlds": tuple(args.worlds or ()), "algos": tuple(args.algos or ()), **given,
+             "world_budgets": not args.ignore_world_budgets}
     config = SuiteConfig.for_quick(**extra) if args.quick else SuiteConfig(**extra)
     check_backend(args.backend, args.address)
     worlds = load_worlds(config)

@@ -70,6 +70,9 @@ class SuiteConfig:
     """Demonstrations from each world's demonstrator."""
     quick: bool = False
     """`rilnav compare --quick`'s budgets in every world (a smoke run of the whole suite)."""
+    world_budgets: bool = True
+    """Each world's own `[budget]` where its file has one; False: `episodes`, `updates` and `num_demos` in every
+    world (`--ignore-world-budgets`)."""
 
     def __post_init__(self) -> None:
         require_ints(self, ("seeds",), high=MAX_DATASET_SEED + 1)
@@ -77,7 +80,7 @@ class SuiteConfig:
         require_ints(self, ("episodes",))
         require_ints(self, ("updates",), optional=True)
         require_ints(self, ("num_demos",), low=2, high=DATASET_STRIDE)
-        require_bools(self, ("quick",))
+        require_bools(self, ("quick", "world_budgets"))
         for field in ("worlds", "algos"):
             value = getattr(self, field)
             if isinstance(value, str) or not all(isinstance(name, str) for name in value):
@@ -111,8 +114,8 @@ class SuiteConfig:
 
     def budgets(self, named: NamedWorld) -> dict[str, int | None]:
         """The comparison's budgets in `named`: its file's `[budget]` where it has one (its env steps in place of
-        the episodes and the update cap), else these; `--quick` keeps its own everywhere."""
-        budget = named.budget if not self.quick else WorldBudget()
+        the episodes and the update cap), else these; `--quick` and `world_budgets=False` keep these everywhere."""
+        budget = named.budget if self.world_budgets and not self.quick else WorldBudget()
         steps = {"episodes": None, "updates": None, "env_steps": budget.env_steps} if budget.env_steps else \
             {"episodes": self.episodes, "updates": self.updates}
         return {**steps, "num_demos": budget.demonstrations or self.num_demos}
@@ -122,7 +125,8 @@ class SuiteConfig:
         return {"world": named.identity(), "test_maps": self.test_maps, "episodes": self.episodes,
                 "num_demos": self.num_demos, "quick": self.quick,
                 RIL: ril_config(self.compare_config(named, ())).to_dict()} | \
-            ({} if self.updates is None else {"updates": self.updates})
+            ({} if self.updates is None else {"updates": self.updates}) | \
+            ({} if self.world_budgets else {"world_budgets": False})
 
     def config_hash(self, named: NamedWorld) -> str:
         return hashlib.sha256(json.dumps(self.identity(named), sort_keys=True).encode()).hexdigest()[:16]
@@ -161,13 +165,14 @@ def _closure(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(name for name in registry.learners() if name in wanted)
 
 
-def training_key(named: NamedWorld) -> str:
-    """What a learner without demonstrations trains on in `named`: its environment without its demonstrator, its
-    hyper-parameters and its budget. Worlds with one key are one training group: a learner that takes no
-    demonstrations gives them the same training (RL's rows are identical in `rooms` and `rooms-blind`), so it is
-    trained once."""
-    return json.dumps({"environment": named.world.environment(), "algorithm": named.algorithm,
-                       "budget": named.budget.to_dict()}, sort_keys=True)
+def training_key(named: NamedWorld, config: SuiteConfig | None = None) -> str:
+    """What a learner without demonstrations trains on in `named` under `config`: its environment without its
+    demonstrator, its hyper-parameters and its env-step budget. Worlds with one key are one training group: a
+    learner that takes no demonstrations gives them the same training (RL's rows are identical in `rooms` and
+    `rooms-blind`), so it is trained once."""
+    steps = {key: value for key, value in (config or SuiteConfig()).budgets(named).items() if key != "num_demos"}
+    return json.dumps({"environment": named.world.environment(), "algorithm": named.algorithm, "budget": steps},
+                      sort_keys=True)
 
 
 def _demonstration_free(names: Sequence[str]) -> tuple[str, ...]:
@@ -263,8 +268,8 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
             tasks.append((run_reference_task, (named, config, missing)))
     groups: dict[str, list[NamedWorld]] = {}
     for named in worlds:
-        groups.setdefault(training_key(named), []).append(named)
-    for group in sorted(groups.values(), key=_expected_cost, reverse=True):
+        groups.setdefault(training_key(named, config), []).append(named)
+    for group in sorted(groups.values(), key=lambda group: _expected_cost(group, config), reverse=True):
         by_missing: dict[str, tuple[dict, list[int]]] = {}  # seeds that miss the same cells train together
         for seed in range(config.seeds):
             missing = {named.name: tuple(name for name in config.trained if (name, 0, seed) not in done[named.name])
@@ -277,11 +282,12 @@ def plan(config: SuiteConfig, worlds: list[NamedWorld], store: ResultsStore) -> 
     return tasks
 
 
-def _expected_cost(group: list[NamedWorld]) -> tuple[bool, int, int]:
+def _expected_cost(group: list[NamedWorld], config: SuiteConfig) -> tuple[bool, int, int]:
     """A group's rank by cost: worlds stepped in Python (a Gymnasium env's, about 100 times GridNav's cost a step)
-    first, then the env steps its worlds' `[budget]`s give their DQNs (a world without one counts none), then
+    first, then the env steps `config` gives its worlds' DQNs (a world trained by episodes counts none), then
     groups training more learners (more worlds)."""
-    return isinstance(group[0].world, GymWorld), sum(named.budget.env_steps or 0 for named in group), len(group)
+    steps = sum(config.budgets(named).get("env_steps") or 0 for named in group)
+    return isinstance(group[0].world, GymWorld), steps, len(group)
 
 
 def _call(function: Callable, arguments: tuple) -> list[dict]:
