@@ -48,6 +48,8 @@ class WorldBoard:
     at_chance: dict[str, list[int]]
     crowding: dict[str, dict] | None = None
     """integration -> its choice by crowding over seeds (`switching.summary`), where the rows hold it (GridNav)."""
+    budget: tuple[str, str, str] = ("-", "-", "-")
+    """What every DQN was trained for, the demonstrations, and the DQN's replay ratio and discount (`budget_cells`)."""
 
     @property
     def ranked(self) -> list[str]:
@@ -114,8 +116,21 @@ def load_boards(db_path: str | Path) -> list[WorldBoard]:
                     if (tables := [r["details"]["switching"] for r in by_algo.get(algo, [])
                                    if "switching" in r["details"]])}
         boards.append(WorldBoard(name, configs[name].get("description", ""), learners, references, outcomes,
-                                 at_chance, crowding))
+                                 at_chance, crowding, budget_cells(configs[name])))
     return boards
+
+
+def budget_cells(config: dict) -> tuple[str, str, str]:
+    """A world's recorded suite configuration as its budget's cells: the DQNs' budget (env steps, or episodes and
+    the update cap), the demonstrations, and the DQN settings that decide what an env step buys."""
+    dqn = config.get(RIL, {}).get("dqn", {})
+    parts = [f"{dqn[key]:,} {name}" for key, name in (("env_steps", "env steps"), ("episodes", "episodes"),
+                                                       ("iterations", "updates")) if dqn.get(key)]
+    steps = " or ".join(parts) + (", whichever first" if len(parts) > 1 else "") if parts else "-"
+    demos = f"{config['num_demos']:,}" if config.get("num_demos") else "-"
+    settings = (f"ratio {dqn['replay_ratio']:g}, gamma {dqn['gamma']:g}" if {"replay_ratio", "gamma"} <= set(dqn)
+                else "-")
+    return steps, demos, settings
 
 
 def _cell(board: WorldBoard, algo: str, metric: str) -> str:
@@ -162,8 +177,12 @@ def leaderboard_markdown(boards: list[WorldBoard], algos: list[str], command: st
         lines += [f"At chance (success within {CHANCE_MARGIN} of the random policy's): " + "; ".join(flagged) + ".",
                   ""]
     lines += crowding_section(boards)
-    lines += ["The suite trains each learner at one budget, so it has no learning curves; the curves over training "
-              "episodes, updates and demonstrations are those of `rilnav reproduce` (docs/sweeps.md).", ""]
+    lines += ["## Budgets", "",
+              "What every DQN of each world was trained for (RL's and each hybrid's: the same experience for every "
+              "online learner), and the demonstrations IL and the hybrids that take them learned from. A shipped "
+              "world's budget is its file's `[budget]`, read off learning curves (`benchmarks/world_budgets.py`).", "",
+              markdown_rows(["world", "every DQN", "demonstrations", "DQN replay ratio, discount"],
+                            [[b.name, *b.budget] for b in boards]), ""]
     lines += ["## Worlds", "", *[f"- **{b.name}**: {b.description}" for b in boards], ""]
     return "\n".join(lines)
 
