@@ -55,6 +55,9 @@ def world_table(path: Path) -> list[str]:
         paired = signed(difference) if difference else ("(best fixed)" if key == gate["best_fixed"] else "")
         disjoint = {True: "yes", False: "no"}.get(gate["disjoint_above_best_fixed"].get(key), "")
         out.append(f"| {label} | {cell(gate['success'][key])} | {paired} | {disjoint} |")
+    bases = [row.get(f"{name}_oracle", {}).get("base") for row in rows]
+    if any(bases):
+        out += ["", f"The oracle improved on, per seed: {', '.join(base or 'fixed_0.5' for base in bases)}."]
     if "headroom" in gate:
         out += ["", f"Oracle headroom over {gate['best_fixed']} on its {gate['headroom']['maps']} maps: "
                     f"{signed(gate['headroom'])}; the learned gate gains {gate['gained_on_oracle_maps']:+.3f} there"
@@ -96,9 +99,9 @@ def world_table(path: Path) -> list[str]:
                 f"{', '.join(f'{s:.0f}' for s in fits if s is not None)}; CEM: "
                 f"{', '.join(f'{s:.0f}' for s in cem if s is not None)}. Oracle per seed: "
                 + "; ".join(f"{o.get('disagreements', 0)} disagreements, {o.get('episodes_played', 0)} episodes, "
-                            f"{o.get('seconds', 0):.0f} s" for o in oracle) + "."]
+                            f"{o.get('seconds', 0):.0f} s, over {o.get('base', 'fixed_0.5')}" for o in oracle) + "."]
     for name, table in document.get("gates_of_parts", {}).items():
-        out += ["", *_parts_table(name, table)]
+        out += ["", *_parts_table(name, table, document["per_seed"])]
     if document.get("switching"):
         out += ["", *_switching_table(document)]
     return out
@@ -111,7 +114,7 @@ def _paired_success(rows: list[dict], subject: str, other: str) -> dict:
     return comparison.differences["success_rate"].to_dict()
 
 
-def _parts_table(name: str, gate: dict) -> list[str]:
+def _parts_table(name: str, gate: dict, rows: list[dict]) -> list[str]:
     """The gate table of an integration with parts of its own: its parts, itself and the oracle between its parts."""
     out = [f"{name}, between its own parts:", "",
            "| policy | success [95% CI over seeds] | minus the best fixed, paired |", "|---|---:|---:|"]
@@ -122,6 +125,9 @@ def _parts_table(name: str, gate: dict) -> list[str]:
         difference = gate["against_best_fixed"].get(key)
         paired = signed(difference) if difference else ("(best fixed)" if key == gate["best_fixed"] else "")
         out.append(f"| {label} | {cell(gate['success'][key])} | {paired} |")
+    bases = [row.get(f"{name}_oracle", {}).get("base") for row in rows]
+    if any(bases):
+        out += ["", f"The oracle improved on, per seed: {', '.join(base or 'fixed_0.5' for base in bases)}."]
     if "headroom" in gate:
         out += ["", f"Oracle headroom over {gate['best_fixed']}: {signed(gate['headroom'])}; {name} gains "
                     f"{gate['gained_on_oracle_maps']:+.3f} there"

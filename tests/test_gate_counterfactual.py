@@ -291,3 +291,22 @@ def test_a_headroom_within_the_noise_gets_no_closed_share():
     assert gate["closed_share"] is None
     text = " ".join(gate_study.lines(gate))
     assert "not distinguishable from 0" in text and "of it." not in text
+
+
+def test_the_oracle_improves_on_the_best_fixed_policy_not_on_a_weaker_mixture():
+    """Where RL alone is far above the even mixture (IL's peaked logits pull the mixture to IL's bad rule), the
+    gate study's oracle improves on RL alone, chosen on validation maps; over the mixture it would land below."""
+    from rilnav.experiments.gate_study import oracle_base
+
+    def away(obs: np.ndarray) -> np.ndarray:
+        return np.array([1, 0, 3, 2])[towards_goal(obs)]
+
+    world, rl, il = as_world(WORLD), Scripted(sidestep, 0.01), Scripted(away, 5.0)
+    name, base = oracle_base(rl, il, 0.05, world, seed=0)
+    assert (name, base) == ("rl_part", rl)
+    seeds, config = validation_seeds(40, 30_000), OracleConfig(rollouts=4, max_rollouts=8)
+    over_best, log = oracle_outcomes(rl, il, world, seeds, 0.05, config, base=(name, base))
+    over_even, even_log = oracle_outcomes(rl, il, world, seeds, 0.05, config)
+    assert (log.base, even_log.base) == ("rl_part", "fixed_0.5")
+    rl_alone = run_episodes(rl, world, seeds).success.mean()
+    assert over_best.success.mean() >= rl_alone > over_even.success.mean()

@@ -269,7 +269,7 @@ def _seed_row(world: World, config: CompareConfig, seed: int, policies: dict[str
     for name in registry.integrations_with_parts():  # parts of its own: those alone, w = 0.5, their oracle
         if name in policies:
             clock = time.perf_counter()
-            studied, details = gate_study.parts_extras(policies[name], name, world, maps, config.gate_study)
+            studied, details = gate_study.parts_extras(policies[name], name, world, maps, config.gate_study, seed)
             episodes |= studied
             gate_details |= details
             seconds[f"{name}_parts"] = time.perf_counter() - clock

@@ -33,6 +33,8 @@ ANALYSIS_MAPS = 200
 ORACLE_MAPS = 100
 """Test maps the oracle plays (the first ones; it costs 32 to 128 episodes per disagreement state), and on which
 its headroom is measured against the other policies' outcomes there."""
+BASE_MAPS = 200
+"""Model-selection validation maps on which the oracle's base, the best fixed policy, is chosen (never test maps)."""
 
 
 def seed_extras(ril: Any, world: World, maps: np.ndarray, study: bool, seed: int) -> tuple[dict, dict]:
@@ -42,11 +44,24 @@ def seed_extras(ril: Any, world: World, maps: np.ndarray, study: bool, seed: int
     details: dict[str, Any] = {"gate_analysis": analyse_gate(ril, world, maps[:ANALYSIS_MAPS]).to_dict()}
     episodes = {}
     if study:
-        episodes[ORACLE], log = oracle_outcomes(ril.rl, ril.il, world, maps[:ORACLE_MAPS], ril.temperature)
+        base = oracle_base(ril.rl, ril.il, ril.temperature, world, seed)
+        episodes[ORACLE], log = oracle_outcomes(ril.rl, ril.il, world, maps[:ORACLE_MAPS], ril.temperature, base=base)
         details["oracle"] = log.to_dict()
         other, details["other_method"] = refit(ril, world, seed)
         episodes[OTHER_METHOD] = run_episodes(other, world, maps)
     return episodes, details
+
+
+def oracle_base(rl: Any, il: Any, temperature: float, world: World, seed: int) -> tuple[str, Any]:
+    """The fixed policy the oracle improves on: whichever of RL alone, IL alone and w = 0.5 succeeds most on the
+    seed's first `BASE_MAPS` model-selection maps (w = 0.5 on a tie), as (its part name, the policy). Where RL alone
+    is far above the even mixture, an oracle over the mixture falls below RL alone, and below the gates."""
+    maps = SELECTION.maps(world, seed, BASE_MAPS)
+    candidates = {"fixed_0.5": IntegratedPolicy(rl, il, Gate(1), temperature, fixed_weight=0.5), "rl_part": rl,
+                  "il_part": il}
+    success = {name: run_episodes(policy, world, maps).success.mean() for name, policy in candidates.items()}
+    best = max(candidates, key=lambda name: success[name])  # (the first of the best: w = 0.5 on a tie)
+    return best, candidates[best]
 
 
 def part_key(name: str, what: str) -> str:
@@ -55,18 +70,20 @@ def part_key(name: str, what: str) -> str:
     return f"{name}_{what}"
 
 
-def parts_extras(policy: Any, name: str, world: World, maps: np.ndarray, study: bool) -> tuple[dict, dict]:
+def parts_extras(policy: Any, name: str, world: World, maps: np.ndarray, study: bool, seed: int
+                 ) -> tuple[dict, dict]:
     """An integration with parts of its own (`registry.integrations_with_parts`) on the test maps: its parts alone
     and at w = 0.5 (softmax at its `temperature`), and with `study` the oracle between its parts on the first
-    `ORACLE_MAPS` (so the headroom of each pair of parts is known); the details for the seed's row (the oracle's
-    log)."""
+    `ORACLE_MAPS`, over the best of those three on validation maps (`oracle_base`), so the headroom of each pair
+    of parts is known; the details for the seed's row (the oracle's log)."""
     even = IntegratedPolicy(policy.rl, policy.il, Gate(1), policy.temperature, fixed_weight=0.5)
     episodes = {part_key(name, what): run_episodes(part, world, maps)
                 for what, part in (("rl_part", policy.rl), ("il_part", policy.il), ("fixed_0.5", even))}
     details = {}
     if study:
+        base = oracle_base(policy.rl, policy.il, policy.temperature, world, seed)
         episodes[part_key(name, "oracle")], log = oracle_outcomes(policy.rl, policy.il, world, maps[:ORACLE_MAPS],
-                                                                   policy.temperature)
+                                                                   policy.temperature, base=base)
         details[part_key(name, "oracle")] = log.to_dict()
     return episodes, details
 

@@ -1,12 +1,15 @@
 """The oracle gate (analysis only, never deployed): how much could any gate between an RL and an IL policy gain?
 
 At every state of a test episode where RL's and IL's greedy actions differ, both actions are played out from the
-saved state, each followed by the even mixture (w = 0.5), under paired re-seeded movers
-(`agents.counterfactual`); rollouts are added (doubling, up to `max_rollouts`) until the mean difference is more
-than `z` standard errors from 0. The oracle takes the better action where the difference is decided and the
-mixture's own action where it is within the noise (sending ties to one side was measured worse than no oracle).
-Its success estimates the ceiling of a gate between these two policies; headroom is it minus the best of RL, IL
-and w = 0.5. Re-seeded rollouts never see the test episode's own future, so the oracle cannot peek.
+saved state, each followed by a base policy, under paired re-seeded movers (`agents.counterfactual`); rollouts are
+added (doubling, up to `max_rollouts`) until the mean difference is more than `z` standard errors from 0. The
+oracle takes the better action where the difference is decided and the base's own action where it is within the
+noise (sending ties to one side was measured worse than no oracle). So it is one step of policy improvement over
+its base, choosing between RL's and IL's actions only. The base is the even mixture (w = 0.5) unless the caller
+gives another; `gate_study` gives the best fixed policy of the three (RL alone, IL alone, w = 0.5) on validation
+maps, since an oracle that improves on a weaker policy can land below a stronger fixed one. Its success estimates
+what a gate between these two policies can reach; headroom is it minus the best of RL, IL and w = 0.5.
+Re-seeded rollouts never see the test episode's own future, so the oracle cannot peek.
 Cost: per disagreement state, 2 x (16 to 64) episodes from there to their end.
 """
 
@@ -55,6 +58,8 @@ class OracleLog:
     decided_il: int = 0
     episodes_played: int = 0
     seconds: float = 0.0
+    base: str = "fixed_0.5"
+    """The policy it improved on: followed after each branching action and taken where undecided."""
     by_near: dict[str, list[int]] = field(default_factory=dict)
     """GridNav: by moving agents within `crowding.NEAR` of the agent ("0", "1", "2+"), the disagreement states
     and how many of them the oracle decided for RL and for IL (where RL's side matters, by the world's dynamics)."""
@@ -64,25 +69,27 @@ class OracleLog:
 
 
 def oracle_outcomes(rl, il, world: World, seeds: np.ndarray, temperature: float,
-                    config: OracleConfig = OracleConfig()) -> tuple[EpisodeOutcomes, OracleLog]:
-    """One oracle-gated episode per map (module docstring), its outcomes in seed order, and its log."""
+                    config: OracleConfig = OracleConfig(), base: tuple[str, object] | None = None
+                    ) -> tuple[EpisodeOutcomes, OracleLog]:
+    """One oracle-gated episode per map (module docstring), its outcomes in seed order, and its log; `base` is
+    (name, policy) of the policy it improves on, by default the even mixture of `rl` and `il`."""
     start = time.perf_counter()
-    even = IntegratedPolicy(rl, il, Gate(1), temperature, fixed_weight=0.5)
-    log = OracleLog()
+    name, base_policy = base or ("fixed_0.5", IntegratedPolicy(rl, il, Gate(1), temperature, fixed_weight=0.5))
+    log = OracleLog(base=name)
     steps = np.zeros(len(seeds), dtype=np.int64)
 
     def choose(batch, rows: np.ndarray) -> np.ndarray:
         obs = batch.observations()[rows]
         with torch.no_grad():
             q_values, il_logits = rl.scores(obs), il.scores(obs)
-        chosen = even.act(obs)
+        chosen = np.array(base_policy.act(obs))  # (a copy: the oracle overwrites its decided rows)
         rl_action, il_action = q_values.argmax(dim=1).numpy(), il_logits.argmax(dim=1).numpy()
         differ = np.flatnonzero(rl_action != il_action)
         log.states += len(rows)
         log.disagreements += len(differ)
         if len(differ):
             better = _decide(world, world.save_envs(batch, rows[differ]), steps[rows[differ]],
-                             np.stack([rl_action[differ], il_action[differ]], axis=1), even.act, config, log)
+                             np.stack([rl_action[differ], il_action[differ]], axis=1), base_policy.act, config, log)
             decided = better >= 0
             chosen[differ[decided]] = np.where(better[decided] == 0, rl_action[differ[decided]],
                                                il_action[differ[decided]])
