@@ -55,9 +55,6 @@ def world_table(path: Path) -> list[str]:
         paired = signed(difference) if difference else ("(best fixed)" if key == gate["best_fixed"] else "")
         disjoint = {True: "yes", False: "no"}.get(gate["disjoint_above_best_fixed"].get(key), "")
         out.append(f"| {label} | {cell(gate['success'][key])} | {paired} | {disjoint} |")
-    bases = [row.get(f"{name}_oracle", {}).get("base") for row in rows]
-    if any(bases):
-        out += ["", f"The oracle improved on, per seed: {', '.join(base or 'fixed_0.5' for base in bases)}."]
     if "headroom" in gate:
         out += ["", f"Oracle headroom over {gate['best_fixed']} on its {gate['headroom']['maps']} maps: "
                     f"{signed(gate['headroom'])}; the learned gate gains {gate['gained_on_oracle_maps']:+.3f} there"
