@@ -7,6 +7,7 @@ oracle's.
 
     python benchmarks/gate_study.py out/gate/rooms-blind/compare.json out/gate/large-blind/compare.json
     python benchmarks/gate_study.py out/gate/rooms-blind/compare.json --variant mlp=out/gate/rb-mlp/compare.json
+    python benchmarks/gate_study.py out/gate/*/compare.json --summary    # one row a world, issue 33's targets
 
 `--variant NAME=compare.json`: RIL of another comparison on the same world, seeds and test maps (e.g. with
 `--set gate.hidden=[32]`), paired against the first one's best fixed policy and Q-threshold and measured on its
@@ -19,6 +20,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+import numpy as np
 
 from rilnav.experiments.gate_study import summary
 from rilnav.experiments.paired import compare_pair
@@ -190,12 +193,60 @@ def variant_lines(base_path: Path, name: str, path: Path) -> list[str]:
     return out
 
 
+INTEGRATIONS = (("ril", "RIL"), ("ril_other_gate", "CEM"), ("threshold", "Q-threshold"),
+                ("advantage-weighted", "advantage-weighted"))
+"""The integrations of RIL's parts, whose share of the oracle's headroom the summary gives."""
+RIL_ENTRIES = (("ril", "RIL"), ("ril-dqfd", "RIL over DQfD"), ("advantage-weighted", "advantage-weighted"))
+
+
+def summary_rows(path: Path) -> tuple[list[str], list[str]]:
+    """One world's row of each summary table: the headroom between RIL's parts and what each integration takes of
+    it (issue 33's first target), and each RIL entry against the best learner of the run and against DQfD."""
+    document = json.loads(path.read_text())
+    rows, gate = document["per_seed"], summary(document["per_seed"], document["results"], document["ablations"])
+    outcomes = rows[0]["outcomes"]
+    by_gate = gate.get("by_gate_on_oracle_maps", {})
+    shares = [f"{label} {by_gate[key]['closed_share']:.0%}" if by_gate.get(key, {}).get("closed_share") is not None
+              else f"{label} {by_gate[key]['gained']:+.3f}" for key, label in INTEGRATIONS if key in by_gate]
+    taken = [key for key, _ in INTEGRATIONS if key in by_gate]
+    best_gate = max(taken, key=lambda key: by_gate[key]["gained"]) if taken else None
+    against_threshold = (signed(_paired_success(rows, best_gate, "threshold"))
+                         if best_gate not in (None, "threshold") and "threshold" in outcomes else "")
+    parts = gate["best_fixed"].removeprefix("ril_")
+    first = [path.parent.name, parts, signed(gate["headroom"]) if "headroom" in gate else "-", "; ".join(shares),
+             f"{dict(INTEGRATIONS)[best_gate]}: {against_threshold}" if against_threshold
+             else ("the Q-threshold itself" if best_gate == "threshold" else "-")]
+    learners = list(rows[0]["metrics"])
+    mean = {name: float(np.mean([row["metrics"][name]["success_rate"] for row in rows])) for name in learners}
+    best = max(learners, key=mean.get)
+    against_best = [f"{label} " + ("(best)" if key == best else signed(_paired_success(rows, key, best)))
+                    for key, label in RIL_ENTRIES if key in outcomes]
+    against_dqfd = [f"{label} {signed(_paired_success(rows, key, 'dqfd'))}" for key, label in RIL_ENTRIES
+                    if key in outcomes and "dqfd" in outcomes]
+    second = [path.parent.name, f"{best} {mean[best]:.3f}", "; ".join(against_best), "; ".join(against_dqfd)]
+    return first, second
+
+
+def summary_tables(paths: list[Path]) -> list[str]:
+    rows = [summary_rows(path) for path in paths]
+    table = ["| world | best fixed of RIL's parts | oracle's headroom over it (first 100 maps) | share of it taken |"
+             " best of them − Q-threshold, paired |", "|---|---|---:|---|---|"]
+    table += [f"| {' | '.join(first)} |" for first, _ in rows]
+    table += ["", "| world | best learner of the run | each RIL entry − the best, paired | − DQfD, paired |",
+              "|---|---|---|---|"]
+    return table + [f"| {' | '.join(second)} |" for _, second in rows]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("documents", nargs="+", type=Path, help="compare.json files of --gate-study runs")
     parser.add_argument("--variant", action="append", default=[], metavar="NAME=PATH",
                         help="RIL of another comparison on the same parts, against the first document's")
+    parser.add_argument("--summary", action="store_true", help="one row a world, over all the documents")
     args = parser.parse_args()
+    if args.summary:
+        print("\n".join(summary_tables(args.documents)))
+        return
     for path in args.documents:
         print("\n".join(world_table(path)) + "\n")
     for item in args.variant:
