@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rilnav.experiments.gate_study import summary
+from rilnav.experiments.gate_study import FIXED, summary
 from rilnav.experiments.paired import compare_pair
 
 ROWS = (("ril_rl_part", "RL alone (RIL's part)"), ("ril_il_part", "IL alone (RIL's part)"),
@@ -46,6 +46,25 @@ def signed(difference: dict) -> str:
 
 def world_table(path: Path) -> list[str]:
     document = json.loads(path.read_text())
+    rows = document["per_seed"]
+    out = _ril_lines(document, path) if FIXED[0] in document["ablations"] else \
+        [f"### {path.parent.name} ({len(rows)} seeds, without RIL)"]
+    for other, label in (("threshold", "the Q-threshold"), ("dqfd", "DQfD")):  # issue 33's two bars
+        if other not in rows[0]["outcomes"]:
+            continue
+        against = [f"{name} {signed(_paired_success(rows, name, other))}" for name in
+                   ("ril", "advantage-weighted", "threshold", "ril-dqfd", "ibrl-switch", "ril_other_gate")
+                   if name in rows[0]["outcomes"] and name != other]
+        out += ["", f"Minus {label}, paired on all test maps: " + "; ".join(against) + "."]
+    for name, table in document.get("gates_of_parts", {}).items():
+        out += ["", *_parts_table(name, table, rows)]
+    if document.get("switching"):
+        out += ["", *_switching_table(document)]
+    return out
+
+
+def _ril_lines(document: dict, path: Path) -> list[str]:
+    """The gate table of RIL's parts, the oracle's headroom, the learned gate's analysis and the fits' costs."""
     gate = summary(document["per_seed"], document["results"], document["ablations"])  # (as this version computes it)
     seeds = len(document["per_seed"])
     out = [f"### {path.parent.name} ({seeds} seeds)", "",
@@ -68,14 +87,6 @@ def world_table(path: Path) -> list[str]:
                 f"{name} {found['gained']:+.3f}"
                 + (f" ({found['closed_share']:.0%})" if found["closed_share"] is not None else "")
                 for name, found in by_gate.items()) + ".")
-    rows = document["per_seed"]
-    for other, label in (("threshold", "the Q-threshold"), ("dqfd", "DQfD")):  # issue 33's two bars
-        if other not in rows[0]["outcomes"]:
-            continue
-        against = [f"{name} {signed(_paired_success(rows, name, other))}" for name in
-                   ("ril", "advantage-weighted", "threshold", "ril-dqfd", "ril_other_gate")
-                   if name in rows[0]["outcomes"] and name != other]
-        out += ["", f"Minus {label}, paired on all test maps: " + "; ".join(against) + "."]
     analysis = gate.get("analysis", {})
     if analysis:
         slope = analysis["crowding_slope"]
@@ -100,10 +111,6 @@ def world_table(path: Path) -> list[str]:
                 f"{', '.join(f'{s:.0f}' for s in cem if s is not None)}. Oracle per seed: "
                 + "; ".join(f"{o.get('disagreements', 0)} disagreements, {o.get('episodes_played', 0)} episodes, "
                             f"{o.get('seconds', 0):.0f} s, over {o.get('base', 'fixed_0.5')}" for o in oracle) + "."]
-    for name, table in document.get("gates_of_parts", {}).items():
-        out += ["", *_parts_table(name, table, document["per_seed"])]
-    if document.get("switching"):
-        out += ["", *_switching_table(document)]
     return out
 
 
