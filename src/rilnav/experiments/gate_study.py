@@ -12,13 +12,13 @@ from typing import Any
 import numpy as np
 
 from rilnav.agents.base.validation_maps import GATE_FIT, SELECTION
-from rilnav.agents.integration.gate import Gate, IntegratedPolicy, gate_for
+from rilnav.agents.integration.gate import IntegratedPolicy, gate_for
 from rilnav.agents.integration.gate_config import GateConfig
 from rilnav.agents.integration.gate_fit import train_gate
 from rilnav.agents.registry import RIL, Role, integrations_with_parts, with_role
 from rilnav.evaluate import run_episodes
 from rilnav.experiments.gate_analysis import analyse_gate
-from rilnav.experiments.oracle import oracle_outcomes
+from rilnav.experiments.oracle import even_mixture, oracle_outcomes
 from rilnav.experiments.paired import compare_pair
 from rilnav.experiments.stats import summarise
 from rilnav.worlds import World
@@ -57,8 +57,7 @@ def oracle_base(rl: Any, il: Any, temperature: float, world: World, seed: int) -
     seed's first `BASE_MAPS` model-selection maps (w = 0.5 on a tie), as (its part name, the policy). Where RL alone
     is far above the even mixture, an oracle over the mixture falls below RL alone, and below the gates."""
     maps = SELECTION.maps(world, seed, BASE_MAPS)
-    candidates = {"fixed_0.5": IntegratedPolicy(rl, il, Gate(1), temperature, fixed_weight=0.5), "rl_part": rl,
-                  "il_part": il}
+    candidates = {"fixed_0.5": even_mixture(rl, il, temperature), "rl_part": rl, "il_part": il}
     success = {name: run_episodes(policy, world, maps).success.mean() for name, policy in candidates.items()}
     best = max(candidates, key=lambda name: success[name])  # (the first of the best: w = 0.5 on a tie)
     return best, candidates[best]
@@ -76,7 +75,7 @@ def parts_extras(policy: Any, name: str, world: World, maps: np.ndarray, study: 
     and at w = 0.5 (softmax at its `temperature`), and with `study` the oracle between its parts on the first
     `ORACLE_MAPS`, over the best of those three on validation maps (`oracle_base`), so the headroom of each pair
     of parts is known; the details for the seed's row (the oracle's log)."""
-    even = IntegratedPolicy(policy.rl, policy.il, Gate(1), policy.temperature, fixed_weight=0.5)
+    even = even_mixture(policy.rl, policy.il, policy.temperature)
     episodes = {part_key(name, what): run_episodes(part, world, maps)
                 for what, part in (("rl_part", policy.rl), ("il_part", policy.il), ("fixed_0.5", even))}
     details = {}

@@ -68,13 +68,18 @@ class OracleLog:
         return asdict(self)
 
 
+def even_mixture(rl, il, temperature: float) -> IntegratedPolicy:
+    """RL's and IL's parts mixed at w = 0.5 (softmax at `temperature`): the oracle's default base."""
+    return IntegratedPolicy(rl, il, Gate(1), temperature, fixed_weight=0.5)
+
+
 def oracle_outcomes(rl, il, world: World, seeds: np.ndarray, temperature: float,
                     config: OracleConfig = OracleConfig(), base: tuple[str, object] | None = None
                     ) -> tuple[EpisodeOutcomes, OracleLog]:
     """One oracle-gated episode per map (module docstring), its outcomes in seed order, and its log; `base` is
     (name, policy) of the policy it improves on, by default the even mixture of `rl` and `il`."""
     start = time.perf_counter()
-    name, base_policy = base or ("fixed_0.5", IntegratedPolicy(rl, il, Gate(1), temperature, fixed_weight=0.5))
+    name, base_policy = base or ("fixed_0.5", even_mixture(rl, il, temperature))
     log = OracleLog(base=name)
     steps = np.zeros(len(seeds), dtype=np.int64)
 
